@@ -1,0 +1,31 @@
+"""The exception hierarchy: one root, a few specific kinds, each message says what to do."""
+
+from __future__ import annotations
+
+
+class BeltgraspError(Exception):
+    """Root of every error beltgrasp raises on purpose."""
+
+
+class ConfigError(BeltgraspError, ValueError):
+    """A configuration value or key is wrong (unknown key, wrong type, out of range)."""
+
+
+class InputDataError(BeltgraspError, ValueError):
+    """Input data is missing or broken: a mesh file, a scenario id, a camera frame."""
+
+
+class MissingDependencyError(BeltgraspError, ImportError):
+    """An optional dependency is not installed."""
+
+    def __init__(self, package: str, extra: str, purpose: str) -> None:
+        super().__init__(
+            f"{purpose} needs the optional package '{package}', which is not installed. "
+            f"Install it with: pip install 'beltgrasp[{extra}]'"
+        )
+        self.package = package
+        self.extra = extra
+
+
+class ServiceUnavailableError(BeltgraspError, ConnectionError):
+    """A service (an LLM endpoint, a robot controller) did not answer or answered nonsense."""

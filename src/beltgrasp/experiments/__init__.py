@@ -1,0 +1,1 @@
+"""Experiments: the episode runner, sweeps, metrics and reports."""

@@ -1,0 +1,4 @@
+"""Pure NumPy geometry: SE(3), AABBs and areas, the pinhole camera, point-cloud helpers.
+
+Nothing here imports the simulator, the robot or the pipeline.
+"""

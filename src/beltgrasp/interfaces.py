@@ -1,0 +1,191 @@
+"""The World: the small protocols the pipeline talks to, and their value types.
+
+The simulator (``beltgrasp.world``) and the real cell (``beltgrasp.hardware``) each implement these.
+Nothing below ``pipeline`` knows which one it is talking to.
+
+Time: every world has one :class:`Clock`. Motions and waits advance it; computation run under
+``clock.compute(stage)`` advances it by the measured compute time (in the simulator) or simply takes
+that long (on hardware). So the belt keeps moving while the program thinks, in both worlds.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from contextlib import AbstractContextManager
+from dataclasses import dataclass
+from typing import Protocol, runtime_checkable
+
+import numpy as np
+from numpy.typing import NDArray
+
+from beltgrasp.geometry.camera import PinholeIntrinsics
+from beltgrasp.robot.gripper import GripperSpec
+from beltgrasp.robot.trajectory import JointTrajectory
+
+
+@dataclass(frozen=True)
+class RGBDFrame:
+    """One aligned colour + depth frame.
+
+    Attributes:
+        rgb: colour image (h, w, 3), uint8.
+        depth_m: metric depth (h, w), float32, aligned to colour; 0 where the sensor has no depth.
+        T_world_camera: pose (4, 4) of the optical frame (x right, y down, z forward) at capture.
+        intrinsics: the colour camera's pinhole intrinsics.
+        stamp_s: capture time on the world clock, seconds.
+        instance_ids: per-pixel object index (h, w), int32, -1 where no object; simulator only
+            (a real camera gives None and a segmenter must be used).
+    """
+
+    rgb: NDArray[np.uint8]
+    depth_m: NDArray[np.float32]
+    T_world_camera: NDArray[np.float64]
+    intrinsics: PinholeIntrinsics
+    stamp_s: float
+    instance_ids: NDArray[np.int32] | None = None
+
+
+@dataclass(frozen=True)
+class TimelineEntry:
+    """One charge on the world clock.
+
+    Attributes:
+        stage: what took the time ("segmentation", "motion:to_pregrasp", "wait", ...).
+        start_s: world time when it began, seconds.
+        duration_s: world time it took, seconds.
+        kind: "compute" (measured), "latency" (configured stand-in), "motion", "wait" or "sense".
+    """
+
+    stage: str
+    start_s: float
+    duration_s: float
+    kind: str
+
+
+@runtime_checkable
+class Clock(Protocol):
+    """World time, and the charge for computing in it."""
+
+    def now_s(self) -> float:
+        """Current world time in seconds."""
+        ...
+
+    def compute(self, stage: str) -> AbstractContextManager[None]:
+        """Context manager: the enclosed computation costs world time (measured × compute_time_scale)."""
+        ...
+
+    def charge_latency(self, stage: str, seconds: float) -> None:
+        """Charge a configured latency (a stand-in for a model this machine does not run)."""
+        ...
+
+    def wait(self, seconds: float, stage: str = "wait") -> None:
+        """Let ``seconds`` of world time pass (the robot idles, the belt moves)."""
+        ...
+
+    def wait_until(self, time_s: float, stage: str = "wait") -> None:
+        """Let world time pass until ``time_s`` (no-op if already past)."""
+        ...
+
+    @property
+    def timeline(self) -> list[TimelineEntry]:
+        """Everything charged so far, in order."""
+        ...
+
+
+@runtime_checkable
+class Camera(Protocol):
+    """The wrist RGBD camera."""
+
+    @property
+    def intrinsics(self) -> PinholeIntrinsics:
+        """Colour-stream intrinsics."""
+        ...
+
+    def capture(self) -> RGBDFrame:
+        """One frame at the current world time."""
+        ...
+
+    def stream(self, duration_s: float, fps: float) -> Iterator[RGBDFrame]:
+        """Frames at ``fps`` for ``duration_s`` of world time; world time advances with the stream."""
+        ...
+
+
+@runtime_checkable
+class Arm(Protocol):
+    """A six-joint arm under joint-trajectory control."""
+
+    @property
+    def T_world_base(self) -> NDArray[np.float64]:
+        """Pose (4, 4) of the robot base in the world frame."""
+        ...
+
+    def joint_positions(self) -> NDArray[np.float64]:
+        """Current joint angles (6,), radians."""
+        ...
+
+    def start(self, trajectory: JointTrajectory) -> float:
+        """Begin executing ``trajectory`` (non-blocking); returns the world time it will end."""
+        ...
+
+    def is_moving(self) -> bool:
+        """Whether a trajectory is still running."""
+        ...
+
+    def move(self, trajectory: JointTrajectory, stage: str = "motion") -> None:
+        """Execute ``trajectory`` and return when it is done (world time advances by its duration)."""
+        ...
+
+
+@runtime_checkable
+class Gripper(Protocol):
+    """A parallel-jaw gripper."""
+
+    @property
+    def spec(self) -> GripperSpec:
+        """Its geometry."""
+        ...
+
+    def open(self, width_m: float | None = None) -> None:
+        """Open to ``width_m`` (default: full stroke) and return when done."""
+        ...
+
+    def close(self) -> float:
+        """Close under force control until the fingers stop; returns the final opening in metres."""
+        ...
+
+    def width_m(self) -> float:
+        """Current opening between the pads, metres."""
+        ...
+
+
+@runtime_checkable
+class Belt(Protocol):
+    """The conveyor."""
+
+    def speed_m_s(self) -> float:
+        """Commanded surface speed along +x, m/s."""
+        ...
+
+    def set_speed(self, speed_m_s: float) -> None:
+        """Set the surface speed along +x, m/s (0 stops it)."""
+        ...
+
+
+@runtime_checkable
+class World(Protocol):
+    """A workcell: what the pipeline is given."""
+
+    @property
+    def camera(self) -> Camera: ...
+
+    @property
+    def arm(self) -> Arm: ...
+
+    @property
+    def gripper(self) -> Gripper: ...
+
+    @property
+    def belt(self) -> Belt: ...
+
+    @property
+    def clock(self) -> Clock: ...

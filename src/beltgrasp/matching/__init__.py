@@ -1,0 +1,1 @@
+"""Similarity matching: pre-screeners (LLM, offline, none), RANSAC+ICP registration, grasp transfer."""

@@ -1,0 +1,1 @@
+"""Object models and databases, novel objects, and the paper's clutter scenarios."""

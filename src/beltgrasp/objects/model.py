@@ -1,0 +1,53 @@
+"""The object model: one mesh with the physical facts the simulator and the planners need."""
+
+from __future__ import annotations
+
+import hashlib
+from dataclasses import dataclass, field
+
+import numpy as np
+import trimesh
+
+
+@dataclass(frozen=True, eq=False)
+class ObjectModel:
+    """A rigid object in its canonical frame (metres; resting on z = 0, centred in x-y).
+
+    Attributes:
+        model_id: stable identifier, e.g. "005_tomato_soup_can" or "novel_can_03".
+        name: human-readable name.
+        category: the category a detector would give it ("can", "box", "bottle", ...).
+        mesh: watertight triangle mesh in the canonical frame.
+        collision_hulls: convex pieces (each a convex trimesh) whose union approximates the mesh,
+            used by the physics; a convex shape has one hull, itself.
+        mass_kg: mass.
+        friction: sliding friction coefficient.
+        rgba: display colour, each channel in [0, 1].
+        source: where it came from ("builtin", a YCB folder path, "generated", a user mesh path).
+        symmetry: "none", "cylinder" (rotation about z unobservable) or "sphere".
+    """
+
+    model_id: str
+    name: str
+    category: str
+    mesh: trimesh.Trimesh
+    collision_hulls: tuple[trimesh.Trimesh, ...]
+    mass_kg: float
+    friction: float = 0.8
+    rgba: tuple[float, float, float, float] = (0.7, 0.7, 0.7, 1.0)
+    source: str = "builtin"
+    symmetry: str = "none"
+    texture_path: str | None = field(default=None, repr=False)
+
+    @property
+    def extents_m(self) -> np.ndarray:
+        """Axis-aligned extents (3,) of the mesh in its canonical frame."""
+        return np.asarray(self.mesh.extents, dtype=float)
+
+    @property
+    def mesh_hash(self) -> str:
+        """Content hash of the mesh geometry (vertices and faces), for caches of derived data."""
+        h = hashlib.sha256()
+        h.update(np.ascontiguousarray(self.mesh.vertices, dtype=np.float64).tobytes())
+        h.update(np.ascontiguousarray(self.mesh.faces, dtype=np.int64).tobytes())
+        return h.hexdigest()[:16]

@@ -1,0 +1,1 @@
+"""Perception: segmentation, per-object clouds, frame-difference tracking, speed estimation."""

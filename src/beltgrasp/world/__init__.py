@@ -1,0 +1,1 @@
+"""The simulated workcell in MuJoCo: arm, gripper, belt, wrist camera, objects, box, world clock."""
