@@ -101,6 +101,11 @@ class Camera(Protocol):
         """Colour-stream intrinsics."""
         ...
 
+    @property
+    def T_flange_camera(self) -> NDArray[np.float64]:
+        """Hand-eye calibration: pose (4, 4) of the optical frame in the robot flange frame."""
+        ...
+
     def capture(self) -> RGBDFrame:
         """One frame at the current world time."""
         ...
