@@ -118,6 +118,7 @@ def test_preset_builds_and_compiles(gripper: GripperSpec) -> None:
     for pad in ids.pad_geom_ids:
         assert model.geom_friction[pad, 0] == pytest.approx(gripper.pad_friction)
         assert model.geom_solref[pad].tolist() == pytest.approx([0.004, 1.0])
+        assert model.geom_condim[pad] == 4
     assert model.opt.cone == mujoco.mjtCone.mjCONE_ELLIPTIC
     assert model.opt.noslip_iterations == 10 and model.opt.impratio == pytest.approx(10.0)
 

@@ -20,7 +20,10 @@ Physics settings (measured to hold 30/30 perturbed grasps on this stack, see DES
 coupling plus equality; actuator kp 5000 N/m, kv 100 N s/m, force limited to ``±max_force_n``; the
 controller ramps ``ctrl`` at ``closing_speed_m_s`` (:class:`GripperController`); pads with
 ``solref`` [0.004, 1] (2x the 2 ms step) and the spec's friction, taking priority over whatever they
-touch so those values are what the contact uses. The whole model needs the global options set by
+touch so those values are what the contact uses. Pads also get ``condim`` 4 (torsional friction):
+without it a box squeezed 10° off-axis hangs on one pad-corner point per side and swings about the
+line through them (12° and 6 mm in the tests); with it, under 1° and 1 mm. The symmetry equality
+uses the same stiff ``solref``. The whole model needs the global options set by
 :func:`configure_contact_options`: elliptic cones, impratio 10, 10 no-slip iterations, 2 ms step and
 the implicitfast integrator (the actuator's kv on 0.1 kg fingers is too stiff for explicit Euler).
 
