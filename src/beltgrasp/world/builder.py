@@ -153,6 +153,15 @@ def _add_scenery(spec: mujoco.MjSpec, cfg: WorkcellConfig) -> None:
 
 def _add_assets(spec: mujoco.MjSpec) -> None:
     spec.add_texture(
+        name="sky",
+        type=mujoco.mjtTexture.mjTEXTURE_SKYBOX,
+        builtin=mujoco.mjtBuiltin.mjBUILTIN_GRADIENT,
+        rgb1=[0.62, 0.68, 0.75],
+        rgb2=[0.20, 0.22, 0.26],
+        width=256,
+        height=256,
+    )
+    spec.add_texture(
         name="floor_tex",
         type=mujoco.mjtTexture.mjTEXTURE_2D,
         builtin=mujoco.mjtBuiltin.mjBUILTIN_CHECKER,
@@ -248,7 +257,7 @@ def _add_arm(spec: mujoco.MjSpec, cfg: WorkcellConfig, gripper: GripperSpec) -> 
 
 def _add_overview_camera(spec: mujoco.MjSpec, cfg: WorkcellConfig) -> None:
     b = cfg.belt
-    eye = np.array([0.55, -1.55, 1.25])
+    eye = np.array([0.45, -1.30, 1.05])
     target = np.array([-0.25, b.center_y_m - 0.25, -0.05])
     z = eye - target  # MuJoCo cameras look along -z
     z /= np.linalg.norm(z)
