@@ -23,8 +23,13 @@ class ObjectModel:
         mass_kg: mass.
         friction: sliding friction coefficient.
         rgba: display colour, each channel in [0, 1].
-        source: where it came from ("builtin", a YCB folder path, "generated", a user mesh path).
+        source: where it came from ("builtin", "generated", or the mesh file it was loaded from:
+            a YCB scan's textured.obj, a user mesh path).
         symmetry: "none", "cylinder" (rotation about z unobservable) or "sphere".
+        texture_path: image file of the texture (YCB's ``texture_map.jpg``), or None.
+        T_source_canonical: pose (4, 4) of the canonical frame in the frame of the source mesh file
+            (``p_source = T_source_canonical @ p_canonical``), so a textured visual loaded from
+            ``source`` can be placed; None when the mesh was built in its canonical frame.
     """
 
     model_id: str
@@ -38,6 +43,7 @@ class ObjectModel:
     source: str = "builtin"
     symmetry: str = "none"
     texture_path: str | None = field(default=None, repr=False)
+    T_source_canonical: np.ndarray | None = field(default=None, repr=False)
 
     @property
     def extents_m(self) -> np.ndarray:
