@@ -32,16 +32,16 @@ def _coerce(value: Any, tp: Any, key: str) -> Any:
     """Convert a TOML value to the annotated field type, or raise naming the key."""
     origin = typing.get_origin(tp)
     if origin in (typing.Union, types.UnionType):
-        args = [a for a in typing.get_args(tp) if a is not type(None)]
+        members = [a for a in typing.get_args(tp) if a is not type(None)]
         if value is None:
             return None
         errors = []
-        for arg in args:
+        for member in members:
             try:
-                return _coerce(value, arg, key)
+                return _coerce(value, member, key)
             except ConfigError as exc:
                 errors.append(str(exc))
-        raise ConfigError(f"config key '{key}': {value!r} fits none of {args}")
+        raise ConfigError(f"config key '{key}': {value!r} fits none of {members} ({'; '.join(errors)})")
     if _is_dataclass_type(tp):
         if not isinstance(value, dict):
             raise ConfigError(f"config key '{key}' must be a table, got {type(value).__name__}")
@@ -54,7 +54,7 @@ def _coerce(value: Any, tp: Any, key: str) -> Any:
             return tuple(_coerce(v, args[0], f"{key}[{i}]") for i, v in enumerate(value))
         if len(args) != len(value):
             raise ConfigError(f"config key '{key}' must have {len(args)} entries, got {len(value)}")
-        return tuple(_coerce(v, a, f"{key}[{i}]") for i, (v, a) in enumerate(zip(args, value)))
+        return tuple(_coerce(v, a, f"{key}[{i}]") for i, (v, a) in enumerate(zip(value, args, strict=True)))
     if origin is typing.Literal:
         allowed = typing.get_args(tp)
         if value not in allowed:
@@ -77,6 +77,8 @@ def _coerce(value: Any, tp: Any, key: str) -> Any:
             raise ConfigError(f"config key '{key}' must be a string, got {value!r}")
         return value
     if tp is Path:
+        if not isinstance(value, str):
+            raise ConfigError(f"config key '{key}' must be a path string, got {value!r}")
         return Path(value)
     return value
 
@@ -130,7 +132,7 @@ def load_toml(path: str | Path) -> dict[str, Any]:
     try:
         with path.open("rb") as fh:
             return tomllib.load(fh)
-    except tomllib.TOMLDecodeError as exc:
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
         raise ConfigError(f"config file {path} is not valid TOML: {exc}") from exc
 
 

@@ -79,7 +79,10 @@ class PinholeIntrinsics:
             raise ValueError(f"depth image is {depth.shape}, expected {(self.height_px, self.width_px)}")
         valid = np.isfinite(depth) & (depth > 0.0)
         if mask is not None:
-            valid &= np.asarray(mask, dtype=bool)
+            mask_arr = np.asarray(mask, dtype=bool)
+            if mask_arr.shape != depth.shape:
+                raise ValueError(f"mask is {mask_arr.shape}, expected {depth.shape} like the depth image")
+            valid &= mask_arr
         v, u = np.nonzero(valid)
         z = depth[v, u]
         x = (u - self.cx_px) / self.fx_px * z

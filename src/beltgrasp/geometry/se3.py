@@ -90,7 +90,8 @@ def look_at(eye: ArrayLike, target: ArrayLike, up_hint: ArrayLike = (0.0, 0.0, 1
     z = np.asarray(target, dtype=float) - eye
     z /= np.linalg.norm(z)
     up = np.asarray(up_hint, dtype=float)
-    x = np.cross(z, -up)  # image x points right when image y (down) is opposite to up
+    # Image y (down) must be -up projected, so x = y × z = z × up (right-handed x, y, z).
+    x = np.cross(z, up)
     if np.linalg.norm(x) < 1e-9:
         raise ValueError("up_hint is parallel to the viewing direction; pick another one")
     x /= np.linalg.norm(x)

@@ -8,6 +8,7 @@ segments are IK samples along a timed path. Its duration is the motion time char
 
 from __future__ import annotations
 
+import itertools
 import math
 from dataclasses import dataclass
 
@@ -178,10 +179,12 @@ def plan_point_to_point(
     accel_time = min(peak_speed * a_ratio, duration / 2.0)
     if accel_time >= duration / 2.0 - 1e-12:  # triangular profile
         accel_time = duration / 2.0
-    n = max(2, int(math.ceil(duration / sample_dt_s)) + 1)
+    n = max(2, math.ceil(duration / sample_dt_s) + 1)
     t = np.linspace(0.0, duration, n)
     if accel_time >= duration / 2.0:
-        s = np.where(t < duration / 2.0, 2.0 * (t / duration) ** 2, 1.0 - 2.0 * ((duration - t) / duration) ** 2)
+        s = np.where(
+            t < duration / 2.0, 2.0 * (t / duration) ** 2, 1.0 - 2.0 * ((duration - t) / duration) ** 2
+        )
     else:
         s = _trapezoid_fraction(t, duration, accel_time)
     return JointTrajectory(t, q0 + s[:, None] * delta)
@@ -193,22 +196,27 @@ def plan_through(
     """Point-to-point motions through waypoints (m, 6), stopping at each."""
     wps = np.asarray(waypoints_rad, dtype=float).reshape(-1, 6)
     traj = JointTrajectory.hold(wps[0])
-    for a, b in zip(wps[:-1], wps[1:]):
+    for a, b in itertools.pairwise(wps):
         traj = traj.then(plan_point_to_point(a, b, limits, sample_dt_s))
     return traj
 
 
-def timed_path(
-    path_rad: ArrayLike, duration_s: float, limits: JointLimits | None = None
-) -> JointTrajectory:
+def timed_path(path_rad: ArrayLike, duration_s: float, limits: JointLimits | None = None) -> JointTrajectory:
     """A joint path (m, 6) (e.g. IK samples along a straight Cartesian line) traversed in ``duration_s``.
 
     The path parameter follows a smooth rest-to-rest profile. If the requested duration would break a
     joint limit, the duration is stretched until it does not, so the returned trajectory is always
     executable; check ``duration_s`` of the result.
+
+    Raises:
+        ValueError: if the path or the duration is NaN or infinite, or the duration is negative.
     """
     limits = limits or JointLimits()
     path = np.asarray(path_rad, dtype=float).reshape(-1, 6)
+    if not np.all(np.isfinite(path)):
+        raise ValueError("path contains NaN or infinite values")
+    if not (math.isfinite(duration_s) and duration_s >= 0.0):
+        raise ValueError(f"duration_s must be finite and non-negative, got {duration_s}")
     if path.shape[0] < 2:
         return JointTrajectory.hold(path[0])
     seg = np.linalg.norm(np.diff(path, axis=0), axis=1)
@@ -224,12 +232,26 @@ def timed_path(
     worst_a = float(np.max(dq_ds / amax))
     # A smoothstep profile s = 3u² - 2u³ peaks at speed 1.5/T and acceleration 6/T².
     T = max(float(duration_s), 1.5 * worst_v, math.sqrt(6.0 * worst_a), 1e-3)
-    n = max(len(path), int(math.ceil(T / 0.01)) + 1)
-    t = np.linspace(0.0, T, n)
-    u = t / T
-    s = 3.0 * u * u - 2.0 * u**3
-    q = np.column_stack([np.interp(s, frac_knots, path[:, j]) for j in range(6)])
-    return JointTrajectory(t, q)
+
+    def sample(T: float) -> JointTrajectory:
+        n = max(len(path), math.ceil(T / 0.01) + 1)
+        t = np.linspace(0.0, T, n)
+        u = t / T
+        s = 3.0 * u * u - 2.0 * u**3
+        q = np.column_stack([np.interp(s, frac_knots, path[:, j]) for j in range(6)])
+        return JointTrajectory(t, q)
+
+    # The bound above ignores the path's curvature: where a bent path turns at a knot, the sampled
+    # acceleration scales like 1/T rather than 1/T². Measure and stretch (with 1% margin) until it fits.
+    for _ in range(100):
+        traj = sample(T)
+        v, a = peak_speed_and_accel(traj)
+        v_over = float(np.max(v / vmax))
+        a_over = float(np.max(a / amax))
+        if v_over <= 1.0 + 1e-9 and a_over <= 1.0 + 1e-9:
+            return traj
+        T *= 1.01 * max(v_over, math.sqrt(a_over), 1.0)
+    raise RuntimeError("timed_path found no duration within the joint limits")  # pragma: no cover
 
 
 def peak_speed_and_accel(traj: JointTrajectory) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
