@@ -138,6 +138,7 @@ class SimConfig:
         max_hulls_per_object: cap on convex pieces per object (collision cost grows with them).
         video_fps: frame rate of recorded videos (simulated time).
         video_size_px: (width, height) of recorded videos.
+        textures: draw scanned objects with their textures (else their mean colour; faster).
     """
 
     timestep_s: float = 0.002
@@ -145,6 +146,7 @@ class SimConfig:
     max_hulls_per_object: int = 8
     video_fps: float = 10.0
     video_size_px: tuple[int, int] = (480, 360)
+    textures: bool = True
 
 
 @dataclass(frozen=True)

@@ -35,6 +35,7 @@ from beltgrasp.world.builder import (
 from beltgrasp.world.clock import WorldClock
 from beltgrasp.world.config import WorkcellConfig
 from beltgrasp.world.gripper_model import GripperController
+from beltgrasp.world.rendering import render_rgbd_ids
 
 log = logging.getLogger(__name__)
 
@@ -252,23 +253,17 @@ class SimCamera:
         R = d.cam_xmat[self._cam_id].reshape(3, 3) @ np.diag([1.0, -1.0, -1.0])
         return make_transform(R, d.cam_xpos[self._cam_id])
 
-    def capture(self) -> RGBDFrame:
-        """Render RGB, metric depth (noisy, with holes) and instance ids at the current world time."""
+    def capture(self, with_ids: bool = True) -> RGBDFrame:
+        """Render RGB, metric depth (noisy, with holes) and instance ids at the current world time.
+
+        Args:
+            with_ids: also produce per-pixel instance ids (skip for streams that do not need them).
+        """
         r = self._get_renderer()
         d = self._w.data
-        opt = self._w.scene_option()
-        r.update_scene(d, camera=WRIST_CAMERA, scene_option=opt)
-        rgb = r.render().copy()
-        r.enable_depth_rendering()
-        r.update_scene(d, camera=WRIST_CAMERA, scene_option=opt)
-        z_buffer = r.render().copy()
-        r.disable_depth_rendering()
-        r.enable_segmentation_rendering()
-        r.update_scene(d, camera=WRIST_CAMERA, scene_option=opt)
-        seg = r.render().copy()
-        r.disable_segmentation_rendering()
+        rgb, z_buffer, seg = render_rgbd_ids(r, d, WRIST_CAMERA, self._w.scene_option(), with_ids)
         depth = self._noisy_depth(z_buffer)
-        ids = self._w.instance_ids_from_segmentation(seg)
+        ids = self._w.instance_ids_from_segmentation(seg) if seg is not None else None
         return RGBDFrame(
             rgb=rgb,
             depth_m=depth,
@@ -280,13 +275,13 @@ class SimCamera:
 
     def _noisy_depth(self, z: NDArray[np.float32]) -> NDArray[np.float32]:
         c = self._cfg
-        z = z.astype(np.float64)
-        noisy = z + self._rng.standard_normal(z.shape) * (c.depth_noise_per_m * z * z)
+        z = np.asarray(z, dtype=np.float32)
+        noisy = z + self._rng.standard_normal(z.shape, dtype=np.float32) * (np.float32(c.depth_noise_per_m) * z * z)
         invalid = (z < c.depth_min_m) | (z > c.depth_max_m) | ~np.isfinite(z)
         if c.hole_fraction > 0.0:
-            invalid |= self._rng.random(z.shape) < c.hole_fraction
+            invalid |= self._rng.random(z.shape, dtype=np.float32) < c.hole_fraction
         noisy[invalid] = 0.0
-        return noisy.astype(np.float32)
+        return noisy
 
     def stream(self, duration_s: float, fps: float) -> Iterator[RGBDFrame]:
         """Frames at ``fps`` for ``duration_s`` of world time.
