@@ -28,7 +28,13 @@ from beltgrasp.robot.camera_poses import diagonal_view
 from beltgrasp.world.config import WorkcellConfig
 from beltgrasp.world.sim import SimWorld
 
-FIVE = ("005_tomato_soup_can", "004_sugar_box", "006_mustard_bottle", "010_potted_meat_can", "003_cracker_box")
+FIVE = (
+    "005_tomato_soup_can",
+    "004_sugar_box",
+    "006_mustard_bottle",
+    "010_potted_meat_can",
+    "003_cracker_box",
+)
 
 
 def _world(db: ObjectDatabase, ids: tuple[str, ...]) -> SimWorld:
@@ -70,7 +76,9 @@ def sim_speed(world: SimWorld, sim_seconds: float) -> float:
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", type=Path, default=None, help="JSON output file (default: stdout)")
-    ap.add_argument("--ycb-root", type=Path, default=None, help="YCB folder (default: ../shared/ycb if present)")
+    ap.add_argument(
+        "--ycb-root", type=Path, default=None, help="YCB folder (default: ../shared/ycb if present)"
+    )
     ap.add_argument("--frames", type=int, default=20)
     ap.add_argument("--sim-seconds", type=float, default=4.0)
     args = ap.parse_args()
@@ -93,7 +101,9 @@ def main() -> int:
             textured = render_rate(scans, args.frames)
             scans_speed = sim_speed(scans, args.sim_seconds)
         result["render_textured_ycb"] = textured
-        result["render_ratio_textured_vs_simple"] = textured["rgb_depth_ids_fps"] / simple["rgb_depth_ids_fps"]
+        result["render_ratio_textured_vs_simple"] = (
+            textured["rgb_depth_ids_fps"] / simple["rgb_depth_ids_fps"]
+        )
         result["sim_realtime_factor_five_touching_ycb"] = scans_speed
     else:
         result["render_textured_ycb"] = "skipped: no YCB folder (pass --ycb-root)"

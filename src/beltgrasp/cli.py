@@ -8,8 +8,12 @@ import os
 import sys
 from collections.abc import Sequence
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from beltgrasp.errors import BeltgraspError
+
+if TYPE_CHECKING:
+    from beltgrasp.world.config import WorkcellConfig
 
 log = logging.getLogger("beltgrasp")
 
@@ -22,7 +26,7 @@ def _setup_logging(verbose: bool) -> None:
     )
 
 
-def _workcell_config(args: argparse.Namespace):  # type: ignore[no-untyped-def]
+def _workcell_config(args: argparse.Namespace) -> WorkcellConfig:
     from beltgrasp.config import from_dict, load_toml
     from beltgrasp.world.config import WorkcellConfig
 
@@ -64,7 +68,7 @@ def build_parser() -> argparse.ArgumentParser:
     """The argument parser (exposed for tests and docs)."""
     p = argparse.ArgumentParser(
         prog="beltgrasp",
-        description="Grasping moving objects in dense clutter on a conveyor belt (UR5e + 2F-140 + D435 twin).",
+        description="Grasping moving objects in dense clutter on a conveyor belt (UR5e, 2F-140, D435).",
     )
     p.add_argument("-v", "--verbose", action="store_true", help="debug logging")
     sub = p.add_subparsers(dest="command", required=True)

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import math
 
-import mujoco
 import numpy as np
 import pytest
 import trimesh
@@ -99,7 +98,7 @@ def test_simulator_fk_matches_our_kinematics() -> None:
             w.arm.set_joint_positions(q)
             T_sim = w.tcp_pose()
             T_ours = w.kinematics.tcp_pose(q)
-            assert np.linalg.norm(T_sim[:3, 3] - T_ours[:3, 3]) < 1e-3
+            assert np.linalg.norm(T_sim[:3, 3] - T_ours[:3, 3]) < 1e-6
             np.testing.assert_allclose(T_sim[:3, :3], T_ours[:3, :3], atol=1e-6)
 
 
@@ -148,7 +147,9 @@ def test_wrist_camera_sees_object_where_the_pinhole_model_says() -> None:
 
         T_cam = topdown_view([-0.45, 0.5, 0.45])
         T_tcp = tcp_for_camera(T_cam, w.camera.T_flange_camera, w.gripper.spec.T_flange_tcp)
-        w.arm.move_to(w.kinematics.ik_nearest(T_tcp, w.arm.joint_positions()))
+        q = w.kinematics.ik_nearest(T_tcp, w.arm.joint_positions())
+        assert q is not None
+        w.arm.move_to(q)
         frame = w.camera.capture()
         assert frame.rgb.shape == (480, 640, 3) and frame.depth_m.shape == (480, 640)
         assert frame.intrinsics.fov_x_rad == pytest.approx(math.radians(69.0))
@@ -158,7 +159,7 @@ def test_wrist_camera_sees_object_where_the_pinhole_model_says() -> None:
         p_cam = np.linalg.inv(frame.T_world_camera) @ np.append(top_world, 1.0)
         u, v = frame.intrinsics.project(p_cam[:3])[0]
         assert frame.instance_ids is not None
-        assert frame.instance_ids[int(round(v)), int(round(u))] == 0
+        assert frame.instance_ids[round(v), round(u)] == 0
         window = frame.depth_m[int(v) - 3 : int(v) + 4, int(u) - 3 : int(u) + 4]
         assert np.median(window[window > 0]) == pytest.approx(p_cam[2], abs=0.004)
         # The belt around it is background.

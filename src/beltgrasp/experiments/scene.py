@@ -18,6 +18,7 @@ import imageio.v3 as iio
 import numpy as np
 
 from beltgrasp.errors import InputDataError
+from beltgrasp.experiments.images import colorize_depth, colorize_ids, write_video
 from beltgrasp.geometry.se3 import make_transform, rot_z
 from beltgrasp.objects.database import ObjectDatabase
 from beltgrasp.objects.model import ObjectModel
@@ -25,7 +26,6 @@ from beltgrasp.robot.camera_poses import diagonal_view, tcp_for_camera, topdown_
 from beltgrasp.world.builder import PlacedObject
 from beltgrasp.world.config import BeltConfig, WorkcellConfig
 from beltgrasp.world.sim import SimWorld
-from beltgrasp.experiments.images import colorize_depth, colorize_ids, write_video
 
 log = logging.getLogger(__name__)
 

@@ -14,7 +14,13 @@ from beltgrasp.geometry.se3 import invert, look_at, make_transform
 def tcp_for_camera(
     T_world_camera: ArrayLike, T_flange_camera: ArrayLike, T_flange_tcp: ArrayLike
 ) -> NDArray[np.float64]:
-    """``T_world_tcp`` (4, 4) that places a wrist camera (hand-eye ``T_flange_camera``) at ``T_world_camera``."""
+    """``T_world_tcp`` (4, 4) that puts a wrist camera (hand-eye ``T_flange_camera``) at ``T_world_camera``.
+
+    Args:
+        T_world_camera: desired optical frame pose (4, 4).
+        T_flange_camera: hand-eye calibration (4, 4).
+        T_flange_tcp: tool offset (4, 4).
+    """
     T_world_flange = np.asarray(T_world_camera, dtype=float) @ invert(T_flange_camera)
     return T_world_flange @ np.asarray(T_flange_tcp, dtype=float)
 

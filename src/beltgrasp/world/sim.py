@@ -15,7 +15,7 @@ from dataclasses import dataclass
 
 import mujoco
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
 from beltgrasp.errors import InputDataError
 from beltgrasp.geometry.camera import PinholeIntrinsics
@@ -113,7 +113,7 @@ class SimArm:
         """Current joint angles (6,), radians."""
         return self._w.data.qpos[self._qadr].copy()
 
-    def set_joint_positions(self, q_rad: Sequence[float]) -> None:
+    def set_joint_positions(self, q_rad: ArrayLike) -> None:
         """Teleport the arm (set-up only: no time passes)."""
         q = np.asarray(q_rad, dtype=float).reshape(6)
         self._traj = None
@@ -143,7 +143,7 @@ class SimArm:
         end = self.start(trajectory)
         self._w.clock.advance(end - self._w.data.time, stage, "motion")
 
-    def move_to(self, q_goal_rad: Sequence[float], stage: str = "motion") -> JointTrajectory:
+    def move_to(self, q_goal_rad: ArrayLike, stage: str = "motion") -> JointTrajectory:
         """Point-to-point motion to ``q_goal_rad`` under the arm's limits; returns the trajectory."""
         traj = plan_point_to_point(self.joint_positions(), q_goal_rad, self.limits)
         self.move(traj, stage)
@@ -276,7 +276,9 @@ class SimCamera:
     def _noisy_depth(self, z: NDArray[np.float32]) -> NDArray[np.float32]:
         c = self._cfg
         z = np.asarray(z, dtype=np.float32)
-        noisy = z + self._rng.standard_normal(z.shape, dtype=np.float32) * (np.float32(c.depth_noise_per_m) * z * z)
+        noisy = z + self._rng.standard_normal(z.shape, dtype=np.float32) * (
+            np.float32(c.depth_noise_per_m) * z * z
+        )
         invalid = (z < c.depth_min_m) | (z > c.depth_max_m) | ~np.isfinite(z)
         if c.hole_fraction > 0.0:
             invalid |= self._rng.random(z.shape, dtype=np.float32) < c.hole_fraction
@@ -351,6 +353,7 @@ class SimWorld:
         limits = JointLimits(limits.max_speed_rad_s, tuple([self.config.arm.accel_rad_s2] * 6))
         self.belt = SimBelt(self, self.config.belt.ramp_s)
         self.arm = SimArm(self, limits)
+        assert cell.gripper_handles is not None
         controller = GripperController(self.model, self.data, cell.gripper_handles, cell.gripper)
         self.gripper = SimGripper(self, controller, cell.gripper)
         self.kinematics = UR5eKinematics(T_flange_tcp=cell.gripper.T_flange_tcp)
