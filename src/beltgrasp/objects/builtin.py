@@ -41,8 +41,12 @@ Parts = list[trimesh.Trimesh]
 
 
 def convex_hull(points: ArrayLike) -> trimesh.Trimesh:
-    """Watertight convex hull of points (n, 3) [m]."""
-    return trimesh.convex.convex_hull(np.asarray(points, dtype=float))
+    """Watertight convex hull of points (n, 3) [m].
+
+    Coordinates are rounded to 1e-12 m so that pieces meant to touch (wedges of a shell) share
+    exactly the same vertices, which keeps their union free of slivers.
+    """
+    return trimesh.convex.convex_hull(np.round(np.asarray(points, dtype=float), 12) + 0.0)
 
 
 def _ring(radius_x: float, radius_y: float, z: float, n: int = _CIRCLE_SEGMENTS) -> NDArray[np.float64]:
@@ -250,7 +254,11 @@ def shell_parts(
     """
     parts = [can_parts(radius_bottom_m, bottom_m, rim_m=0.001)[0]]
     edges = np.linspace(0.0, 2.0 * np.pi, n_segments + 1)
+    # Neighbouring wedges overlap by a hair: wedges that only touch leave their union with seams
+    # that are not manifold once coincident vertices are merged.
+    overlap = 0.004
     for a0, a1 in itertools.pairwise(edges):
+        a0, a1 = a0 - overlap, a1 + overlap
         arc = np.linspace(a0, a1, arc_points)
         inner = np.array([a0, a1])
         points = []
@@ -344,14 +352,29 @@ def hammer_parts(length_m: float, head_length_m: float, thickness_m: float) -> P
 # --- assembling a model -----------------------------------------------------------------------------
 
 
+def remove_bad_faces(mesh: trimesh.Trimesh) -> trimesh.Trimesh:
+    """Drop triangles with a repeated vertex and every copy of a doubled triangle."""
+    faces = np.asarray(mesh.faces)
+    keep = (faces[:, 0] != faces[:, 1]) & (faces[:, 1] != faces[:, 2]) & (faces[:, 0] != faces[:, 2])
+    faces = faces[keep]
+    # A triangle present twice (with either winding) is a zero-volume fin: both copies go.
+    _, inverse, counts = np.unique(np.sort(faces, axis=1), axis=0, return_inverse=True, return_counts=True)
+    faces = faces[counts[inverse.ravel()] == 1]
+    cleaned = trimesh.Trimesh(vertices=mesh.vertices, faces=faces, process=False)
+    cleaned.remove_unreferenced_vertices()
+    return cleaned
+
+
 def union_mesh(parts: Sequence[trimesh.Trimesh]) -> trimesh.Trimesh:
     """Watertight boolean union of convex parts (manifold3d)."""
     if len(parts) == 1:
         return parts[0].copy()
-    # manifold3d's output is watertight as it is; merging nearby vertices could pinch it.
-    mesh = trimesh.boolean.union(list(parts), engine="manifold")
-    if not mesh.is_watertight:
-        raise InputDataError("the union of the parts is not watertight")
+    raw = trimesh.boolean.union(list(parts), engine="manifold")
+    # manifold3d leaves coincident vertices unmerged; merging them leaves a few zero-area slivers,
+    # which go, so that the mesh stays watertight when written to a file and read back.
+    mesh = remove_bad_faces(trimesh.Trimesh(vertices=raw.vertices, faces=raw.faces, process=True))
+    if not mesh.is_watertight or abs(mesh.volume - raw.volume) > 1e-6 * abs(raw.volume):
+        raise InputDataError("the union of the parts is not watertight once its vertices are merged")
     return mesh
 
 

@@ -28,7 +28,7 @@ from numpy.typing import NDArray
 from scipy.spatial import ConvexHull, QhullError
 
 from beltgrasp.errors import InputDataError
-from beltgrasp.objects.builtin import canonicalize, display_name
+from beltgrasp.objects.builtin import canonicalize, display_name, remove_bad_faces
 from beltgrasp.objects.database import ObjectDatabase
 from beltgrasp.objects.model import ObjectModel
 
@@ -41,7 +41,7 @@ TEXTURE_SUBPATH = Path("google_16k") / "texture_map.jpg"
 ENV_YCB_ROOT = "BELTGRASP_YCB_ROOT"
 ENV_CACHE_DIR = "BELTGRASP_CACHE_DIR"
 DEFAULT_MAX_HULLS = 8
-_HULL_CACHE_VERSION = "merge-v1"
+_HULL_CACHE_VERSION = "merge-v2"
 _ITEM_NAME = re.compile(r"^\d{3}(-[a-z])?_\w+$")
 
 # Category a detector would give each YCB object (keyed by the name after the index).
@@ -233,19 +233,6 @@ def cache_dir() -> Path:
     return Path(env).expanduser() if env else Path.home() / ".cache" / "beltgrasp"
 
 
-def _remove_bad_faces(mesh: trimesh.Trimesh) -> trimesh.Trimesh:
-    """Drop triangles with a repeated vertex and every copy of a doubled triangle."""
-    faces = np.asarray(mesh.faces)
-    keep = (faces[:, 0] != faces[:, 1]) & (faces[:, 1] != faces[:, 2]) & (faces[:, 0] != faces[:, 2])
-    faces = faces[keep]
-    # A triangle present twice (with either winding) is a zero-volume fin: both copies go.
-    _, inverse, counts = np.unique(np.sort(faces, axis=1), axis=0, return_inverse=True, return_counts=True)
-    faces = faces[counts[inverse.ravel()] == 1]
-    cleaned = trimesh.Trimesh(vertices=mesh.vertices, faces=faces, process=False)
-    cleaned.remove_unreferenced_vertices()
-    return cleaned
-
-
 def load_mesh_file(path: str | Path) -> trimesh.Trimesh:
     """Read a triangle mesh (OBJ, STL, PLY) as geometry only, with merged vertices, repaired if needed.
 
@@ -271,7 +258,7 @@ def load_mesh_file(path: str | Path) -> trimesh.Trimesh:
     # process=True merges vertices by position (the OBJ's UV seams split them).
     mesh = trimesh.Trimesh(vertices=vertices, faces=np.asarray(loaded.faces), process=True)
     if not mesh.is_watertight:
-        mesh = _remove_bad_faces(mesh)
+        mesh = remove_bad_faces(mesh)
     if not mesh.is_watertight:
         trimesh.repair.fill_holes(mesh)
     if not mesh.is_watertight:
@@ -335,7 +322,8 @@ def merge_convex_pieces(
         if force or near(i, j):
             pts, vol = _hull_of(np.vstack([points[i], points[j]]))
             merged[(i, j)] = (pts, vol)
-            cost[i, j] = vol - volumes[i] - volumes[j]
+            # Ties (pieces that merge at no cost) go to the smaller result, keeping hulls balanced.
+            cost[i, j] = vol - volumes[i] - volumes[j] + 1e-6 * vol
 
     for i in range(n):
         for j in range(i + 1, n):
