@@ -1,0 +1,296 @@
+"""Similarity matching of every detected object, and grasp transfer.
+
+For each detection: build its cloud, ask the pre-screener for candidates, register each candidate
+(:mod:`beltgrasp.matching.registration`), keep the best by the two-sided score. Trouble with one
+object (too few points, no candidate, every registration failed) is reported in that object's
+:class:`MatchResult` and the others are still matched.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from beltgrasp.errors import InputDataError
+from beltgrasp.grasping.grasps import GraspSet
+from beltgrasp.interfaces import RGBDFrame
+from beltgrasp.matching.prescreen import PreScreener
+from beltgrasp.matching.registration import (
+    Registration,
+    RegistrationConfig,
+    prepare_observation,
+    register,
+)
+from beltgrasp.objects.database import ObjectDatabase
+from beltgrasp.perception.clouds import CloudConfig, ObjectCloud, object_cloud
+from beltgrasp.perception.segmentation import Detection
+
+logger = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class MatchConfig:
+    """Settings of similarity matching.
+
+    Attributes:
+        k: candidates asked of the pre-screener per object.
+        cloud: object-cloud settings.
+        registration: registration and scoring settings.
+        near_tie_margin: best and runner-up scores closer than this are a near-tie.
+        min_score: a best score below this means the registration failed.
+    """
+
+    k: int = 8
+    cloud: CloudConfig = field(default_factory=CloudConfig)
+    registration: RegistrationConfig = field(default_factory=RegistrationConfig)
+    near_tie_margin: float = 0.02
+    min_score: float = 0.2
+
+
+@dataclass(frozen=True)
+class MatchResult:
+    """The match of one detected object.
+
+    Attributes:
+        category: the detection's category.
+        confidence: the detection's ``S_c``.
+        instance_index: the simulator's object index when known.
+        candidates: model ids proposed by the pre-screener, in its order.
+        reference: the chosen model id, or None when matching failed.
+        T_world_model: pose (4, 4) of the reference's canonical frame in the world, or None.
+        fitness: the paper's ``S_f`` of the reference (0 when failed).
+        score: the two-sided score of the reference (0 when failed).
+        inlier_rmse_m: RMS distance of the reference's inliers.
+        near_tie: whether the runner-up scored within ``near_tie_margin`` of the reference.
+        runner_up: the second-best model id, if any.
+        registrations: every candidate's registration, best first.
+        n_points: points in the object's cloud.
+        seconds: time per step ("cloud", "features", "prescreen", "registration" with its parts
+            "model_features", "ransac", "icp", "score", and "total").
+        error: what went wrong, or None.
+    """
+
+    category: str
+    confidence: float
+    instance_index: int | None
+    candidates: tuple[str, ...]
+    reference: str | None
+    T_world_model: NDArray[np.float64] | None
+    fitness: float
+    score: float
+    inlier_rmse_m: float
+    near_tie: bool
+    runner_up: str | None
+    registrations: tuple[Registration, ...]
+    n_points: int
+    seconds: dict[str, float]
+    error: str | None = None
+
+    @property
+    def ok(self) -> bool:
+        """Whether a reference model was found."""
+        return self.reference is not None
+
+    def to_json(self) -> dict[str, object]:
+        """The record written to ``match.json``."""
+        return {
+            "category": self.category,
+            "S_c": round(self.confidence, 4),
+            "instance_index": self.instance_index,
+            "candidates": list(self.candidates),
+            "reference": self.reference,
+            "S_f": round(self.fitness, 4),
+            "score": round(self.score, 4),
+            "inlier_rmse_m": round(self.inlier_rmse_m, 5),
+            "near_tie": self.near_tie,
+            "runner_up": self.runner_up,
+            "T_world_model": None if self.T_world_model is None else np.round(self.T_world_model, 6).tolist(),
+            "n_points": self.n_points,
+            "seconds": {k: round(v, 4) for k, v in self.seconds.items()},
+            "scores": {
+                r.model_id: {"score": round(r.score, 4), "S_f": round(r.fitness, 4)}
+                for r in self.registrations
+            },
+            "error": self.error,
+        }
+
+
+def _failed(
+    detection: Detection,
+    error: str,
+    seconds: dict[str, float],
+    candidates: Sequence[str] = (),
+    n_points: int = 0,
+) -> MatchResult:
+    logger.warning(
+        "matching '%s' (instance %s) failed: %s", detection.category, detection.instance_index, error
+    )
+    return MatchResult(
+        category=detection.category,
+        confidence=detection.confidence,
+        instance_index=detection.instance_index,
+        candidates=tuple(candidates),
+        reference=None,
+        T_world_model=None,
+        fitness=0.0,
+        score=0.0,
+        inlier_rmse_m=0.0,
+        near_tie=False,
+        runner_up=None,
+        registrations=(),
+        n_points=n_points,
+        seconds=seconds,
+        error=error,
+    )
+
+
+def match_cloud(
+    frame: RGBDFrame,
+    cloud: ObjectCloud,
+    database: ObjectDatabase,
+    prescreener: PreScreener,
+    config: MatchConfig | None = None,
+    seconds: dict[str, float] | None = None,
+) -> MatchResult:
+    """Match one object given its cloud (see :func:`match_objects`)."""
+    config = config or MatchConfig()
+    seconds = dict(seconds or {})
+    det = cloud.detection
+    t_start = time.perf_counter()
+    t0 = time.perf_counter()
+    try:
+        observation = prepare_observation(cloud, frame, config.registration)
+    except InputDataError as exc:
+        return _failed(det, str(exc), seconds, n_points=len(cloud))
+    seconds["features"] = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    candidates = [c for c in prescreener.candidates(det.category, config.k, cloud) if c in database]
+    seconds["prescreen"] = time.perf_counter() - t0
+    if not candidates:
+        return _failed(
+            det, "the pre-screener proposed no model of the database", seconds, n_points=len(cloud)
+        )
+    t0 = time.perf_counter()
+    registrations: list[Registration] = []
+    problems: list[str] = []
+    for model_id in candidates:
+        try:
+            registrations.append(register(observation, database.get(model_id), config.registration))
+        except (InputDataError, RuntimeError, ValueError) as exc:
+            # A broken model or an Open3D failure loses this candidate, not the object.
+            problems.append(f"{model_id}: {exc}")
+            logger.warning("registering %s to '%s' failed: %s", model_id, det.category, exc)
+    seconds["registration"] = time.perf_counter() - t0
+    for part in ("features", "ransac", "icp", "score"):
+        name = "model_features" if part == "features" else part
+        seconds[name] = float(sum(r.seconds.get(part, 0.0) for r in registrations))
+    seconds["total"] = seconds.get("cloud", 0.0) + time.perf_counter() - t_start
+    registrations.sort(key=lambda r: -r.score)
+    if not registrations or registrations[0].score < config.min_score:
+        best = (
+            f"best score {registrations[0].score:.3f} ({registrations[0].model_id})" if registrations else ""
+        )
+        msg = "; ".join(problems) if problems else "no candidate fits"
+        return _failed(
+            det,
+            f"registration failed: {best or msg} below min_score {config.min_score}",
+            seconds,
+            candidates,
+            len(cloud),
+        )
+    best_reg = registrations[0]
+    runner = registrations[1] if len(registrations) > 1 else None
+    near_tie = runner is not None and best_reg.score - runner.score < config.near_tie_margin
+    if near_tie:
+        assert runner is not None
+        logger.info(
+            "near-tie for '%s': %s %.3f vs %s %.3f",
+            det.category,
+            best_reg.model_id,
+            best_reg.score,
+            runner.model_id,
+            runner.score,
+        )
+    return MatchResult(
+        category=det.category,
+        confidence=det.confidence,
+        instance_index=det.instance_index,
+        candidates=tuple(candidates),
+        reference=best_reg.model_id,
+        T_world_model=best_reg.T_world_model,
+        fitness=best_reg.fitness,
+        score=best_reg.score,
+        inlier_rmse_m=best_reg.inlier_rmse_m,
+        near_tie=near_tie,
+        runner_up=None if runner is None else runner.model_id,
+        registrations=tuple(registrations),
+        n_points=len(cloud),
+        seconds=seconds,
+    )
+
+
+def match_objects(
+    frame: RGBDFrame,
+    detections: Sequence[Detection | ObjectCloud],
+    database: ObjectDatabase,
+    prescreener: PreScreener,
+    config: MatchConfig | None = None,
+) -> list[MatchResult]:
+    """Match every detected object to a database model.
+
+    Args:
+        frame: the RGBD frame the detections come from.
+        detections: detections (their clouds are built here) or ready clouds, one per object.
+        database: the known models.
+        prescreener: proposes the candidates of each object.
+        config: settings.
+
+    Returns:
+        One result per input, in order; a failed object has ``reference`` None and ``error`` set.
+    """
+    config = config or MatchConfig()
+    results = []
+    for item in detections:
+        seconds: dict[str, float] = {}
+        if isinstance(item, ObjectCloud):
+            cloud = item
+        else:
+            t0 = time.perf_counter()
+            try:
+                cloud = object_cloud(frame, item, config.cloud)
+            except InputDataError as exc:
+                seconds["cloud"] = time.perf_counter() - t0
+                results.append(_failed(item, str(exc), seconds))
+                continue
+            seconds["cloud"] = time.perf_counter() - t0
+        results.append(match_cloud(frame, cloud, database, prescreener, config, seconds))
+    return results
+
+
+def transfer_grasps(grasps_object: GraspSet, T_world_model: ArrayLike, scale: float = 1.0) -> GraspSet:
+    """The reference model's grasps (in its canonical frame) placed on the object, in the world frame.
+
+    Args:
+        grasps_object: grasps in the model's canonical frame.
+        T_world_model: the registered pose (4, 4).
+        scale: uniform scale of the model about its canonical origin before posing (1: none). Contact
+            points, grasp centres and jaw openings scale with it; orientations do not.
+
+    Returns:
+        The grasps with ``frame="world"``.
+    """
+    if grasps_object.frame != "object":
+        logger.debug("transferring grasps from frame '%s' as if it were the model's", grasps_object.frame)
+    g = grasps_object
+    if scale != 1.0:
+        if not scale > 0.0:
+            raise ValueError(f"scale must be positive, got {scale}")
+        T = g.T_frame_grasp.copy()
+        T[:, :3, 3] *= scale
+        g = GraspSet(T, g.width_m * scale, g.contacts * scale, g.normals.copy(), g.quality.copy(), g.frame)
+    return g.transformed(T_world_model, "world")
