@@ -10,6 +10,8 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING
 
+import numpy as np
+
 from beltgrasp.errors import BeltgraspError
 
 if TYPE_CHECKING:
@@ -38,6 +40,11 @@ def _cmd_scene(args: argparse.Namespace) -> int:
     from beltgrasp.experiments.scene import run_scene
     from beltgrasp.objects.database import open_database
 
+    placed = None
+    if getattr(args, "scenario", None):
+        from beltgrasp.objects.scenarios import load_scenario
+
+        placed = load_scenario(args.scenario).placed()
     result = run_scene(
         Path(args.out),
         open_database(args.database),
@@ -45,11 +52,61 @@ def _cmd_scene(args: argparse.Namespace) -> int:
         seconds=args.seconds,
         seed=args.seed,
         config=_workcell_config(args),
+        placed=placed,
     )
     for o in result["objects"]:
         dx = o["displacement_m"][0]
         log.info("%-28s moved %+.4f m along x%s", o["name"], dx, "" if o["on_belt"] else "  (left the belt)")
     log.info("wrote %s", ", ".join(sorted(p.name for p in Path(args.out).iterdir())))
+    return 0
+
+
+def _cmd_scenarios_list(args: argparse.Namespace) -> int:
+    from beltgrasp.objects.scenarios import scenario_ids
+
+    print("\n".join(scenario_ids()))
+    return 0
+
+
+def _cmd_scenarios_show(args: argparse.Namespace) -> int:
+    import json
+
+    import imageio.v3 as iio
+
+    from beltgrasp.objects.scenarios import load_scenario, neighbour_gaps_m
+    from beltgrasp.world.sim import SimWorld
+
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    scenario = load_scenario(args.scenario)
+    data = scenario.to_json()
+    gaps = neighbour_gaps_m(scenario)
+    for entry, gap in zip(data["objects"], gaps, strict=True):
+        entry["nearest_gap_m"] = round(float(gap), 5)
+    (out / "scenario.json").write_text(json.dumps(data, indent=2))
+    cfg = _workcell_config(args)
+    with SimWorld(cfg, scenario.placed()) as world:
+        center = np.mean([o.T_world_object[:3, 3] for o in scenario.objects], axis=0)
+        iio.imwrite(
+            out / "scenario.png", world.render_lookat(center + np.array([0.0, 0.0, 0.05]), 0.75, 60.0, -45.0)
+        )
+        iio.imwrite(out / "scenario_top.png", world.render_lookat(center, 0.6, 90.0, -89.9))
+    for o, gap in zip(scenario.objects, gaps, strict=True):
+        log.info("%-6s %-24s %-7s nearest gap %.1f mm", o.name, o.model.model_id, o.model.category, gap * 1e3)
+    log.info("wrote %s/scenario.json, scenario.png, scenario_top.png", out)
+    return 0
+
+
+def _cmd_scenarios_sheet(args: argparse.Namespace) -> int:
+    from tqdm import tqdm
+
+    from beltgrasp.experiments.scenario_views import contact_sheet
+    from beltgrasp.objects.scenarios import load_scenario, scenario_ids
+
+    ids = scenario_ids()
+    scenarios = [load_scenario(i) for i in tqdm(ids, desc="arranging and settling", unit="scenario")]
+    contact_sheet(scenarios, Path(args.out))
+    log.info("wrote %s (%d scenarios)", args.out, len(scenarios))
     return 0
 
 
@@ -82,8 +139,23 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--speed-cm-s", type=float, default=11.0, help="belt speed in cm/s (default 11)")
     sp.add_argument("--seconds", type=float, default=3.0, help="simulated seconds of belt motion (default 3)")
     sp.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    sp.add_argument("--scenario", default=None, help="scenario id (P1-C1-A1 ...) or scenario file")
     common(sp)
     sp.set_defaults(func=_cmd_scene)
+
+    sc = sub.add_parser("scenarios", help="the paper's 150 clutter scenarios").add_subparsers(
+        dest="scenarios_command", required=True
+    )
+    sp = sc.add_parser("list", help="print the 150 scenario ids")
+    sp.set_defaults(func=_cmd_scenarios_list)
+    sp = sc.add_parser("show", help="write scenario.json and pictures of one scenario")
+    sp.add_argument("scenario", help="scenario id (e.g. P2-C3-A7) or a scenario file (.toml/.json)")
+    sp.add_argument("--out", required=True, help="output directory")
+    sp.add_argument("--config", type=Path, default=None, help="TOML file overriding workcell settings")
+    sp.set_defaults(func=_cmd_scenarios_show)
+    sp = sc.add_parser("sheet", help="draw a contact sheet of all 150 scenarios from above")
+    sp.add_argument("--out", required=True, help="output PNG file")
+    sp.set_defaults(func=_cmd_scenarios_sheet)
 
     sp = sub.add_parser("demo", help="the main job on the built-in defaults (the README's first command)")
     sp.add_argument("--out", default="out/demo", help="output directory (default out/demo)")

@@ -143,7 +143,7 @@ class SimConfig:
 
     timestep_s: float = 0.002
     gripper: str = "robotiq_2f140"
-    max_hulls_per_object: int = 8
+    max_hulls_per_object: int = 16
     video_fps: float = 10.0
     video_size_px: tuple[int, int] = (480, 360)
     textures: bool = True

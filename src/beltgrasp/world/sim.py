@@ -403,6 +403,17 @@ class SimWorld:
         """Canonical-frame origins (n, 3) of all objects, world frame."""
         return self.data.xpos[self._object_body_ids].copy()
 
+    def max_object_penetration_m(self) -> float:
+        """Deepest penetration (m, ≥ 0) between two objects' collision geoms in the current contacts."""
+        deepest = 0.0
+        is_object = self._geom_to_instance >= 0
+        for k in range(self.data.ncon):
+            c = self.data.contact[k]
+            g1, g2 = int(c.geom1), int(c.geom2)
+            if is_object[g1] and is_object[g2] and self._geom_to_instance[g1] != self._geom_to_instance[g2]:
+                deepest = max(deepest, -float(c.dist))
+        return deepest
+
     def tcp_pose(self) -> NDArray[np.float64]:
         """``T_world_tcp`` (4, 4) from the simulator's own kinematics."""
         site = self.model.site("gripper/tcp").id
@@ -451,6 +462,28 @@ class SimWorld:
         r = self.make_renderer(h, w)
         try:
             r.update_scene(self.data, camera=camera, scene_option=self.scene_option())
+            return r.render().copy()
+        finally:
+            r.close()
+
+    def render_lookat(
+        self,
+        lookat_m: ArrayLike,
+        distance_m: float,
+        azimuth_deg: float = 90.0,
+        elevation_deg: float = -50.0,
+        size_px: tuple[int, int] = (640, 480),
+    ) -> NDArray[np.uint8]:
+        """An RGB picture (h, w, 3) from a free camera orbiting ``lookat_m``."""
+        cam = mujoco.MjvCamera()
+        cam.type = mujoco.mjtCamera.mjCAMERA_FREE
+        cam.lookat[:] = np.asarray(lookat_m, dtype=float)
+        cam.distance = distance_m
+        cam.azimuth = azimuth_deg
+        cam.elevation = elevation_deg
+        r = self.make_renderer(size_px[1], size_px[0])
+        try:
+            r.update_scene(self.data, camera=cam, scene_option=self.scene_option())
             return r.render().copy()
         finally:
             r.close()
