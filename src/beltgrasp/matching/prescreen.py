@@ -331,8 +331,8 @@ def extract_model_ids(text: str, database_ids: Sequence[str]) -> list[str]:
             by_index.setdefault(m.group(1).zfill(3), []).append(i)
     hits: list[tuple[int, int, str]] = []  # (start, -length, id)
     lower = text.lower()
-    for m in re.finditer(r"(?<![\w-])(\d{3})(-[a-z])?[_ ]([a-z][a-z0-9_]*)", lower):
-        full = m.group(0).replace(" ", "_")
+    for m in re.finditer(r"(?<![\w.-])(\d{3})(-[a-z])?_([a-z][a-z0-9_]*)", lower):
+        full = m.group(0)
         exact = [i for i in ids if i.lower() == full or full.startswith(i.lower())]
         if exact:
             hits.append((m.start(), -len(m.group(0)), max(exact, key=len)))
@@ -340,7 +340,7 @@ def extract_model_ids(text: str, database_ids: Sequence[str]) -> list[str]:
         idx = m.group(1) + (m.group(2) or "")
         if idx in by_index:
             hits.append((m.start(), -len(m.group(0)), by_index[idx][0]))
-    for m in re.finditer(r"(?<![\w.-])(\d{3})(-[a-z])?(?![\w.]|\.\d)", lower):
+    for m in re.finditer(r"(?<![\w.-])(\d{3})(-[a-z])?(?![\w]|\.\d)", lower):
         idx = m.group(1) + (m.group(2) or "")
         if idx in by_index:
             hits.append((m.start(), -len(m.group(0)), by_index[idx][0]))

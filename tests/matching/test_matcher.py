@@ -1,0 +1,93 @@
+"""Matching every object of a frame; bad input reported per object; grasp transfer."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from beltgrasp.geometry.se3 import make_transform, rot_z
+from beltgrasp.grasping.grasps import GraspSet
+from beltgrasp.matching.matcher import MatchConfig, match_objects, transfer_grasps
+from beltgrasp.matching.prescreen import NoPreScreener
+from beltgrasp.objects.database import open_database
+from beltgrasp.perception.segmentation import Detection
+
+
+@pytest.fixture(scope="module")
+def db():  # type: ignore[no-untyped-def]
+    return open_database("builtin")
+
+
+class _Fixed:
+    def __init__(self, ids: list[str]) -> None:
+        self.ids = ids
+
+    def candidates(self, category, k, cloud=None):  # type: ignore[no-untyped-def]
+        return self.ids[:k]
+
+
+def test_bad_objects_reported_others_matched(db, render_frame) -> None:  # type: ignore[no-untyped-def]
+    box = db.get("004_sugar_box")
+    T_box = make_transform(rot_z(0.4), [-1.2, 0.5, 0.0])
+    frame = render_frame([(box.mesh, T_box)], np.random.default_rng(0))
+    good = Detection.from_mask(frame.instance_ids == 0, "box", 0.9, 0)
+    tiny_mask = np.zeros_like(good.mask)
+    tiny_mask[10:13, 10:13] = True
+    tiny = Detection.from_mask(tiny_mask, "can", 0.5)
+    results = match_objects(
+        frame,
+        [tiny, good],
+        db,
+        _Fixed(["004_sugar_box", "003_cracker_box", "009_gelatin_box"]),
+        MatchConfig(k=3),
+    )
+    assert len(results) == 2
+    assert results[0].reference is None and "points" in (results[0].error or "")
+    r = results[1]
+    assert r.ok and r.error is None
+    assert r.reference == "004_sugar_box"
+    assert r.candidates == ("004_sugar_box", "003_cracker_box", "009_gelatin_box")
+    assert r.T_world_model is not None
+    assert np.linalg.norm(r.T_world_model[:3, 3] - T_box[:3, 3]) < 0.01
+    assert r.score > r.registrations[1].score
+    assert {"cloud", "features", "prescreen", "registration", "ransac", "icp", "score", "total"} <= set(
+        r.seconds
+    )
+    rec = r.to_json()
+    assert {"category", "S_c", "candidates", "reference", "S_f", "score", "seconds"} <= set(rec)
+
+
+def test_failed_registration_reported(db, render_frame) -> None:  # type: ignore[no-untyped-def]
+    box = db.get("004_sugar_box")
+    frame = render_frame([(box.mesh, make_transform(translation=[-1.2, 0.5, 0.0]))], np.random.default_rng(0))
+    det = Detection.from_mask(frame.instance_ids == 0, "box", 0.9, 0)
+    results = match_objects(frame, [det], db, _Fixed(["062_dice"]), MatchConfig(k=1, min_score=0.95))
+    assert results[0].reference is None
+    assert "registration failed" in (results[0].error or "")
+    none = match_objects(frame, [det], db, _Fixed([]), MatchConfig(k=1))
+    assert "proposed no model" in (none[0].error or "")
+
+
+def test_empty_frame(db, render_frame) -> None:  # type: ignore[no-untyped-def]
+    frame = render_frame([])
+    assert match_objects(frame, [], db, NoPreScreener(db)) == []
+    # A detection over pure depth holes is reported, not raised.
+    blank = Detection.from_mask(np.ones(frame.depth_m.shape, dtype=bool), "box", 0.9)
+    holes = type(frame)(frame.rgb, np.zeros_like(frame.depth_m), frame.T_world_camera, frame.intrinsics, 0.0)
+    (r,) = match_objects(holes, [blank], db, NoPreScreener(db))
+    assert r.reference is None and r.error
+
+
+def test_transfer_grasps() -> None:
+    T_obj_grasp = np.stack([make_transform(rot_z(0.1 * i), [0.01 * i, 0.0, 0.05]) for i in range(3)])
+    contacts = np.stack([[[0.0, 0.02, 0.05], [0.0, -0.02, 0.05]]] * 3)
+    normals = np.stack([[[0.0, 1.0, 0.0], [0.0, -1.0, 0.0]]] * 3)
+    g = GraspSet(T_obj_grasp, np.full(3, 0.04), contacts, normals, np.array([0.9, 0.8, 0.7]))
+    T_world_model = make_transform(rot_z(np.pi / 2), [1.0, 2.0, 0.0])
+    w = transfer_grasps(g, T_world_model)
+    assert w.frame == "world"
+    assert np.allclose(w.T_frame_grasp[1], T_world_model @ T_obj_grasp[1], atol=1e-12)
+    assert np.allclose(w.contacts[0, 0], [1.0 - 0.02, 2.0, 0.05])
+    assert np.allclose(w.normals[0, 0], [-1.0, 0.0, 0.0])
+    s = transfer_grasps(g, np.eye(4), scale=2.0)
+    assert np.allclose(s.width_m, 0.08) and np.allclose(s.contacts, 2.0 * contacts)
