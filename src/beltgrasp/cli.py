@@ -110,6 +110,26 @@ def _cmd_scenarios_sheet(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_speed(args: argparse.Namespace) -> int:
+    from beltgrasp.experiments.speed_study import run_speed_study
+
+    r = run_speed_study(Path(args.out), args.speed_cm_s, args.trials)
+    log.info(
+        "truth %.2f cm/s (clutter %.3f): eq. 2 %.3f ± %.3f, ours %.3f ± %.3f cm/s; p_2 error max %.1f mm",
+        r["truth_cm_s"],
+        r["clutter_truth_cm_s"],
+        r["eq2"]["mean_cm_s"],
+        r["eq2"]["std_cm_s"],
+        r["ours"]["mean_cm_s"],
+        r["ours"]["std_cm_s"],
+        1e3 * r["p2_error_m_max"],
+    )
+    if "paper" in r:
+        log.info("paper: %.2f ± %.2f cm/s", r["paper"]["mean_cm_s"], r["paper"]["std_cm_s"])
+    log.info("wrote %s/speed.json and speed.png", args.out)
+    return 0
+
+
 def _cmd_demo(args: argparse.Namespace) -> int:
     """The main job on the built-in defaults."""
     args.speed_cm_s = 11.0
@@ -156,6 +176,12 @@ def build_parser() -> argparse.ArgumentParser:
     sp = sc.add_parser("sheet", help="draw a contact sheet of all 150 scenarios from above")
     sp.add_argument("--out", required=True, help="output PNG file")
     sp.set_defaults(func=_cmd_scenarios_sheet)
+
+    sp = sub.add_parser("speed", help="belt-speed estimation trials (the paper's Fig. 5 right)")
+    sp.add_argument("--speed-cm-s", type=float, default=5.5, help="belt speed in cm/s (default 5.5)")
+    sp.add_argument("--trials", type=int, default=10, help="number of trials (default 10)")
+    sp.add_argument("--out", required=True, help="output directory")
+    sp.set_defaults(func=_cmd_speed)
 
     sp = sub.add_parser("demo", help="the main job on the built-in defaults (the README's first command)")
     sp.add_argument("--out", default="out/demo", help="output directory (default out/demo)")

@@ -194,3 +194,36 @@ def test_plot_speed_trials_writes_a_png(tmp_path: Path) -> None:
     trials = [(5.5 + rng.normal(0, 0.2), 5.5 + rng.normal(0, 0.05)) for _ in range(10)]
     out = plot_speed_trials(trials, 5.5, tmp_path / "sub" / "speed.png")
     assert out.is_file() and out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_least_squares_follows_a_switch_of_the_frontmost_object() -> None:
+    # The leading point moves from a low object's front to a taller one's, 5 mm further ahead: the
+    # track jumps by a constant offset, which must not tilt the fitted slope.
+    K = intrinsics(320, 240)
+    T = BeltScene(0.0, (), K).T_world_camera
+    speed_m_s = 0.11
+    t = np.arange(45) / FPS_HZ
+    x_m = -0.12 + speed_m_s * t
+    x_m[30:] += 0.005
+    depth_m = np.where(np.arange(t.size) < 30, 0.34, 0.28)  # the taller object is nearer the camera
+    observations = [
+        TrackObservation(
+            stamp_s=float(ti),
+            status="ok",
+            bbox_px=(0, 0, 1, 1),
+            lead_row_px=0,
+            lead_u_px=K.cx_px,
+            lead_v_px=float(K.cy_px + K.fy_px * xi / di),
+            lead_depth_m=float(di),
+            progress_px=1.0,
+            entry_edge="top",
+            height_px=K.height_px,
+            clutter_area_px=1,
+            valid_depth_fraction=1.0,
+            T_world_camera=T,
+        )
+        for ti, xi, di in zip(t, x_m, depth_m, strict=True)
+    ]
+    fit = speed_least_squares(observations, K, T, t_2_s=float(t[-1]))
+    assert fit.speed_m_s == pytest.approx(speed_m_s, rel=1e-3)
+    assert fit.p_2_world[0] == pytest.approx(x_m[-1], abs=5e-4)

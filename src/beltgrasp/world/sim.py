@@ -285,7 +285,7 @@ class SimCamera:
         noisy[invalid] = 0.0
         return noisy
 
-    def stream(self, duration_s: float, fps: float) -> Iterator[RGBDFrame]:
+    def stream(self, duration_s: float, fps: float, with_ids: bool = True) -> Iterator[RGBDFrame]:
         """Frames at ``fps`` for ``duration_s`` of world time.
 
         Between frames the world advances to the next frame time. If the consumer's processing of a
@@ -300,7 +300,7 @@ class SimCamera:
         k = 0
         while k * period <= duration_s + 1e-9:
             clock.advance(t_start + k * period - self._w.data.time, "sense:stream", "sense")
-            frame = self.capture()
+            frame = self.capture(with_ids=with_ids)
             t_yield = clock.measure()
             yield frame
             busy = (clock.measure() - t_yield) * clock.config.compute_time_scale
