@@ -79,7 +79,8 @@ class AntipodalConfig:
         weight_facet: weight of the contact facets' area relative to the pad's.
         weight_depth: weight of how far the object's surface is from the palm (room for error).
         com_scale_m: COM-to-axis distance at which the COM term has fallen to ``1/e``.
-        dedup_distance_m: grasps with TCPs closer than this and ...
+        dedup_distance_m: grasps with TCPs closer than this (at most a tenth of the object's smallest
+            extent) and ...
         dedup_angle_deg: ... orientations closer than this are duplicates (the better one is kept).
         max_grasps: keep at most this many grasps (best first).
         min_grasps: fewer grasps than this is reported as a shortfall (:attr:`PlanReport.shortfall`).
@@ -767,7 +768,8 @@ def plan_antipodal_grasps(
         for c0 in range(0, len(order), chunk):
             idx = order[c0 : c0 + chunk]
             bound = (float(q_pair[idx[0]]) + float(q_offsets.max())) / w_sum
-            enough = cfg.max_grasps  # free poses; each gives two grasps (finger orders)
+            # Free poses wanted (each gives two grasps); more each round when duplicates ate them.
+            enough = cfg.max_grasps * 2**_round
             if len(qualities_found) >= enough and np.sort(qualities_found)[-enough] >= bound:
                 break
             y = pairs.n0[idx]
@@ -794,7 +796,7 @@ def plan_antipodal_grasps(
         times["collision"] += time.perf_counter() - t
 
         t = time.perf_counter()
-        grasps, n_dup, n_over = _finish(found, cfg)
+        grasps, n_dup, n_over = _finish(found, cfg, float(np.min(mesh.extents)))
         times["scoring"] += time.perf_counter() - t
         if len(grasps) >= cfg.min_grasps:
             break
@@ -825,8 +827,11 @@ def plan_antipodal_grasps(
 def _finish(
     found: Sequence[tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]],
     cfg: AntipodalConfig,
+    min_extent_m: float,
 ) -> tuple[GraspSet, int, int]:
     """Grasps from the collision-free poses, with both finger orders, sorted, deduplicated, capped.
+
+    The duplicate distance shrinks to a tenth of the object's smallest extent on small objects.
 
     Returns:
         The grasps, the number of duplicates dropped and the number dropped by ``max_grasps``.
@@ -846,7 +851,9 @@ def _finish(
         quality=np.tile(q, 2),
         frame="object",
     ).sorted_by_quality()
-    keep = _deduplicate(grasps, cfg.dedup_distance_m, math.radians(cfg.dedup_angle_deg))
+    keep = _deduplicate(
+        grasps, min(cfg.dedup_distance_m, 0.1 * min_extent_m), math.radians(cfg.dedup_angle_deg)
+    )
     n_dup = len(grasps) - len(keep)
     n_over = max(0, len(keep) - cfg.max_grasps)
     return grasps.subset(keep[: cfg.max_grasps]), n_dup, n_over
