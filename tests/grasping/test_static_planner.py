@@ -268,6 +268,21 @@ def test_belt_collision_rejected() -> None:
     assert e.rejected["belt_collision"] == 1
 
 
+def test_low_object_grasp_lifted_off_the_belt() -> None:
+    # A 3 cm box grasped top-down 2 cm deep: the fingertips would end 1.25 cm into the belt.
+    size = (0.06, 0.05, 0.03)
+    g = topdown((X0, 0.5), size=size, depth=0.02)
+    a = obj("low", (X0, 0.5), grasps=g, size=size)
+    e = plan_static([a], KIN).sequence[0]
+    assert e.G_p == 1
+    tip_z = e.grasps.centers[0, 2] - ROBOTIQ_2F140.pad_length_m / 2
+    assert tip_z >= 0.003 - 1e-9
+    # The contacts stay on the pads, and are unchanged.
+    np.testing.assert_allclose(e.grasps.contacts, g.contacts + e.offset_m)
+    off = plan_static([a], KIN, config=StaticPlannerConfig(lift_off_belt=False)).sequence[0]
+    assert off.rejected["belt_collision"] == 1
+
+
 def test_link_points_end_at_the_flange() -> None:
     rng = np.random.default_rng(3)
     q = rng.uniform(-math.pi, math.pi, (20, 6))
@@ -276,9 +291,14 @@ def test_link_points_end_at_the_flange() -> None:
         np.testing.assert_allclose(pts[i, 5], KIN.flange_pose(q[i])[:3, 3], atol=1e-9)
 
 
-def test_objects_without_usable_grasps_come_last() -> None:
+def test_objects_without_usable_grasps_come_last_and_stay_obstacles() -> None:
     a = obj("a", (X0, 0.5), S_c=0.1, S_f=0.1)
     far = obj("far", (X0, 1.4), S_c=1.0, S_f=1.0)
     plan = plan_static([far, a], KIN)
     assert [e.name for e in plan.sequence] == ["a", "far"]
     assert plan.sequence[1].reason is not None
+    # An ungraspable object is not removed from its neighbour's planning: the neighbour it blocks
+    # stays blocked (both end the sequence with reasons).
+    ungraspable = obj("tall", (X0 - 0.12, 0.5), size=(0.06, 0.05, 0.30), grasps=GraspSet.empty("world"))
+    plan = plan_static([ungraspable, obj("b", (X0, 0.5))], KIN)
+    assert all(e.G_p == 0 and e.reason is not None for e in plan.sequence)

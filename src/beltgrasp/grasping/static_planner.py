@@ -53,9 +53,9 @@ BoolArray = NDArray[np.bool_]
 REJECTION_REASONS = (
     "too_wide",
     "pregrasp_in_collision_area",
+    "belt_collision",
     "fingers_hit_target",
     "target_not_in_closing_region",
-    "belt_collision",
     "neighbour_collision",
     "ik_unreachable",
     "robot_collision",
@@ -88,6 +88,10 @@ class StaticPlannerConfig:
         collision_margin_m: inflation of the gripper boxes against the neighbours' points.
         belt_top_z_m: height of the belt surface.
         belt_margin_m: every gripper box must stay this far above the belt.
+        lift_off_belt: a grasp whose fingertips would reach into the belt is moved back along its
+            approach (same contacts, shallower) when its contacts then stay on the pads, at least
+            ``pad_edge_margin_m`` from the pads' ends (low objects: a tuna can, a golf ball).
+        pad_edge_margin_m: closest a contact may come to a pad's end after such a lift.
         belt_center_y_m: y of the belt's centre line (for the arm's link check).
         belt_width_m: belt width (for the arm's link check).
         link_radius_m: radius of the forearm and wrist links in the arm's belt check.
@@ -114,6 +118,8 @@ class StaticPlannerConfig:
     collision_margin_m: float = 0.005
     belt_top_z_m: float = 0.0
     belt_margin_m: float = 0.003
+    lift_off_belt: bool = True
+    pad_edge_margin_m: float = 0.005
     belt_center_y_m: float = 0.5
     belt_width_m: float = 0.4
     link_radius_m: float = 0.045
@@ -360,30 +366,60 @@ def _swept(
 _CORNERS = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)], dtype=float)
 
 
-def _points_in_boxes(p_tcp: FloatArray, centres: FloatArray, half: FloatArray) -> BoolArray:
-    """Mask (n, m) of points p_tcp (n, m, 3) inside any box (centres (n, B, 3), half sizes (B, 3))."""
-    n, m, _ = p_tcp.shape
-    out = np.zeros((n, m), dtype=bool)
-    if m == 0:
-        return out
-    # One bound around all boxes first: most points are far from the hand.
+def _hand_hits(
+    points: FloatArray,
+    T: FloatArray,
+    centres: FloatArray,
+    half: FloatArray,
+    closing: tuple[FloatArray, FloatArray, FloatArray] | None = None,
+) -> tuple[BoolArray, NDArray[np.int64]]:
+    """Which grasps have a point in a gripper box, and how many points lie in the closing region.
+
+    Args:
+        points: points (m, 3), world frame.
+        T: TCP poses (n, 4, 4).
+        centres: box centres (n, B, 3) in each TCP frame.
+        half: box half sizes (B, 3).
+        closing: closing region as (centre (3,), half sizes along x and z (2,), half openings (n,)),
+            or None.
+
+    Returns:
+        hit (n,) and the closing-region count (n,) (zeros when ``closing`` is None).
+    """
+    n, m = len(T), len(points)
+    hit = np.zeros(n, dtype=bool)
+    count = np.zeros(n, dtype=np.int64)
+    if m == 0 or n == 0:
+        return hit, count
+    R, t = T[:, :3, :3], T[:, :3, 3]
+    # Every point in every TCP frame, one coordinate at a time (each a single matrix product,
+    # (m, n)), tested against the bound of all boxes; only the (point, grasp) pairs inside it
+    # (few: the hand is small) get the per-box tests.
     lo = (centres - half[None]).min(axis=1)  # (n, 3)
     hi = (centres + half[None]).max(axis=1)
-    near = np.all((p_tcp >= lo[:, None, :]) & (p_tcp <= hi[:, None, :]), axis=2)
-    gi, pi = np.nonzero(near)
+    near = np.ones((m, n), dtype=bool)
+    coords = []
+    for k in range(3):
+        ck = points @ R[:, :, k].T
+        ck -= np.einsum("nl,nl->n", t, R[:, :, k])[None, :]
+        near &= ck >= lo[None, :, k]
+        near &= ck <= hi[None, :, k]
+        coords.append(ck)
+    pj, gi = np.nonzero(near)
     if len(gi) == 0:
-        return out
-    d = np.abs(p_tcp[gi, pi][:, None, :] - centres[gi])  # (K, B, 3)
-    hit = np.all(d <= half[None], axis=2).any(axis=1)
-    out[gi[hit], pi[hit]] = True
-    return out
-
-
-def _to_tcp(points: FloatArray, T: FloatArray) -> FloatArray:
-    """Points (m, 3) in every TCP frame T (n, 4, 4): (n, m, 3)."""
-    R = T[:, :3, :3]
-    t = T[:, :3, 3]
-    return np.matmul(points[None, :, :] - t[:, None, :], R)
+        return hit, count
+    p = np.stack([c[pj, gi] for c in coords], axis=1)  # (K, 3)
+    inside = np.all(np.abs(p[:, None, :] - centres[gi]) <= half[None], axis=2).any(axis=1)
+    hit[gi[inside]] = True
+    if closing is not None:
+        c, hxz, hy = closing
+        in_c = (
+            (np.abs(p[:, 0] - c[0]) <= hxz[0])
+            & (np.abs(p[:, 1] - c[1]) <= hy[gi])
+            & (np.abs(p[:, 2] - c[2]) <= hxz[1])
+        )
+        count = np.bincount(gi[in_c], minlength=n).astype(np.int64)
+    return hit, count
 
 
 def _voxel_thin(points: FloatArray, voxel_m: float) -> FloatArray:
@@ -549,6 +585,40 @@ class _Scene:
     areas: PlanningAreas | None
 
 
+def lift_off_belt(
+    grasps: GraspSet, gripper: GripperSpec, config: StaticPlannerConfig | None = None
+) -> GraspSet:
+    """The grasps, each moved back along its approach just enough for the hand to clear the belt.
+
+    Only grasps that reach into the belt (at the pre-close opening, swept from the pregrasp) are
+    moved, and only when their contacts stay at least ``pad_edge_margin_m`` inside the pads' length;
+    the others are returned unchanged (the belt check then rejects them).
+    """
+    cfg = config or StaticPlannerConfig()
+    n = len(grasps)
+    if n == 0:
+        return grasps
+    hand = _hand_boxes(gripper)
+    T = grasps.T_frame_grasp
+    open_w = np.minimum(grasps.width_m + 2.0 * cfg.pre_close_clearance_m, gripper.stroke_m)
+    c, h = _swept(hand, open_w, cfg.pregrasp_distance_m, 0.0)
+    corners = c[:, :, None, :] + _CORNERS[None, None] * h[None, :, None, :]
+    z = np.einsum("nbcj,nj->nbc", corners, T[:, 2, :3]) + T[:, 2, 3][:, None, None]
+    deficit = cfg.belt_top_z_m + cfg.belt_margin_m - z.reshape(n, -1).min(axis=1)
+    a_z = T[:, 2, 2]
+    rise = np.where(a_z < -0.2, -a_z, np.inf)  # moving back by s raises the hand by s·|a_z|
+    s = np.where(deficit > 0.0, deficit / rise + 1e-6, 0.0)
+    # Contacts along the approach, in the TCP frame (0 at the pads' centre, + toward the fingertips).
+    contact_z = np.einsum("nkj,nj->nk", grasps.contacts - T[:, None, :3, 3], T[:, :3, 2]).max(axis=1)
+    room = gripper.pad_length_m / 2.0 - cfg.pad_edge_margin_m - contact_z
+    move = (s > 0.0) & np.isfinite(s) & (s <= room)
+    if not move.any():
+        return grasps
+    T2 = T.copy()
+    T2[move, :3, 3] -= s[move, None] * T[move, :3, 2]
+    return GraspSet(T2, grasps.width_m, grasps.contacts, grasps.normals, grasps.quality, grasps.frame)
+
+
 def _geometric_reasons(
     grasps: GraspSet,
     scene: _Scene,
@@ -572,26 +642,36 @@ def _geometric_reasons(
     if scene.areas is not None:
         pre = T[:, :3, 3] - d * T[:, :3, 2]
         fail(scene.areas.in_collision_area(pre), "pregrasp_in_collision_area")
-    # Target: boxes at the pre-close opening, swept from the pregrasp, no margin (the cloud is the
-    # surface itself); the closing region at the same opening.
+    # The cheap tests first (above); then the belt, the target's points and the neighbours'
+    # points, each only on the grasps still alive.
     c_t, h_t = _swept(hand, open_w, d, 0.0)
-    p_t = _to_tcp(scene.target_points, T)
-    fail(_points_in_boxes(p_t, c_t, h_t).any(axis=1), "fingers_hit_target")
-    cr = hand.closing_c
-    inside_closing = (
-        (np.abs(p_t[..., 0] - cr[0]) <= hand.closing_half_xz[0])
-        & (np.abs(p_t[..., 1] - cr[1]) <= open_w[:, None] / 2.0)
-        & (np.abs(p_t[..., 2] - cr[2]) <= hand.closing_half_xz[1])
-    )
-    fail(inside_closing.sum(axis=1) < cfg.min_closing_points, "target_not_in_closing_region")
-    # Belt: the lowest corner of the swept boxes.
     corners = c_t[:, :, None, :] + _CORNERS[None, None] * h_t[None, :, None, :]  # (n, B, 8, 3)
     z = np.einsum("nbcj,nj->nbc", corners, T[:, 2, :3]) + T[:, 2, 3][:, None, None]
     fail(z.reshape(n, -1).min(axis=1) < cfg.belt_top_z_m + cfg.belt_margin_m, "belt_collision")
-    if len(scene.neighbour_points):
-        c_n, h_n = _swept(hand, open_w, d, cfg.collision_margin_m)
-        p_n = _to_tcp(scene.neighbour_points, T)
-        fail(_points_in_boxes(p_n, c_n, h_n).any(axis=1), "neighbour_collision")
+    # Target: boxes at the pre-close opening, swept from the pregrasp, no margin (the cloud is the
+    # surface itself); the closing region at the same opening.
+    alive = np.flatnonzero(reason < 0)
+    if len(alive):
+        hit_t, n_closing = _hand_hits(
+            scene.target_points,
+            T[alive],
+            c_t[alive],
+            h_t,
+            (hand.closing_c, hand.closing_half_xz, open_w[alive] / 2.0),
+        )
+        sub = np.zeros(n, dtype=bool)
+        sub[alive[hit_t]] = True
+        fail(sub, "fingers_hit_target")
+        sub[:] = False
+        sub[alive[n_closing < cfg.min_closing_points]] = True
+        fail(sub, "target_not_in_closing_region")
+    alive = np.flatnonzero(reason < 0)
+    if len(scene.neighbour_points) and len(alive):
+        c_n, h_n = _swept(hand, open_w[alive], d, cfg.collision_margin_m)
+        hit_n, _ = _hand_hits(scene.neighbour_points, T[alive], c_n, h_n)
+        sub = np.zeros(n, dtype=bool)
+        sub[alive[hit_n]] = True
+        fail(sub, "neighbour_collision")
     return reason
 
 
@@ -645,6 +725,16 @@ def _check(
     return GraspCheck(grasps, reason < 0, q, reason)
 
 
+def _hand_reach_m(cfg: StaticPlannerConfig, gripper: GripperSpec = ROBOTIQ_2F140) -> float:
+    """A bound on the distance from the TCP to any point of the hand swept back to the pregrasp."""
+    half_w = max(
+        gripper.palm_size_m[1] / 2.0,
+        gripper.stroke_m / 2.0 + gripper.pad_thickness_m + gripper.finger_thickness_m,
+    )
+    back = gripper.flange_to_tcp_m + cfg.pregrasp_distance_m
+    return float(np.sqrt(gripper.palm_size_m[0] ** 2 / 4.0 + half_w**2 + back**2)) + cfg.collision_margin_m
+
+
 def _scene_for(
     target: PlanningObject,
     neighbours: Sequence[PlanningObject],
@@ -658,7 +748,44 @@ def _scene_for(
     tp = _voxel_thin(target.collision_points_world, cfg.collision_voxel_m)
     nps = [_voxel_thin(o.collision_points_world, cfg.collision_voxel_m) for o in neighbours]
     npts = np.vstack(nps) if nps else np.zeros((0, 3))
+    if len(npts) and len(target.grasps_world):
+        # Points beyond the hand's reach from every grasp centre cannot touch it.
+        reach = _hand_reach_m(cfg)
+        c = target.grasps_world.centers
+        box = AABB(c.min(axis=0) - reach, c.max(axis=0) + reach)
+        npts = npts[box.contains(npts)]
     return _Scene(tp, npts, areas)
+
+
+def check_grasps(
+    grasps: GraspSet,
+    target: PlanningObject,
+    kinematics: UR5eKinematics,
+    q_ref_rad: ArrayLike,
+    neighbours: Sequence[PlanningObject] = (),
+    config: StaticPlannerConfig | None = None,
+    gripper: GripperSpec = ROBOTIQ_2F140,
+    check_areas: bool = True,
+) -> GraspCheck:
+    """Feasibility of grasps on ``target`` among ``neighbours``, all where they are given (vectorised).
+
+    Runs the checks of the module docstring (1-5) on every grasp; the first failing one is the
+    grasp's reason.
+
+    Args:
+        grasps: the grasps (world frame), e.g. ``target.grasps_world``.
+        target: the object grasped (its points for the finger and closing-region tests).
+        kinematics: the arm.
+        q_ref_rad: configuration (6,) the IK branch is chosen near.
+        neighbours: the other objects on the belt.
+        config: planner settings.
+        gripper: the hand.
+        check_areas: test the pregrasp against the collision area.
+    """
+    cfg = config or StaticPlannerConfig()
+    scene = _scene_for(target, neighbours, cfg, with_areas=check_areas)
+    ref = np.asarray(q_ref_rad, dtype=float).reshape(6)
+    return _check(grasps, scene, _hand_boxes(gripper), gripper, kinematics, ref, cfg)
 
 
 def check_grasps_at(
@@ -691,19 +818,16 @@ def check_grasps_at(
     Returns:
         The check of ``entry.grasps`` translated by ``offset_m``, in the same order.
     """
-    cfg = config or StaticPlannerConfig()
     d = np.asarray(offset_m, dtype=float).reshape(3)
-    target = entry.object.translated(d)
-    others = [o.translated(d) for o in neighbours]
-    scene = _scene_for(target, others, cfg, with_areas=check_areas)
-    return _check(
+    return check_grasps(
         entry.grasps.translated(d),
-        scene,
-        _hand_boxes(gripper),
-        gripper,
+        entry.object.translated(d),
         kinematics,
-        np.asarray(q_ref_rad, dtype=float).reshape(6),
-        cfg,
+        q_ref_rad,
+        [o.translated(d) for o in neighbours],
+        config,
+        gripper,
+        check_areas,
     )
 
 
@@ -883,6 +1007,8 @@ def plan_static(
     q_ref = np.asarray(q_ref_rad, dtype=float).reshape(6)
     offset = clutter_offset(objects, cfg.p0_x_m)
     at_p0 = [o.translated(offset) for o in objects]
+    if cfg.lift_off_belt:
+        at_p0 = [replace(o, grasps_world=lift_off_belt(o.grasps_world, gripper, cfg)) for o in at_p0]
     hand = _hand_boxes(gripper)
     ik_caches: dict[int, dict[int, tuple[FloatArray, int]]] = {i: {} for i in range(len(at_p0))}
     trees: dict[int, cKDTree] = {}
@@ -895,9 +1021,14 @@ def plan_static(
             _rate(i, at_p0, remaining, hand, gripper, kinematics, q_ref, cfg, ik_caches[i], trees)
             for i in remaining
         ]
-        usable = [r for r in ratings if np.any(r.klass == 0) or np.any(r.klass == 1)]
-        pool = usable or ratings
-        best = max(pool, key=lambda r: (r.P, r.G_p, -r.index))
+        usable = [r for r in ratings if np.any((r.klass == 0) | (r.klass == 1))]
+        if not usable:
+            # Nothing left can be grasped: these objects stay on the belt, so none is removed from
+            # the others' planning; they end the sequence with their reasons.
+            for r in sorted(ratings, key=lambda r: (-r.P, -r.G_p, r.index)):
+                sequence.append(_entry(r, at_p0[r.index], len(sequence), offset, cfg))
+            break
+        best = max(usable, key=lambda r: (r.P, r.G_p, -r.index))
         sequence.append(_entry(best, at_p0[best.index], len(sequence), offset, cfg))
         log.debug(
             "planned %s: P %.3f G_p %d G_u %d (%.1f ms)",
