@@ -7,14 +7,18 @@ For each target object its grasps are checked, all at once per object with NumPy
 1. the jaw opening fits the stroke;
 2. the pregrasp (the grasp backed off along its approach) lies outside the *collision area*
    (:mod:`beltgrasp.geometry.areas`: target AABB swept backwards ∪ neighbours' AABBs swept both ways);
-3. no observed point of the target lies in the palm, fingers or pads (at the pre-close opening,
-   swept along the approach from the pregrasp), and enough lie between the pads (closing region);
-4. every gripper box, swept from pregrasp to grasp, stays above the belt and clear of the neighbours'
-   points;
-5. the pose is IK-solvable (all UR5e branches); branches whose forearm or wrist would dip into the
-   belt are dropped (a coarse self check on link points from FK); the one closest to ``q_ref`` (the
-   local observation configuration) is kept.
+3. every gripper box (palm, fingers, pads at the pre-close opening), swept from the pregrasp to the
+   grasp, stays above the belt (a grasp that reaches into it is first moved back along its approach
+   when its contacts stay on the pads, see :func:`lift_off_belt`);
+4. no observed point of the target (or sampled point of its registered model) lies in those boxes,
+   and enough lie between the pads (closing region);
+5. no point of a neighbour lies in those boxes inflated by a margin;
+6. the pose is IK-solvable (all UR5e branches); branches whose elbow, forearm or wrist would dip
+   into the belt are dropped (a coarse self check on link points from FK; links against the
+   objects and link against link are not checked); the branch closest to ``q_ref`` (the local
+   observation configuration) is kept.
 
+Each test runs only on the grasps the earlier ones left, and a grasp's reason is its first failure.
 Grasps whose centres lie outside the *overlap area* are checked first. The kept ones are rated by
 θ, the acute angle between the jaw axis and the surface normal estimated (PCA) from the observed
 cloud near each contact: θ > θ_max at a contact makes the grasp unstable (``G_u``); a contact with too
