@@ -887,16 +887,11 @@ def _deduplicate(grasps: GraspSet, distance_m: float, angle_rad: float) -> NDArr
 def _explain_shortfall(
     n: int, cfg: AntipodalConfig, gripper: GripperSpec, rejected: dict[str, int], mesh: trimesh.Trimesh
 ) -> str:
-    main = max(
-        (
-            "too_wide",
-            "too_narrow",
-            "outside_friction_cone",
-            "gripper_collision",
-            "sample_near_facet_boundary",
-        ),
-        key=lambda k: rejected[k],
-    )
+    # The pair and pose tests say more about the object than the sampling margin does.
+    later = ("too_wide", "too_narrow", "outside_friction_cone", "gripper_collision")
+    main = max(later, key=lambda k: rejected[k])
+    if rejected[main] == 0:
+        main = "sample_near_facet_boundary"
     why = {
         "too_wide": f"most contact pairs are wider than the {gripper.stroke_m * 1000:.0f} mm stroke allows",
         "too_narrow": f"most contact pairs are narrower than {cfg.min_width_m * 1000:.0f} mm (too thin)",
