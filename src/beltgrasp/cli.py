@@ -8,13 +8,14 @@ import os
 import sys
 from collections.abc import Sequence
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from beltgrasp.errors import BeltgraspError
 
 if TYPE_CHECKING:
+    from beltgrasp.experiments.episode import EpisodeConfig
     from beltgrasp.world.config import WorkcellConfig
 
 log = logging.getLogger("beltgrasp")
@@ -130,15 +131,71 @@ def _cmd_speed(args: argparse.Namespace) -> int:
     return 0
 
 
+def _episode_config(args: argparse.Namespace) -> EpisodeConfig:
+    from beltgrasp.config import load_toml, replace_from_dict
+    from beltgrasp.experiments.episode import EpisodeConfig
+
+    cfg = EpisodeConfig()
+    if getattr(args, "config", None):
+        cfg = replace_from_dict(cfg, load_toml(args.config))
+    overrides: dict[str, Any] = {}
+    if getattr(args, "compute_time_scale", None) is not None:
+        overrides["workcell"] = {"clock": {"compute_time_scale": args.compute_time_scale}}
+    if getattr(args, "prescreen", None):
+        overrides["pipeline"] = {"prescreen": {"kind": args.prescreen}}
+    if getattr(args, "no_video", False):
+        overrides["record_video"] = False
+    return replace_from_dict(cfg, overrides) if overrides else cfg
+
+
+def _cmd_run(args: argparse.Namespace) -> int:
+    from beltgrasp.experiments.episode import run_episode
+    from beltgrasp.grasping.commands import plan_database
+    from beltgrasp.objects.database import open_database
+
+    database = open_database(args.database)
+    cfg = _episode_config(args)
+    # Grasps are pre-planned offline on every database model (cached after the first run), as in the paper.
+    plan_database(args.database, config=cfg.pipeline.antipodal, gripper=cfg.workcell.sim.gripper)
+    log.info("episode %s at %.1f cm/s -> %s", args.scenario, args.speed_cm_s, args.out)
+    ep = run_episode(args.scenario, args.speed_cm_s, database, Path(args.out), args.targets, args.seed, cfg)
+    for a in ep["attempts"]:
+        log.info(
+            "attempt on %s: %s (t_p %s s, t_m %s s, wait %s s)",
+            a.get("object"),
+            a.get("outcome"),
+            a.get("t_p"),
+            a.get("t_m"),
+            a.get("wait"),
+        )
+    log.info(
+        "targets %d, performed %d, successes %d%s",
+        ep["targets"],
+        ep["performed"],
+        ep["successes"],
+        f"; stopped early: {ep['error']}" if ep.get("error") else "",
+    )
+    log.info("wrote %s/episode.json, %s, timeline.png", args.out, cfg.video_name)
+    return 0
+
+
 def _cmd_demo(args: argparse.Namespace) -> int:
-    """The main job on the built-in defaults."""
-    args.speed_cm_s = 11.0
-    args.seconds = 3.0
+    """The main job on the built-in defaults: one episode of the paper's task cycle."""
+    args.scenario = "P1-C2-A1"
+    args.speed_cm_s = 5.5
+    args.targets = None
     args.seed = 0
     args.database = "builtin"
     args.config = None
-    log.info("beltgrasp demo: the workcell twin (scene) into %s", args.out)
-    return _cmd_scene(args)
+    args.compute_time_scale = None
+    args.prescreen = None
+    args.no_video = False
+    if args.scene_only:
+        args.speed_cm_s, args.seconds, args.scenario = 11.0, 3.0, None
+        log.info("beltgrasp demo --scene-only: the workcell twin into %s", args.out)
+        return _cmd_scene(args)
+    log.info("beltgrasp demo: the task cycle on scenario %s at %.1f cm/s", args.scenario, args.speed_cm_s)
+    return _cmd_run(args)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -183,8 +240,40 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--out", required=True, help="output directory")
     sp.set_defaults(func=_cmd_speed)
 
+    sp = sub.add_parser("run", help="one episode of the paper's task cycle (the main job)")
+    sp.add_argument("--scenario", default="P1-C2-A1", help="scenario id or file (default P1-C2-A1)")
+    sp.add_argument("--speed-cm-s", type=float, default=5.5, help="belt speed in cm/s (default 5.5)")
+    sp.add_argument("--targets", type=int, default=None, help="objects to grasp (default 2 at 5.5, 1 at 11)")
+    sp.add_argument("--out", default="out/run", help="output directory (default out/run)")
+    sp.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    sp.add_argument("--prescreen", choices=("offline", "llm", "none"), default=None, help="pre-screener")
+    sp.add_argument(
+        "--compute-time-scale",
+        type=float,
+        default=None,
+        help="world seconds charged per compute second (1 default; 0 freezes the world: exact replay)",
+    )
+    sp.add_argument("--no-video", action="store_true", help="skip the episode video")
+    common(sp)
+    sp.set_defaults(func=_cmd_run)
+
+    from beltgrasp.grasping.commands import add_grasps_parser
+    from beltgrasp.grasping.plan_commands import add_plan_parser
+    from beltgrasp.matching.commands import add_match_parser
+
+    add_grasps_parser(sub)
+    add_match_parser(sub)
+    add_plan_parser(sub)
+    try:
+        from beltgrasp.experiments.commands import add_experiment_parser
+    except ImportError:  # the experiments module is optional while it is being written
+        pass
+    else:
+        add_experiment_parser(sub)
+
     sp = sub.add_parser("demo", help="the main job on the built-in defaults (the README's first command)")
     sp.add_argument("--out", default="out/demo", help="output directory (default out/demo)")
+    sp.add_argument("--scene-only", action="store_true", help="only the workcell scene demo (fast)")
     sp.set_defaults(func=_cmd_demo)
     return p
 

@@ -150,8 +150,8 @@ class Gripper(Protocol):
         """Its geometry."""
         ...
 
-    def open(self, width_m: float | None = None) -> None:
-        """Open to ``width_m`` (default: full stroke) and return when done."""
+    def open(self, width_m: float | None = None, blocking: bool = True) -> None:
+        """Open to ``width_m`` (default: full stroke); return when done unless ``blocking`` is False."""
         ...
 
     def close(self) -> float:

@@ -45,7 +45,16 @@ logger = logging.getLogger(__name__)
 
 
 class ClutterNotObservedError(InputDataError):
-    """The stream never showed the clutter entering the view and reaching the centreline."""
+    """The stream never showed the clutter entering the view and reaching the centreline.
+
+    Attributes:
+        reason: "already_in_view" (it was in view from the first frame: the stream started too late),
+            "never_entered", "never_reached_centre" or "no_frames".
+    """
+
+    def __init__(self, message: str, reason: str = "no_frames") -> None:
+        super().__init__(message)
+        self.reason = reason
 
 
 @dataclass(frozen=True)
@@ -266,13 +275,15 @@ def find_key_times(observations: Sequence[TrackObservation], confirm_frames: int
         raise ClutterNotObservedError(
             f"the clutter never entered the view in {len(observations)} frames "
             f"({observations[0].stamp_s:.3f}-{observations[-1].stamp_s:.3f} s); start the stream earlier "
-            "or make it longer, and check the local observation pose"
+            "or make it longer, and check the local observation pose",
+            reason="never_entered",
         )
     if index_1 == usable[0]:
         raise ClutterNotObservedError(
             "the clutter is already in view in the first usable frame "
             f"({observations[index_1].stamp_s:.3f} s), so its entry time t_1 is unknown; "
-            "start the stream before the clutter reaches the view"
+            "start the stream before the clutter reaches the view",
+            reason="already_in_view",
         )
     index_2 = None
     for i in usable:
@@ -285,7 +296,8 @@ def find_key_times(observations: Sequence[TrackObservation], confirm_frames: int
     if index_2 is None:
         raise ClutterNotObservedError(
             f"the clutter entered at {observations[index_1].stamp_s:.3f} s but never reached the horizontal "
-            "centreline; make the stream longer"
+            "centreline; make the stream longer",
+            reason="never_reached_centre",
         )
     o1, o2 = observations[index_1], observations[index_2]
     assert o1.progress_px is not None and o2.past_centre_px is not None
@@ -517,6 +529,17 @@ def estimate_speed(
             continue
         if index_1 is None:
             # Online version of find_key_times, so a live stream is not read past t_2.
+            if (
+                obs.in_view
+                and not seen_clear
+                and run == 0
+                and all(o.status == "zero_depth" for o in observations[:-1])
+            ):
+                raise ClutterNotObservedError(
+                    f"the clutter is already in view in the first usable frame ({obs.stamp_s:.3f} s), so its "
+                    "entry time t_1 is unknown; start the stream before the clutter reaches the view",
+                    reason="already_in_view",
+                )
             if obs.in_view:
                 run += 1
                 if run >= cfg.confirm_frames and seen_clear:

@@ -32,6 +32,7 @@ ARM_PREFIX = "ur5e/"
 GRIPPER_PREFIX = "gripper/"
 WRIST_CAMERA = "wrist_camera"
 VIEW_CAMERA = "overview"
+EPISODE_CAMERA = "grasp_zone"
 BELT_GEOM = "belt"
 FLOOR_Z_M = -0.75
 """Height of the floor below the belt (objects leaving the belt's end land there)."""
@@ -285,6 +286,15 @@ def _add_overview_camera(spec: mujoco.MjSpec, cfg: WorkcellConfig) -> None:
     y = np.cross(z, x)
     q = quat_wxyz_from_matrix(np.column_stack([x, y, z]))
     spec.worldbody.add_camera(name=VIEW_CAMERA, pos=list(eye), quat=list(q), fovy=55.0)
+    # A closer fixed view of where grasps happen (between the local view and p_0) and of the box.
+    eye = np.array([0.05, 1.45, 0.85])
+    target = np.array([-0.15, 0.30, -0.05])
+    z = eye - target
+    z /= np.linalg.norm(z)
+    x = np.cross([0.0, 0.0, 1.0], z)
+    x /= np.linalg.norm(x)
+    q = quat_wxyz_from_matrix(np.column_stack([x, np.cross(z, x), z]))
+    spec.worldbody.add_camera(name=EPISODE_CAMERA, pos=list(eye), quat=list(q), fovy=60.0)
 
 
 def _textured_visual(

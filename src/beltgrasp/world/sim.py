@@ -183,23 +183,36 @@ class SimGripper:
 
     def _move_until_settled(self, width_m: float, stage: str, timeout_s: float = 3.0) -> None:
         self._ctl.command_width(width_m)
-        t_end = self._w.data.time + timeout_s
+        t_start = self._w.data.time
+        t_end = t_start + timeout_s
         still_s = 0.0
         chunk = 0.01
-        while self._w.data.time < t_end:
-            self._w.clock.advance(chunk, stage, "motion")
-            if self._ctl.is_settled():
-                still_s += chunk
-                if still_s >= 0.05:
-                    return
-            else:
-                still_s = 0.0
-        log.warning("gripper did not settle within %.1f s (commanded %.3f m)", timeout_s, width_m)
+        try:
+            while self._w.data.time < t_end:
+                self._w._advance(chunk)  # one timeline entry for the whole motion, below
+                if self._ctl.is_settled():
+                    still_s += chunk
+                    if still_s >= 0.05:
+                        return
+                else:
+                    still_s = 0.0
+            log.warning("gripper did not settle within %.1f s (commanded %.3f m)", timeout_s, width_m)
+        finally:
+            self._w.clock.record(stage, t_start, self._w.data.time - t_start, "motion")
 
-    def open(self, width_m: float | None = None) -> None:
-        """Open to ``width_m`` (default: the full stroke) and return when the fingers stop."""
+    def open(self, width_m: float | None = None, blocking: bool = True) -> None:
+        """Open to ``width_m`` (default: the full stroke).
+
+        Args:
+            width_m: target opening, metres.
+            blocking: wait until the fingers stop; otherwise they move while the world advances
+                (e.g. pre-shaping the hand during an arm motion).
+        """
         w = self._spec.stroke_m if width_m is None else self._spec.clamp_width(width_m)
-        self._move_until_settled(w, "motion:gripper_open")
+        if blocking:
+            self._move_until_settled(w, "motion:gripper_open")
+        else:
+            self._ctl.command_width(w)
 
     def close(self) -> float:
         """Close under force control until the fingers stop; returns the final opening, metres."""
@@ -361,6 +374,7 @@ class SimWorld:
         self.gripper.set_width(cell.gripper.stroke_m)
         self.camera = SimCamera(self)
         self._video: VideoRecorder | None = None
+        self._video_camera = VIEW_CAMERA
         self._video_renderer: mujoco.Renderer | None = None
         self._step_hooks: list[Callable[[], None]] = []
         mujoco.mj_forward(self.model, self.data)
@@ -488,9 +502,10 @@ class SimWorld:
         finally:
             r.close()
 
-    def start_video(self, fps: float | None = None) -> None:
-        """Record the overview camera at ``fps`` of simulated time from now on."""
+    def start_video(self, fps: float | None = None, camera: str = VIEW_CAMERA) -> None:
+        """Record a fixed camera at ``fps`` of simulated time from now on."""
         fps = fps or self.config.sim.video_fps
+        self._video_camera = camera
         w, h = self.config.sim.video_size_px
         self._video_renderer = self.make_renderer(h, w)
         self._video = VideoRecorder(fps=fps, frames=[], next_time_s=float(self.data.time))
@@ -498,7 +513,9 @@ class SimWorld:
 
     def _record_video_frame(self) -> None:
         assert self._video is not None and self._video_renderer is not None
-        self._video_renderer.update_scene(self.data, camera=VIEW_CAMERA, scene_option=self.scene_option())
+        self._video_renderer.update_scene(
+            self.data, camera=self._video_camera, scene_option=self.scene_option()
+        )
         self._video.frames.append(self._video_renderer.render().copy())
         self._video.next_time_s += 1.0 / self._video.fps
 

@@ -1,0 +1,242 @@
+"""Dynamic grasp planning: the paper's Algorithm 1, timing each grasp to the moving clutter.
+
+From ``t_2`` (the clutter's leading point reached the local view's centreline at ``p_2``), future
+states ``t_n = t_2 + (n − 2)·Δt`` are stepped with ``p_n = p_2 + v·(n − 2)·Δt``. At each, the static
+grasps (planned at ``p_0``) are translated to ``p_n`` and re-checked (IK and collision); the feasible
+grasp nearest the current configuration (the local observation pose for the first object) is chosen
+and the robot moves to its pregrasp. The cumulative time ``t_c`` since ``t_2`` (planning ``t_p`` plus
+motion ``t_m``, measured on the world clock) decides: if ``t_c + t_a < (n − 2)·Δt`` the robot waits the
+difference, approaches in ``t_a`` and grasps as the object arrives; otherwise the next ``n`` is tried.
+
+Later objects repeat this with ``t_2`` delayed by the time spent on the earlier ones; the clutter's
+position is propagated to the delayed ``t_2`` with the estimated speed (``p_2' = p_2 + v·t_d``).
+
+The algorithm talks to the robot through :class:`GraspActions` and to time through the world
+:class:`~beltgrasp.interfaces.Clock`, so it runs the same on the simulator, the real cell, or a scripted
+clock in tests.
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Protocol
+
+import numpy as np
+from numpy.typing import NDArray
+
+from beltgrasp.grasping.grasps import GraspSet
+from beltgrasp.interfaces import Clock
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class DynamicPlannerConfig:
+    """Algorithm 1's settings (paper values as defaults).
+
+    Attributes:
+        dt_s: Δt between future states.
+        approach_s: t_a, time of the straight approach from pregrasp to grasp.
+        first_n: the first future state (the paper starts at n = 3, one Δt after t_2).
+        max_lookahead_s: give up when ``t_n − t_2`` exceeds this (the clutter has left the reach).
+    """
+
+    dt_s: float = 1.0
+    approach_s: float = 0.5
+    first_n: int = 3
+    max_lookahead_s: float = 40.0
+
+    def __post_init__(self) -> None:
+        if self.dt_s <= 0.0 or self.approach_s < 0.0 or self.first_n < 3:
+            raise ValueError("dt_s must be > 0, approach_s >= 0 and first_n >= 3")
+
+
+@dataclass(frozen=True)
+class ClutterMotion:
+    """What local detection tells about the clutter.
+
+    Attributes:
+        t_2_s: world time at which the leading point was at ``p_2_x_m``.
+        p_2_x_m: leading point's position along the motion (x) at ``t_2_s``.
+        speed_m_s: estimated belt speed along +x.
+        lead_p0_x_m: the same leading point's x in the static plan's ``p_0`` frame.
+    """
+
+    t_2_s: float
+    p_2_x_m: float
+    speed_m_s: float
+    lead_p0_x_m: float
+
+    def offset_at(self, t_s: float) -> NDArray[np.float64]:
+        """Translation (3,) from the ``p_0`` frame to the clutter's predicted pose at ``t_s``."""
+        return np.array([self.p_2_x_m + self.speed_m_s * (t_s - self.t_2_s) - self.lead_p0_x_m, 0.0, 0.0])
+
+    def delayed(self, t_2_new_s: float) -> ClutterMotion:
+        """The same motion with ``t_2`` delayed, the position propagated with the speed."""
+        return ClutterMotion(
+            t_2_new_s,
+            self.p_2_x_m + self.speed_m_s * (t_2_new_s - self.t_2_s),
+            self.speed_m_s,
+            self.lead_p0_x_m,
+        )
+
+
+@dataclass(frozen=True, eq=False)
+class FeasibleGrasps:
+    """Result of re-checking an object's static grasps at one future position.
+
+    Attributes:
+        grasps: the grasps at that position (world frame).
+        feasible: mask (n,) of the IK-solvable, collision-free ones.
+        q_rad: IK solution (n, 6) per grasp (NaN where infeasible).
+    """
+
+    grasps: GraspSet
+    feasible: NDArray[np.bool_]
+    q_rad: NDArray[np.float64]
+
+
+class GraspActions(Protocol):
+    """The robot's part of Algorithm 1."""
+
+    def joint_positions(self) -> NDArray[np.float64]:
+        """Current joint angles (6,)."""
+        ...
+
+    def move_to_pregrasp(
+        self, T_world_grasp: NDArray[np.float64], q_grasp_rad: NDArray[np.float64], width_m: float
+    ) -> float:
+        """Move to the grasp's pregrasp pose (blocking), pre-shaping the hand for ``width_m``.
+
+        Returns the motion time ``t_m``, seconds.
+        """
+        ...
+
+    def approach_and_grasp(
+        self, T_world_grasp: NDArray[np.float64], width_m: float, approach_s: float
+    ) -> None:
+        """Approach the grasp pose in ``approach_s`` and close the gripper (blocking)."""
+        ...
+
+
+@dataclass
+class StateTry:
+    """One future state Algorithm 1 looked at."""
+
+    n: int
+    t_n_s: float
+    feasible: int
+    t_p_s: float
+    t_m_s: float
+    t_c_s: float
+    accepted: bool
+
+
+@dataclass
+class DynamicAttempt:
+    """What Algorithm 1 did for one object.
+
+    Attributes:
+        object: the target's name.
+        t_2_s: the (possibly delayed) t_2 it started from.
+        tries: every future state looked at.
+        grasped: whether it approached and closed (the time condition was met).
+        n: the future state of the grasp (when grasped).
+        t_n_s: its time.
+        wait_s: time waited at the pregrasp before the approach.
+        t_p_s: total planning time.
+        t_m_s: total motion time to pregrasps.
+        grasp_index: index of the chosen grasp in the object's static grasps.
+        T_world_grasp: the executed grasp pose (4, 4).
+        reason: why it did not grasp, when it did not.
+    """
+
+    object: str
+    t_2_s: float
+    tries: list[StateTry] = field(default_factory=list)
+    grasped: bool = False
+    n: int | None = None
+    t_n_s: float | None = None
+    wait_s: float = 0.0
+    t_p_s: float = 0.0
+    t_m_s: float = 0.0
+    grasp_index: int | None = None
+    T_world_grasp: NDArray[np.float64] | None = None
+    width_m: float | None = None
+    reason: str | None = None
+
+
+def choose_grasp(check: FeasibleGrasps, q_current_rad: NDArray[np.float64]) -> int | None:
+    """Index of the feasible grasp whose IK solution is nearest ``q_current_rad`` (max-norm), or None."""
+    idx = np.flatnonzero(check.feasible)
+    if idx.size == 0:
+        return None
+    dist = np.max(np.abs(check.q_rad[idx] - np.asarray(q_current_rad, dtype=float)), axis=1)
+    return int(idx[int(np.argmin(dist))])
+
+
+def grasp_moving_object(
+    name: str,
+    motion: ClutterMotion,
+    check_at: Callable[[NDArray[np.float64], NDArray[np.float64]], FeasibleGrasps],
+    robot: GraspActions,
+    clock: Clock,
+    config: DynamicPlannerConfig | None = None,
+) -> DynamicAttempt:
+    """Run Algorithm 1 for one object.
+
+    Args:
+        name: the object's name (for the record).
+        motion: the clutter's motion from local detection (with ``t_2`` delayed for later objects).
+        check_at: ``check_at(offset_m, q_ref_rad)`` re-checks the object's static grasps with the
+            clutter translated by ``offset_m`` (3,) from ``p_0``.
+        robot: moves and grasps.
+        clock: the world clock (planning is charged under ``clock.compute``).
+        config: Algorithm 1's settings.
+
+    Returns:
+        The attempt; ``grasped`` is False with a ``reason`` when no future state met the time condition
+        within ``max_lookahead_s``.
+    """
+    cfg = config or DynamicPlannerConfig()
+    attempt = DynamicAttempt(object=name, t_2_s=motion.t_2_s)
+    n = cfg.first_n
+    while (n - 2) * cfg.dt_s <= cfg.max_lookahead_s:
+        t_n = motion.t_2_s + (n - 2) * cfg.dt_s
+        offset = motion.offset_at(t_n)
+        start = clock.now_s()
+        with clock.compute("dynamic_planning"):
+            check = check_at(offset, robot.joint_positions())
+            best = choose_grasp(check, robot.joint_positions())
+        t_p = clock.now_s() - start
+        attempt.t_p_s += t_p
+        t_m = 0.0
+        accepted = False
+        if best is not None:
+            t_m = robot.move_to_pregrasp(
+                check.grasps.T_frame_grasp[best], check.q_rad[best], float(check.grasps.width_m[best])
+            )
+            attempt.t_m_s += t_m
+        t_c = clock.now_s() - motion.t_2_s
+        if best is not None and t_c + cfg.approach_s < (n - 2) * cfg.dt_s:
+            accepted = True
+            wait = (n - 2) * cfg.dt_s - (t_c + cfg.approach_s)
+            clock.wait(wait, "wait_for_object")
+            attempt.wait_s = wait
+            T_grasp = check.grasps.T_frame_grasp[best]
+            robot.approach_and_grasp(T_grasp, float(check.grasps.width_m[best]), cfg.approach_s)
+            attempt.grasped = True
+            attempt.n = n
+            attempt.t_n_s = t_n
+            attempt.grasp_index = best
+            attempt.T_world_grasp = T_grasp
+            attempt.width_m = float(check.grasps.width_m[best])
+        attempt.tries.append(StateTry(n, t_n, int(check.feasible.sum()), t_p, t_m, t_c, accepted))
+        if accepted:
+            return attempt
+        n += 1
+    attempt.reason = "no_feasible_grasp_before_belt_end"
+    log.info("%s: no future state within %.0f s met the time condition", name, cfg.max_lookahead_s)
+    return attempt

@@ -1,0 +1,155 @@
+"""Algorithm 1 on a scripted clock: the time condition, the wait, later objects, no feasible grasp."""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from contextlib import contextmanager
+
+import numpy as np
+import pytest
+
+from beltgrasp.grasping.dynamic_planner import (
+    ClutterMotion,
+    DynamicPlannerConfig,
+    FeasibleGrasps,
+    choose_grasp,
+    grasp_moving_object,
+)
+from beltgrasp.grasping.grasps import GraspSet
+from beltgrasp.interfaces import Clock, TimelineEntry
+
+
+class ScriptedClock:
+    """World time that advances only by scripted planning charges, waits and motions."""
+
+    def __init__(self, t0_s: float, planning_s: float) -> None:
+        self.t = t0_s
+        self.planning_s = planning_s
+        self.entries: list[TimelineEntry] = []
+
+    def now_s(self) -> float:
+        return self.t
+
+    @contextmanager
+    def compute(self, stage: str) -> Iterator[None]:
+        yield
+        self.entries.append(TimelineEntry(stage, self.t, self.planning_s, "compute"))
+        self.t += self.planning_s
+
+    def charge_latency(self, stage: str, seconds: float) -> None:
+        self.t += seconds
+
+    def wait(self, seconds: float, stage: str = "wait") -> None:
+        if seconds > 0:
+            self.entries.append(TimelineEntry(stage, self.t, seconds, "wait"))
+            self.t += seconds
+
+    def wait_until(self, time_s: float, stage: str = "wait") -> None:
+        self.wait(time_s - self.t, stage)
+
+    @property
+    def timeline(self) -> list[TimelineEntry]:
+        return list(self.entries)
+
+
+class ScriptedRobot:
+    """Motions that take scripted times on the scripted clock."""
+
+    def __init__(self, clock: ScriptedClock, motion_times_s: list[float]) -> None:
+        self.clock = clock
+        self.motion_times_s = list(motion_times_s)
+        self.q = np.zeros(6)
+        self.grasped_at_s: float | None = None
+        self.approach_started_s: float | None = None
+
+    def joint_positions(self) -> np.ndarray:
+        return self.q
+
+    def move_to_pregrasp(self, T_world_grasp: np.ndarray, q_grasp_rad: np.ndarray, width_m: float) -> float:
+        t = self.motion_times_s.pop(0) if len(self.motion_times_s) > 1 else self.motion_times_s[0]
+        self.clock.t += t
+        self.q = q_grasp_rad.copy()
+        return t
+
+    def approach_and_grasp(self, T_world_grasp: np.ndarray, width_m: float, approach_s: float) -> None:
+        self.approach_started_s = self.clock.t
+        self.clock.t += approach_s
+        self.grasped_at_s = self.clock.t
+
+
+def _grasps(n: int, feasible: bool = True) -> FeasibleGrasps:
+    T = np.tile(np.eye(4), (n, 1, 1))
+    T[:, 0, 3] = np.arange(n) * 0.01
+    g = GraspSet(T, np.full(n, 0.06), np.zeros((n, 2, 3)), np.zeros((n, 2, 3)), np.ones(n), "world")
+    q = np.tile(np.linspace(0.0, 1.0, n)[:, None], (1, 6))
+    return FeasibleGrasps(g, np.full(n, feasible), q)
+
+
+def test_clock_protocol_is_satisfied() -> None:
+    assert isinstance(ScriptedClock(0.0, 0.0), Clock)
+
+
+def test_time_condition_met_at_first_state_waits_the_difference() -> None:
+    clock = ScriptedClock(t0_s=10.0, planning_s=0.1)
+    robot = ScriptedRobot(clock, [0.3])
+    motion = ClutterMotion(t_2_s=10.0, p_2_x_m=-0.4, speed_m_s=0.055, lead_p0_x_m=0.05)
+    offsets = []
+
+    def check_at(offset: np.ndarray, q_ref: np.ndarray) -> FeasibleGrasps:
+        offsets.append(offset.copy())
+        return _grasps(3)
+
+    a = grasp_moving_object("o1", motion, check_at, robot, clock, DynamicPlannerConfig())
+    # t_c = t_p + t_m = 0.4; t_c + t_a = 0.9 < (3 - 2)·1 s: wait 0.1 s, approach, grasp at t_3 = t_2 + 1.
+    assert a.grasped and a.n == 3
+    assert a.wait_s == pytest.approx(0.1)
+    assert robot.grasped_at_s == pytest.approx(11.0)
+    assert a.t_p_s == pytest.approx(0.1) and a.t_m_s == pytest.approx(0.3)
+    # p_3 = p_2 + v·Δt, translated from p_0 (where the leading point is at 0.05).
+    np.testing.assert_allclose(offsets[0], [-0.4 + 0.055 - 0.05, 0.0, 0.0])
+
+
+def test_time_condition_missed_goes_on_to_later_states() -> None:
+    clock = ScriptedClock(t0_s=0.0, planning_s=0.1)
+    robot = ScriptedRobot(clock, [1.2, 0.2, 0.2])
+    motion = ClutterMotion(0.0, 0.0, 0.1, 0.0)
+    a = grasp_moving_object("o1", motion, lambda o, q: _grasps(2), robot, clock)
+    # n=3: t_c = 1.3, 1.8 ≥ 1. n=4: t_c = 1.6, 2.1 ≥ 2. n=5: t_c = 1.9, 2.4 < 3: wait 0.6.
+    assert [s.accepted for s in a.tries] == [False, False, True]
+    assert [s.t_c_s for s in a.tries] == pytest.approx([1.3, 1.6, 1.9])
+    assert a.n == 5 and a.wait_s == pytest.approx(0.6)
+    assert robot.grasped_at_s == pytest.approx(3.0)
+
+
+def test_later_object_starts_from_delayed_t2_with_propagated_position() -> None:
+    motion = ClutterMotion(t_2_s=5.0, p_2_x_m=-0.3, speed_m_s=0.11, lead_p0_x_m=0.0)
+    later = motion.delayed(12.0)
+    assert later.t_2_s == 12.0
+    assert later.p_2_x_m == pytest.approx(-0.3 + 0.11 * 7.0)
+    # The prediction of any future time is the same from either: the clutter's motion is unchanged.
+    np.testing.assert_allclose(later.offset_at(14.0), motion.offset_at(14.0))
+    clock = ScriptedClock(t0_s=12.0, planning_s=0.05)
+    robot = ScriptedRobot(clock, [0.4])
+    a = grasp_moving_object("o2", later, lambda o, q: _grasps(1), robot, clock)
+    assert a.t_2_s == 12.0 and a.grasped and robot.grasped_at_s == pytest.approx(13.0)
+
+
+def test_no_feasible_grasp_ever_ends_cleanly() -> None:
+    clock = ScriptedClock(t0_s=0.0, planning_s=0.01)
+    robot = ScriptedRobot(clock, [0.5])
+    cfg = DynamicPlannerConfig(max_lookahead_s=10.0)
+    a = grasp_moving_object(
+        "o1", ClutterMotion(0.0, 0.0, 0.1, 0.0), lambda o, q: _grasps(4, False), robot, clock, cfg
+    )
+    assert not a.grasped and a.reason == "no_feasible_grasp_before_belt_end"
+    assert len(a.tries) == 10 and robot.grasped_at_s is None
+    assert a.t_m_s == 0.0
+
+
+def test_chooses_the_feasible_grasp_nearest_the_current_configuration() -> None:
+    check = _grasps(5)
+    check.feasible[[0, 4]] = False
+    assert choose_grasp(check, np.full(6, 0.9)) == 3
+    assert choose_grasp(check, np.zeros(6)) == 1
+    check.feasible[:] = False
+    assert choose_grasp(check, np.zeros(6)) is None
