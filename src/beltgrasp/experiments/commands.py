@@ -1,0 +1,269 @@
+"""``beltgrasp experiment ...``: Table 1, the ablation, the speed study, speed estimation, reports.
+
+Selections accept lists and ranges: ``--clutters C1-C5``, ``--clutters C1,C3``, ``--arrangements
+A1-A3,A7``; speeds are comma-separated cm/s values (``--speeds 5.5,11``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import re
+from pathlib import Path
+from typing import Any
+
+from beltgrasp.errors import ConfigError
+
+log = logging.getLogger(__name__)
+
+_LIMITS = {"P": 3, "C": 5, "A": 10}
+_NAMES = {"P": "pattern", "C": "clutter set", "A": "arrangement"}
+
+
+def parse_selection(text: str, prefix: str) -> list[str]:
+    """Ids from a list/range expression: ``"C1-C5"``, ``"C1,C3"``, ``"A1-A3,A7"`` (order kept, no repeats).
+
+    Args:
+        text: the expression.
+        prefix: "P", "C" or "A".
+
+    Raises:
+        ConfigError: a token that is not ``<prefix><n>`` or ``<prefix><n>-<prefix><m>`` within the
+            paper's range (P1-P3, C1-C5, A1-A10).
+    """
+    limit, name = _LIMITS[prefix], _NAMES[prefix]
+    token_re = re.compile(rf"^{prefix}(\d+)(?:-{prefix}?(\d+))?$", re.IGNORECASE)
+    out: list[str] = []
+    for raw in text.split(","):
+        token = raw.strip()
+        m = token_re.match(token)
+        if not m:
+            raise ConfigError(
+                f"bad {name} selection '{token}' in '{text}': use e.g. {prefix}1, {prefix}1-{prefix}{limit} "
+                f"or {prefix}1,{prefix}3"
+            )
+        lo = int(m.group(1))
+        hi = int(m.group(2)) if m.group(2) else lo
+        if not 1 <= lo <= hi <= limit:
+            raise ConfigError(
+                f"{name} range '{token}' must lie within {prefix}1-{prefix}{limit}, low to high"
+            )
+        for i in range(lo, hi + 1):
+            if f"{prefix}{i}" not in out:
+                out.append(f"{prefix}{i}")
+    return out
+
+
+def parse_speeds(text: str) -> list[float]:
+    """Comma-separated positive speeds in cm/s: ``"5.5,11"`` → [5.5, 11.0]."""
+    try:
+        speeds = [float(t) for t in text.split(",") if t.strip()]
+    except ValueError as exc:
+        raise ConfigError(f"bad speed list '{text}': use comma-separated cm/s values like 5.5,11") from exc
+    if not speeds or any(s <= 0 for s in speeds):
+        raise ConfigError(f"bad speed list '{text}': speeds must be positive cm/s values")
+    return speeds
+
+
+def _overrides(args: argparse.Namespace) -> dict[str, Any]:
+    from beltgrasp.config import load_toml
+
+    data: dict[str, Any] = load_toml(args.config) if args.config else {}
+    clock: dict[str, Any] = {}
+    if args.time_measure:
+        clock["time_measure"] = args.time_measure
+    if args.compute_time_scale is not None:
+        clock["compute_time_scale"] = args.compute_time_scale
+    if clock:
+        data.setdefault("workcell", {}).setdefault("clock", {}).update(clock)
+    if data:
+        # fail here, in the parent, on an unknown key rather than in every worker
+        from beltgrasp.config import replace_from_dict
+        from beltgrasp.experiments.episode import EpisodeConfig
+
+        replace_from_dict(EpisodeConfig(), data)
+    return data
+
+
+def _cmd_sweep(args: argparse.Namespace) -> int:
+    from beltgrasp.experiments.metrics import latest_records, load_records, table1_rows
+    from beltgrasp.experiments.report import table1_markdown
+    from beltgrasp.experiments.sweep import PRESETS, run_sweep
+
+    preset = PRESETS[args.preset]
+    speeds = parse_speeds(args.speeds) if args.speeds else list(preset.speeds_cm_s)
+    result = run_sweep(
+        Path(args.out),
+        speeds=speeds,
+        patterns=parse_selection(args.patterns, "P"),
+        clutters=parse_selection(args.clutters, "C"),
+        arrangements=parse_selection(args.arrangements, "A"),
+        prescreen=args.prescreen or preset.prescreen,
+        workers=args.workers,
+        ray_address=args.ray_address,
+        database=args.database,
+        seed=args.seed,
+        videos=args.videos,
+        targets=args.targets,
+        config_overrides=_overrides(args),
+        retry_crashed=args.retry_crashed,
+    )
+    rows = table1_rows(latest_records(load_records(Path(args.out) / "episodes.jsonl")))
+    print(table1_markdown(rows))
+    print(
+        f"{result.finished} episodes run ({result.crashed} crashed), {result.skipped} already done, "
+        f"wall {result.wall_s / 60.0:.1f} min"
+    )
+    if result.report is not None:
+        print(f"wrote {result.report.table_md}, {result.report.table_csv}, {result.report.html}")
+    return 0
+
+
+def _cmd_report(args: argparse.Namespace) -> int:
+    from beltgrasp.experiments.report import EPISODES_FILE, render_report
+
+    out = Path(args.dir)
+    if not (out / EPISODES_FILE).is_file():
+        raise ConfigError(f"{out / EPISODES_FILE} does not exist: point at a sweep folder")
+    files = render_report(out, videos=args.videos)
+    print(files.table_md.read_text())
+    print(f"wrote {files.table_md}, {files.table_csv}, {files.html}")
+    return 0
+
+
+def run_speed_trials(out_dir: Path, speeds_cm_s: list[float], trials: int) -> dict[str, Any]:
+    """``run_speed_study`` per speed into ``out_dir/<speed>/``, plus ``speed_summary.json`` and ``.png``."""
+    from beltgrasp.experiments.metrics import speed_label
+    from beltgrasp.experiments.speed_study import run_speed_study
+
+    out_dir.mkdir(parents=True, exist_ok=True)
+    summary: dict[str, Any] = {"trials": trials, "speeds": []}
+    for s in speeds_cm_s:
+        r = run_speed_study(out_dir / speed_label(s), s, trials)
+        summary["speeds"].append(
+            {
+                "speed_cm_s": s,
+                "clutter_truth_cm_s": r["clutter_truth_cm_s"],
+                "eq2": {k: v for k, v in r["eq2"].items()},
+                "ours": {k: v for k, v in r["ours"].items()},
+                "p2_error_m_max": r["p2_error_m_max"],
+                "paper": r.get("paper"),
+            }
+        )
+    (out_dir / "speed_summary.json").write_text(json.dumps(summary, indent=2))
+    _plot_speed_summary(summary, out_dir / "speed_summary.png")
+    return summary
+
+
+def _plot_speed_summary(summary: dict[str, Any], path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    rows = summary["speeds"]
+    truth = [r["speed_cm_s"] for r in rows]
+    fig, ax = plt.subplots(figsize=(6.0, 4.0))
+    for key, label, dx in (("eq2", "eq. 2", -0.15), ("ours", "least squares", 0.15)):
+        err = [r[key]["mean_cm_s"] - r["speed_cm_s"] for r in rows]
+        std = [r[key]["std_cm_s"] for r in rows]
+        ax.errorbar([t + dx for t in truth], err, yerr=std, fmt="o", capsize=3, label=label)
+    paper = [(r["speed_cm_s"], r["paper"]) for r in rows if r.get("paper")]
+    if paper:
+        ax.errorbar(
+            [t for t, _ in paper],
+            [p["mean_cm_s"] - t for t, p in paper],
+            yerr=[p["std_cm_s"] for _, p in paper],
+            fmt="s",
+            color="grey",
+            capsize=3,
+            label="paper (real)",
+        )
+    ax.axhline(0.0, color="k", lw=0.8)
+    ax.set_xlabel("belt speed (cm/s)")
+    ax.set_ylabel("estimate − belt speed (cm/s), mean ± std")
+    ax.set_title(f"Speed estimation ({summary['trials']} trials per speed)")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def _cmd_speed(args: argparse.Namespace) -> int:
+    summary = run_speed_trials(Path(args.out), parse_speeds(args.speeds), args.trials)
+    for r in summary["speeds"]:
+        print(
+            f"{r['speed_cm_s']:6.2f} cm/s: eq. 2 {r['eq2']['mean_cm_s']:.3f} ± {r['eq2']['std_cm_s']:.3f}, "
+            f"ours {r['ours']['mean_cm_s']:.3f} ± {r['ours']['std_cm_s']:.3f} cm/s"
+        )
+    print(f"wrote {args.out}/speed_summary.json and speed_summary.png")
+    return 0
+
+
+def _add_sweep_args(sp: argparse.ArgumentParser, preset: str) -> None:
+    from beltgrasp.experiments.sweep import PRESETS
+
+    p = PRESETS[preset]
+    speeds = ",".join(f"{s:g}" for s in p.speeds_cm_s)
+    sp.add_argument("--out", required=True, help="sweep folder (episodes.jsonl, tables, plots, report.html)")
+    sp.add_argument("--speeds", default=None, help=f"belt speeds in cm/s, comma-separated (default {speeds})")
+    sp.add_argument("--patterns", default="P1-P3", help="patterns, e.g. P1-P3 or P1,P3 (default P1-P3)")
+    sp.add_argument("--clutters", default="C1-C5", help="clutter sets, e.g. C1-C5 or C1,C3 (default C1-C5)")
+    sp.add_argument("--arrangements", default="A1-A10", help="arrangements, e.g. A1-A10 (default A1-A10)")
+    sp.add_argument(
+        "--prescreen",
+        choices=("offline", "llm", "none"),
+        default=None,
+        help=f"pre-screener (default {p.prescreen})",
+    )
+    sp.add_argument("--workers", type=int, default=None, help="worker processes (default: one per core)")
+    sp.add_argument(
+        "--ray-address", default=None, help="run on this existing Ray cluster (pip install 'beltgrasp[ray]')"
+    )
+    sp.add_argument("--database", default="builtin", help="object database: 'builtin' or a YCB folder")
+    sp.add_argument("--videos", type=int, default=3, help="record videos of the first N episodes (default 3)")
+    sp.add_argument("--seed", type=int, default=0, help="episode seed (default 0)")
+    sp.add_argument(
+        "--targets", type=int, default=None, help="objects per episode (default 2 at 5.5 cm/s, 1 faster)"
+    )
+    sp.add_argument("--config", type=Path, default=None, help="TOML file overriding EpisodeConfig fields")
+    sp.add_argument(
+        "--time-measure",
+        choices=("wall", "process"),
+        default=None,
+        help="how compute is timed (default wall)",
+    )
+    sp.add_argument(
+        "--compute-time-scale",
+        type=float,
+        default=None,
+        help="world s per compute s (1 default; 0 freezes the world)",
+    )
+    sp.add_argument("--retry-crashed", action="store_true", help="run crashed episodes again on resume")
+    sp.set_defaults(func=_cmd_sweep, preset=preset)
+
+
+def add_experiment_parser(
+    subparsers: argparse._SubParsersAction[argparse.ArgumentParser],
+) -> argparse.ArgumentParser:
+    """Register ``experiment {table1,ablation,speed-study,speed,report}``; each leaf sets ``func``."""
+    from beltgrasp.experiments.sweep import PRESETS
+
+    ep = subparsers.add_parser("experiment", help="the paper's experiments: Table 1, ablation, speed studies")
+    sub = ep.add_subparsers(dest="experiment_command", required=True)
+    for name, preset in PRESETS.items():
+        _add_sweep_args(sub.add_parser(name, help=preset.description), name)
+    sp = sub.add_parser(
+        "speed", help="speed-estimation trials at several belt speeds, with a combined summary"
+    )
+    sp.add_argument("--out", required=True, help="output folder (one sub-folder per speed)")
+    sp.add_argument("--speeds", default="5.5,11,20,30", help="belt speeds in cm/s (default 5.5,11,20,30)")
+    sp.add_argument("--trials", type=int, default=10, help="trials per speed (default 10)")
+    sp.set_defaults(func=_cmd_speed)
+    sp = sub.add_parser("report", help="re-render tables, plots and report.html from DIR/episodes.jsonl")
+    sp.add_argument("dir", help="a sweep folder")
+    sp.add_argument("--videos", type=int, default=4, help="episode videos shown in the page (default 4)")
+    sp.set_defaults(func=_cmd_report)
+    return ep

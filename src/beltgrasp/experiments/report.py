@@ -1,0 +1,484 @@
+"""A sweep's outputs from its episode records: Table 1 (markdown, CSV), plots and one HTML page.
+
+Everything here is rendered from ``DIR/episodes.jsonl`` alone, so ``beltgrasp experiment report DIR``
+can redo it at any time (also while a sweep is still running). ``report.html`` is self-contained:
+plots are embedded as base64 data URIs, small videos too; larger videos are referenced by relative
+paths inside ``DIR``, so the page opens from disk with no server.
+"""
+
+from __future__ import annotations
+
+import base64
+import csv
+import html
+import json
+import logging
+import statistics
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from beltgrasp.experiments.metrics import (
+    AVERAGE,
+    CLUTTERS,
+    PAPER_ABLATION_NOTE,
+    CellRow,
+    crashed_episodes,
+    failure_counts,
+    format_rate,
+    latest_records,
+    load_records,
+    paper_rate,
+    speed_label,
+    stage_times,
+    table1_rows,
+)
+
+log = logging.getLogger(__name__)
+
+EPISODES_FILE = "episodes.jsonl"
+SWEEP_FILE = "sweep.json"
+CSV_COLUMNS = (
+    "pattern",
+    "clutter",
+    "speed_cm_s",
+    "episodes",
+    "targeted",
+    "performed",
+    "successes",
+    "SR",
+    "ER",
+)
+"""The columns of ``table1.csv``, in order."""
+
+MAX_EMBEDDED_VIDEO_BYTES = 3_000_000
+"""Videos up to this size are embedded in report.html; larger ones are linked relatively."""
+
+
+@dataclass(frozen=True)
+class ReportFiles:
+    """Paths of what :func:`render_report` wrote."""
+
+    table_md: Path
+    table_csv: Path
+    sr_er_png: Path
+    failures_png: Path
+    stage_times_png: Path
+    html: Path
+
+
+def _speed_blocks(speeds: Sequence[float]) -> list[list[float]]:
+    """Speeds two per table, like the paper's (5.5 and 11 side by side)."""
+    s = sorted(speeds)
+    return [s[i : i + 2] for i in range(0, len(s), 2)]
+
+
+def _cell(ours: float | None, paper: float | None) -> str:
+    return format_rate(ours) if paper is None else f"{format_rate(ours)} ({format_rate(paper)})"
+
+
+def table1_markdown(rows: Sequence[CellRow], with_paper: bool = True) -> str:
+    """Table 1 in the paper's layout: rows P SR / P ER, columns C1-C5 + Average per speed.
+
+    Cells read "ours (paper)" when ``with_paper`` and the paper has the cell. Averages are the mean of
+    the per-set rates. Clutter sets with no episodes show "–".
+    """
+    by = {(r.speed_cm_s, r.pattern, r.clutter): r for r in rows}
+    speeds = sorted({r.speed_cm_s for r in rows})
+    patterns = sorted({r.pattern for r in rows})
+    out: list[str] = []
+    for block in _speed_blocks(speeds):
+        header = ["Pattern", "Metric"]
+        for s in block:
+            header += [f"{c} @{speed_label(s)}" for c in CLUTTERS] + [f"**Average @{speed_label(s)} cm/s**"]
+        out.append("| " + " | ".join(header) + " |")
+        out.append("|" + "|".join([":-:"] * len(header)) + "|")
+        for p in patterns:
+            for metric in ("SR", "ER"):
+                cells = [p, metric]
+                for s in block:
+                    for c in (*CLUTTERS, AVERAGE):
+                        row = by.get((s, p, c))
+                        ours = None if row is None else (row.sr if metric == "SR" else row.er)
+                        paper = paper_rate(s, p, metric, c) if with_paper else None
+                        cells.append(_cell(ours, paper))
+                out.append("| " + " | ".join(cells) + " |")
+        out.append("")
+    return "\n".join(out)
+
+
+def counts_markdown(rows: Sequence[CellRow]) -> str:
+    """Per cell: episodes, targeted, performed, successes, crashed, and pooled vs mean averages."""
+    out = [
+        "| Speed (cm/s) | Pattern | Clutter | Episodes | Targeted | Performed | Successes | Crashed "
+        "| SR | ER | pooled SR | pooled ER |",
+        "|" + "|".join([":-:"] * 12) + "|",
+    ]
+    for r in rows:
+        c = r.counts
+        out.append(
+            f"| {speed_label(r.speed_cm_s)} | {r.pattern} | {r.clutter} | {c.episodes} | {c.targeted} | "
+            f"{c.performed} | {c.successes} | {c.crashed} | {format_rate(r.sr)} | {format_rate(r.er)} | "
+            f"{format_rate(r.pooled_sr)} | {format_rate(r.pooled_er)} |"
+        )
+    return "\n".join(out)
+
+
+def write_table1_csv(rows: Sequence[CellRow], path: Path) -> Path:
+    """``table1.csv``: one row per (pattern, clutter set or avg, speed); rates 0-1, empty if undefined.
+
+    The ``avg`` row's counts are summed over the clutter sets; its SR and ER are the mean of the
+    per-set rates (the paper's convention), not the ratio of those sums.
+    """
+
+    def rate(x: float | None) -> str:
+        return "" if x is None else f"{x:.4f}"
+
+    with path.open("w", newline="", encoding="utf-8") as f:
+        w = csv.writer(f)
+        w.writerow(CSV_COLUMNS)
+        for r in rows:
+            c = r.counts
+            w.writerow(
+                [
+                    r.pattern,
+                    r.clutter,
+                    speed_label(r.speed_cm_s),
+                    c.episodes,
+                    c.targeted,
+                    c.performed,
+                    c.successes,
+                    rate(r.sr),
+                    rate(r.er),
+                ]
+            )
+    return path
+
+
+def _plt() -> Any:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def plot_sr_er(rows: Sequence[CellRow], path: Path) -> Path:
+    """Bars of SR and ER (the per-set mean) per pattern and speed, ours beside the paper's."""
+    plt = _plt()
+    avg = [r for r in rows if r.clutter == AVERAGE]
+    labels = [f"{r.pattern}\n{speed_label(r.speed_cm_s)} cm/s" for r in avg]
+    fig, axes = plt.subplots(1, 2, figsize=(max(6.0, 1.1 * len(avg) + 3), 3.8), sharey=True)
+    for ax, metric in zip(axes, ("SR", "ER"), strict=True):
+        xs = list(range(len(avg)))
+        ours = [(r.sr if metric == "SR" else r.er) for r in avg]
+        paper = [paper_rate(r.speed_cm_s, r.pattern, metric, AVERAGE) for r in avg]
+        w = 0.38
+        ax.bar(
+            [x - w / 2 for x in xs], [100 * (v or 0.0) for v in ours], w, label="ours (sim)", color="#1f77b4"
+        )
+        ax.bar(
+            [x + w / 2 for x in xs],
+            [100 * (v or 0.0) for v in paper],
+            w,
+            label="paper (real)",
+            color="#bbbbbb",
+        )
+        for x, v in zip(xs, ours, strict=True):
+            ax.text(x - w / 2, 100 * (v or 0.0) + 1.5, format_rate(v), ha="center", fontsize=7)
+        ax.set_xticks(xs)
+        ax.set_xticklabels(labels, fontsize=8)
+        ax.set_ylim(0, 110)
+        ax.set_title(f"{metric} (mean over clutter sets)")
+        ax.set_ylabel("%")
+        ax.grid(axis="y", alpha=0.3)
+    handles, names = axes[0].get_legend_handles_labels()
+    fig.legend(handles, names, fontsize=8, loc="lower center", ncol=2)
+    fig.tight_layout(rect=(0.0, 0.07, 1.0, 1.0))
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def plot_failures(failures: dict[float, Any], path: Path) -> Path:
+    """Attempt outcomes per speed (grouped bars)."""
+    plt = _plt()
+    classes = sorted({k for c in failures.values() for k in c}, key=lambda k: (k != "success", k))
+    speeds = sorted(failures)
+    fig, ax = plt.subplots(figsize=(max(6.0, 0.8 * len(classes) + 2), 3.8))
+    w = 0.8 / max(1, len(speeds))
+    for i, s in enumerate(speeds):
+        xs = [j + (i - (len(speeds) - 1) / 2) * w for j in range(len(classes))]
+        ax.bar(xs, [failures[s].get(k, 0) for k in classes], w, label=f"{speed_label(s)} cm/s")
+    ax.set_xticks(range(len(classes)))
+    ax.set_xticklabels(classes, rotation=30, ha="right", fontsize=8)
+    ax.set_ylabel("attempts")
+    ax.set_title("Attempt outcomes (crashed: per targeted object)")
+    ax.grid(axis="y", alpha=0.3)
+    if speeds:
+        ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def plot_stage_times(times: dict[float, Any], path: Path, top: int = 14) -> Path:
+    """Median world seconds per stage and episode, per speed (horizontal bars, largest first)."""
+    plt = _plt()
+    speeds = sorted(times)
+    order: dict[str, float] = {}
+    for s in speeds:
+        for st in times[s]:
+            order[st.stage] = max(order.get(st.stage, 0.0), st.median_s)
+    stages = sorted(order, key=lambda k: -order[k])[:top][::-1]
+    fig, ax = plt.subplots(figsize=(7.5, max(3.0, 0.32 * len(stages) + 1.2)))
+    h = 0.8 / max(1, len(speeds))
+    for i, s in enumerate(speeds):
+        med = {st.stage: st.median_s for st in times[s]}
+        ys = [j + (i - (len(speeds) - 1) / 2) * h for j in range(len(stages))]
+        ax.barh(ys, [med.get(k, 0.0) for k in stages], h, label=f"{speed_label(s)} cm/s")
+    ax.set_yticks(range(len(stages)))
+    ax.set_yticklabels(stages, fontsize=8)
+    ax.set_xlabel("world seconds per episode (median)")
+    ax.set_title("Time per stage")
+    ax.grid(axis="x", alpha=0.3)
+    if speeds:
+        ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def _failures_markdown(failures: dict[float, Any]) -> str:
+    classes = sorted({k for c in failures.values() for k in c}, key=lambda k: (k != "success", k))
+    speeds = sorted(failures)
+    out = ["| Outcome | " + " | ".join(f"{speed_label(s)} cm/s" for s in speeds) + " |"]
+    out.append("|" + "|".join([":--"] + [":-:"] * len(speeds)) + "|")
+    for k in classes:
+        out.append(f"| {k} | " + " | ".join(str(failures[s].get(k, 0)) for s in speeds) + " |")
+    return "\n".join(out)
+
+
+def _stages_markdown(times: dict[float, Any]) -> str:
+    out = [
+        "| Speed (cm/s) | Stage | median s | mean s | max s | episodes with it |",
+        "|:-:|:--|--:|--:|--:|--:|",
+    ]
+    for s in sorted(times):
+        for st in times[s]:
+            out.append(
+                f"| {speed_label(s)} | {st.stage} | {st.median_s:.2f} | {st.mean_s:.2f} | {st.max_s:.2f} | "
+                f"{st.episodes_with_stage} |"
+            )
+    return "\n".join(out)
+
+
+def _sweep_summary(out_dir: Path) -> dict[str, Any]:
+    path = out_dir / SWEEP_FILE
+    if not path.is_file():
+        return {}
+    try:
+        data = json.loads(path.read_text())
+    except json.JSONDecodeError:
+        return {}
+    return data if isinstance(data, dict) else {}
+
+
+def _header_lines(records: Sequence[dict[str, Any]], sweep: dict[str, Any]) -> list[str]:
+    prescreens = sorted({str(r.get("prescreen") or "offline") for r in records})
+    wall = sum(float(run.get("wall_s", 0.0)) for run in sweep.get("runs", []))
+    ep_wall = [float(r["wall_s"]) for r in records if isinstance(r.get("wall_s"), (int, float))]
+    lines = [
+        f"Episodes: {len(records)} ({sum(1 for r in records if r.get('crashed'))} crashed); "
+        f"pre-screen: {', '.join(prescreens) or '–'}.",
+    ]
+    if sweep.get("runs"):
+        lines.append(
+            f"Sweep wall time: {wall / 60.0:.1f} min over {len(sweep['runs'])} run(s) "
+            f"(workers: {', '.join(str(r.get('workers')) for r in sweep['runs'])})."
+        )
+    if ep_wall:
+        lines.append(
+            f"Episode wall time: median {statistics.median(ep_wall):.0f} s, "
+            f"total {sum(ep_wall) / 60:.1f} min."
+        )
+    if "none" in prescreens:
+        lines.append(f"Paper's ablation: {PAPER_ABLATION_NOTE}.")
+    return lines
+
+
+AVERAGE_NOTE = (
+    "Cells read ours (paper). SR = successes / performed, ER = performed / targeted. "
+    "Average = mean of the per-clutter-set rates over the sets run (the paper's convention, over C1-C5; "
+    "the pooled rates of the summed counts are in the counts table). "
+    "A crashed episode counts as targeted, nothing performed. "
+    "'–' = undefined (nothing performed / no episodes). The paper's numbers are from the real cell "
+    "(YCB database, GPT-4o pre-screen); ours from the MuJoCo twin."
+)
+
+
+def render_markdown(records: Sequence[dict[str, Any]], sweep: dict[str, Any]) -> str:
+    """The whole ``table1.md``."""
+    rows = table1_rows(records)
+    parts = ["# Table 1: SR and ER for grasping moving clutter", ""]
+    parts += _header_lines(records, sweep)
+    parts += [
+        "",
+        AVERAGE_NOTE,
+        "",
+        table1_markdown(rows),
+        "## Counts per cell",
+        "",
+        counts_markdown(rows),
+        "",
+    ]
+    parts += ["## Attempt outcomes", "", _failures_markdown(failure_counts(records)), ""]
+    parts += ["## World seconds per stage and episode", "", _stages_markdown(stage_times(records)), ""]
+    crashed = crashed_episodes(records)
+    if crashed:
+        parts += ["## Crashed episodes", ""]
+        parts += [f"- `{c['key']}`: {c['error']}" for c in crashed]
+        parts.append("")
+    return "\n".join(parts)
+
+
+def _md_table_to_html(md: str) -> str:
+    """The pipe tables this module writes, as HTML (no markdown library needed)."""
+    out: list[str] = []
+    lines = [ln for ln in md.splitlines()]
+    i = 0
+    while i < len(lines):
+        ln = lines[i]
+        if (
+            ln.startswith("|")
+            and i + 1 < len(lines)
+            and set(lines[i + 1].replace("|", "").strip()) <= set(":-")
+        ):
+            head = [c.strip() for c in ln.strip("|").split("|")]
+            out.append(
+                "<table><thead><tr>"
+                + "".join(f"<th>{_inline(c)}</th>" for c in head)
+                + "</tr></thead><tbody>"
+            )
+            i += 2
+            while i < len(lines) and lines[i].startswith("|"):
+                cells = [c.strip() for c in lines[i].strip("|").split("|")]
+                out.append("<tr>" + "".join(f"<td>{_inline(c)}</td>" for c in cells) + "</tr>")
+                i += 1
+            out.append("</tbody></table>")
+            continue
+        if ln.strip():
+            out.append(f"<p>{_inline(ln)}</p>")
+        i += 1
+    return "\n".join(out)
+
+
+def _inline(text: str) -> str:
+    t = html.escape(text)
+    if t.startswith("**") and t.endswith("**"):
+        t = f"<b>{t[2:-2]}</b>"
+    return t
+
+
+def _data_uri(path: Path, mime: str) -> str:
+    return f"data:{mime};base64," + base64.b64encode(path.read_bytes()).decode("ascii")
+
+
+def _videos(out_dir: Path, limit: int) -> list[tuple[str, Path]]:
+    found = sorted(out_dir.glob("episodes/*/*.mp4"))[:limit]
+    return [(p.parent.name, p) for p in found]
+
+
+_CSS = (
+    "body{font-family:sans-serif;max-width:1300px;margin:1.5em auto;padding:0 1em;color:#222}"
+    "table{border-collapse:collapse;margin:0.6em 0;font-size:0.85em}"
+    "td,th{border:1px solid #ccc;padding:3px 7px;text-align:center}th{background:#f2f2f2}"
+    "img{max-width:100%;border:1px solid #eee}video{width:420px;margin:4px}"
+    ".vid{display:inline-block;vertical-align:top;font-size:0.8em}pre{font-size:0.75em;white-space:pre-wrap}"
+)
+
+
+def render_html(
+    out_dir: Path,
+    records: Sequence[dict[str, Any]],
+    sweep: dict[str, Any],
+    images: dict[str, Path],
+    videos: int,
+) -> str:
+    """The self-contained ``report.html``."""
+    rows = table1_rows(records)
+    body = ["<h1>beltgrasp: Table 1 reproduced in simulation</h1>"]
+    body += [f"<p>{html.escape(line)}</p>" for line in _header_lines(records, sweep)]
+    body.append(f"<p><i>{html.escape(AVERAGE_NOTE)}</i></p>")
+    body.append("<h2>Table 1</h2>" + _md_table_to_html(table1_markdown(rows)))
+    body.append(f'<img alt="SR and ER" src="{_data_uri(images["sr_er"], "image/png")}">')
+    body.append("<h2>Counts per cell</h2>" + _md_table_to_html(counts_markdown(rows)))
+    body.append("<h2>Attempt outcomes</h2>" + _md_table_to_html(_failures_markdown(failure_counts(records))))
+    body.append(f'<img alt="failure classes" src="{_data_uri(images["failures"], "image/png")}">')
+    body.append("<h2>World seconds per stage</h2>")
+    body.append(f'<img alt="stage times" src="{_data_uri(images["stage_times"], "image/png")}">')
+    body.append(_md_table_to_html(_stages_markdown(stage_times(records))))
+    crashed = crashed_episodes(records)
+    if crashed:
+        body.append("<h2>Crashed episodes</h2><ul>")
+        body += [f"<li><code>{html.escape(c['key'])}</code>: {html.escape(c['error'])}</li>" for c in crashed]
+        body.append("</ul>")
+    vids = _videos(out_dir, videos)
+    if vids:
+        body.append("<h2>Episode videos</h2>")
+        by_dir = {}
+        for r in records:
+            by_dir[Path(str(r.get("out_dir") or "")).name] = r
+        for name, path in vids:
+            if path.stat().st_size <= MAX_EMBEDDED_VIDEO_BYTES:
+                src = _data_uri(path, "video/mp4")
+            else:
+                src = html.escape(path.relative_to(out_dir).as_posix())
+            r = by_dir.get(name, {})
+            outcomes = ", ".join(str(a.get("outcome")) for a in r.get("attempts") or [])
+            body.append(
+                f'<div class="vid"><video controls muted preload="metadata" src="{src}"></video>'
+                f"<br>{html.escape(name)}: {html.escape(outcomes)}</div>"
+            )
+    return (
+        '<!DOCTYPE html><html><head><meta charset="utf-8"><title>beltgrasp Table 1</title>'
+        f"<style>{_CSS}</style></head><body>" + "\n".join(body) + "</body></html>\n"
+    )
+
+
+def render_report(
+    out_dir: Path, records: Sequence[dict[str, Any]] | None = None, videos: int = 4
+) -> ReportFiles:
+    """Write table1.md, table1.csv, sr_er.png, failures.png, stage_times.png and report.html.
+
+    Args:
+        out_dir: the sweep directory.
+        records: episode records; default: read ``out_dir/episodes.jsonl`` (last record per key).
+        videos: how many episode videos the page shows.
+    """
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    recs = latest_records(records if records is not None else load_records(out_dir / EPISODES_FILE))
+    sweep = _sweep_summary(out_dir)
+    rows = table1_rows(recs)
+    files = ReportFiles(
+        out_dir / "table1.md",
+        out_dir / "table1.csv",
+        out_dir / "sr_er.png",
+        out_dir / "failures.png",
+        out_dir / "stage_times.png",
+        out_dir / "report.html",
+    )
+    files.table_md.write_text(render_markdown(recs, sweep), encoding="utf-8")
+    write_table1_csv(rows, files.table_csv)
+    plot_sr_er(rows, files.sr_er_png)
+    plot_failures(failure_counts(recs), files.failures_png)
+    plot_stage_times(stage_times(recs), files.stage_times_png)
+    images = {"sr_er": files.sr_er_png, "failures": files.failures_png, "stage_times": files.stage_times_png}
+    files.html.write_text(render_html(out_dir, recs, sweep, images, videos), encoding="utf-8")
+    log.info("wrote %s, %s, plots and %s", files.table_md, files.table_csv, files.html)
+    return files

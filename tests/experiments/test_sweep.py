@@ -1,0 +1,314 @@
+"""The sweep runner with tiny episode functions in real spawned workers: resume, crashes, outputs."""
+
+from __future__ import annotations
+
+import csv
+import importlib.util
+import json
+import os
+import re
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from beltgrasp.errors import ConfigError, MissingDependencyError
+from beltgrasp.experiments.commands import parse_selection, parse_speeds
+from beltgrasp.experiments.metrics import episode_key, load_records
+from beltgrasp.experiments.report import CSV_COLUMNS, render_report
+from beltgrasp.experiments.sweep import (
+    THREAD_ENV_VARS,
+    EpisodeTask,
+    Journal,
+    default_targets,
+    plan_episodes,
+    run_sweep,
+)
+
+SMALL = {"speeds": (5.5, 11.0), "patterns": ("P1", "P2"), "clutters": ("C1",), "arrangements": ("A1", "A2")}
+"""8 episodes."""
+
+
+def fake_episode(task: EpisodeTask) -> dict[str, Any]:
+    """A record shaped like run_episode's, decided by the scenario id; reports the worker's env."""
+    ok = task.scenario.endswith("A1")
+    attempts = [{"outcome": "success" if ok else "missed", "performed": ok} for _ in range(task.targets)]
+    return {
+        "scenario": task.scenario,
+        "speed_cm_s": task.speed_cm_s,
+        "seed": task.seed,
+        "targets": task.targets,
+        "performed": sum(a["performed"] for a in attempts),
+        "successes": sum(a["outcome"] == "success" for a in attempts),
+        "attempts": attempts,
+        "error": None,
+        "stage_totals_s": {"match": 1.5, "motion": 4.0},
+        "env": {k: os.environ.get(k) for k in (*THREAD_ENV_VARS, "MUJOCO_GL")},
+    }
+
+
+def raising_episode(task: EpisodeTask) -> dict[str, Any]:
+    """Raises on P2-C1-A2, else as fake_episode."""
+    if task.scenario == "P2-C1-A2":
+        raise RuntimeError(f"planner exploded on {task.scenario}")
+    return fake_episode(task)
+
+
+def dying_episode(task: EpisodeTask) -> dict[str, Any]:
+    """Kills its worker process on P1-C1-A2 at 5.5 cm/s (as a segfault would)."""
+    if task.scenario == "P1-C1-A2" and task.speed_cm_s == 5.5:
+        os._exit(3)
+    return fake_episode(task)
+
+
+def keys_in(path: Path) -> list[str]:
+    return [r["key"] for r in load_records(path)]
+
+
+# ---------------------------------------------------------------------------------------------- parsing
+
+
+def test_parse_selection_ranges_and_lists() -> None:
+    assert parse_selection("C1-C5", "C") == ["C1", "C2", "C3", "C4", "C5"]
+    assert parse_selection("C1,C3", "C") == ["C1", "C3"]
+    assert parse_selection("A1-A3,A7,a2", "A") == ["A1", "A2", "A3", "A7"]
+    assert parse_selection("P2", "P") == ["P2"]
+    assert parse_selection("A1-10", "A") == [f"A{i}" for i in range(1, 11)]
+    for bad, prefix in (("C6", "C"), ("C3-C1", "C"), ("X1", "C"), ("C1-", "C"), ("", "P"), ("A0", "A")):
+        with pytest.raises(ConfigError):
+            parse_selection(bad, prefix)
+    assert parse_speeds("5.5,11") == [5.5, 11.0]
+    for bad in ("5.5,fast", "", "-1"):
+        with pytest.raises(ConfigError):
+            parse_speeds(bad)
+
+
+def test_plan_is_speed_major_and_targets_follow_the_paper() -> None:
+    plan = plan_episodes(**SMALL)
+    assert len(plan) == 8
+    assert [s for _, s in plan] == [5.5] * 4 + [11.0] * 4
+    assert plan[0] == ("P1-C1-A1", 5.5)
+    assert (default_targets(5.5), default_targets(11.0), default_targets(33.0)) == (2, 1, 1)
+    with pytest.raises(ConfigError):
+        plan_episodes((5.5,), ("P1",), ("C1",), ())
+    with pytest.raises(ConfigError):
+        plan_episodes((5.5,), ("Q1",), ("C1",), ("A1",))
+
+
+def test_unknown_prescreen_and_mixed_prescreen_folder(tmp_path: Path) -> None:
+    with pytest.raises(ConfigError):
+        run_sweep(tmp_path, prescreen="gpt", episode_fn=fake_episode, **SMALL)
+    j = Journal(tmp_path / "episodes.jsonl")
+    j.append({"scenario": "P1-C1-A1", "speed_cm_s": 5.5, "seed": 0, "prescreen": "offline", "targets": 2})
+    j.close()
+    with pytest.raises(ConfigError, match="pre-screen"):
+        run_sweep(tmp_path, prescreen="none", episode_fn=fake_episode, render=False, progress=False, **SMALL)
+
+
+def test_experiment_parser_presets_and_speed_summary(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    import argparse
+
+    from beltgrasp.experiments import commands, speed_study
+
+    parser = argparse.ArgumentParser()
+    commands.add_experiment_parser(parser.add_subparsers(dest="command"))
+    args = parser.parse_args(
+        ["experiment", "ablation", "--out", "x", "--clutters", "C1,C3", "--workers", "2"]
+    )
+    assert (args.preset, args.clutters, args.workers, args.prescreen) == ("ablation", "C1,C3", 2, None)
+    assert args.func is commands._cmd_sweep
+    assert parser.parse_args(["experiment", "report", "d"]).func is commands._cmd_report
+
+    def fake_study(out_dir: Path, speed_cm_s: float, trials: int = 10) -> dict[str, Any]:
+        out_dir.mkdir(parents=True)
+        stats = {"mean_cm_s": speed_cm_s * 1.01, "std_cm_s": 0.1}
+        return {"clutter_truth_cm_s": speed_cm_s, "eq2": stats, "ours": stats, "p2_error_m_max": 0.002}
+
+    monkeypatch.setattr(speed_study, "run_speed_study", fake_study)
+    summary = commands.run_speed_trials(tmp_path, [5.5, 20.0], trials=2)
+    assert [r["speed_cm_s"] for r in summary["speeds"]] == [5.5, 20.0]
+    assert (tmp_path / "5.5").is_dir() and (tmp_path / "20").is_dir()
+    assert json.loads((tmp_path / "speed_summary.json").read_text())["trials"] == 2
+    assert (tmp_path / "speed_summary.png").is_file()
+
+
+# ---------------------------------------------------------------------------------------------- running
+
+
+def test_resume_runs_only_the_rest_and_reruns_a_truncated_line(tmp_path: Path) -> None:
+    path = tmp_path / "episodes.jsonl"
+    plan = plan_episodes(**SMALL)
+    finished = plan[:3]
+    lines = [
+        json.dumps(
+            {
+                "key": episode_key(s, v, "offline", 0),
+                "scenario": s,
+                "speed_cm_s": v,
+                "seed": 0,
+                "prescreen": "offline",
+                "targets": default_targets(v),
+                "performed": 0,
+                "successes": 0,
+                "attempts": [],
+                "from_before": True,
+            }
+        )
+        for s, v in finished
+    ]
+    killed = json.dumps({"key": episode_key(*plan[3], "offline", 0), "scenario": plan[3][0]})[:30]
+    path.write_text("\n".join(lines) + "\n" + killed)
+
+    result = run_sweep(tmp_path, workers=2, episode_fn=fake_episode, render=False, progress=False, **SMALL)
+
+    assert (result.planned, result.skipped, result.finished, result.crashed) == (8, 3, 5, 0)
+    records = load_records(path)
+    assert len(records) == 8  # the partial line is gone, not glued to the next record
+    assert [r["key"] for r in records if r.get("from_before")] == [
+        episode_key(s, v, "offline", 0) for s, v in finished
+    ]
+    new = [r for r in records if not r.get("from_before")]
+    assert sorted(r["key"] for r in new) == sorted(episode_key(s, v, "offline", 0) for s, v in plan[3:])
+    assert all(r["worker_pid"] != os.getpid() for r in new)
+    for r in new:  # the workers were pinned to one thread per numeric library and EGL
+        assert r["env"] == dict.fromkeys(THREAD_ENV_VARS, "1") | {
+            "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")
+        }
+        assert r["out_dir"].startswith("episodes/") and r["crashed"] is False
+
+    again = run_sweep(tmp_path, workers=2, episode_fn=fake_episode, render=False, progress=False, **SMALL)
+    assert (again.skipped, again.finished) == (8, 0)
+    assert len(load_records(path)) == 8
+    runs = json.loads((tmp_path / "sweep.json").read_text())["runs"]
+    assert [r["finished"] for r in runs] == [5, 0]
+
+
+def test_a_raising_episode_is_recorded_as_crashed_and_the_sweep_goes_on(tmp_path: Path) -> None:
+    result = run_sweep(
+        tmp_path, workers=2, episode_fn=raising_episode, videos=2, render=False, progress=False, **SMALL
+    )
+    records = load_records(tmp_path / "episodes.jsonl")
+    assert (result.finished, result.crashed, len(records)) == (8, 2, 8)
+    bad = [r for r in records if r["crashed"]]
+    assert {r["scenario"] for r in bad} == {"P2-C1-A2"}
+    assert all("RuntimeError: planner exploded on P2-C1-A2" in r["error"] for r in bad)
+    assert all("Traceback" in r["error"] for r in bad)
+    assert all(r["targets"] == default_targets(r["speed_cm_s"]) and r["performed"] == 0 for r in bad)
+    by_key = {r["key"]: r for r in records}
+    assert by_key[episode_key("P1-C1-A1", 5.5, "offline", 0)]["video"] is True  # first two of the list
+    assert by_key[episode_key("P1-C1-A2", 5.5, "offline", 0)]["video"] is True
+    assert sum(r["video"] for r in records) == 2
+
+    # a resume keeps crashed records unless asked to retry them
+    assert (
+        run_sweep(tmp_path, episode_fn=raising_episode, render=False, progress=False, **SMALL).finished == 0
+    )
+    retried = run_sweep(
+        tmp_path,
+        workers=2,
+        episode_fn=fake_episode,
+        retry_crashed=True,
+        render=False,
+        progress=False,
+        **SMALL,
+    )
+    assert (retried.finished, retried.crashed) == (2, 0)
+
+
+def test_a_dead_worker_is_retried_once_then_recorded_as_crashed(tmp_path: Path) -> None:
+    small = {**SMALL, "patterns": ("P1",)}
+    result = run_sweep(tmp_path, workers=2, episode_fn=dying_episode, render=False, progress=False, **small)
+    records = load_records(tmp_path / "episodes.jsonl")
+    assert (result.finished, len(records)) == (4, 4)
+    assert len({r["key"] for r in records}) == 4
+    (dead,) = [r for r in records if r["crashed"]]
+    assert dead["key"] == episode_key("P1-C1-A2", 5.5, "offline", 0)
+    assert "died" in dead["error"]
+
+
+@pytest.mark.skipif(importlib.util.find_spec("ray") is not None, reason="ray is installed")
+def test_ray_address_without_ray_is_a_missing_dependency(tmp_path: Path) -> None:
+    with pytest.raises(MissingDependencyError, match=r"beltgrasp\[ray\]"):
+        run_sweep(
+            tmp_path, ray_address="auto", episode_fn=fake_episode, render=False, progress=False, **SMALL
+        )
+
+
+# ---------------------------------------------------------------------------------------------- outputs
+
+
+@pytest.fixture(scope="module")
+def rendered(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    out = tmp_path_factory.mktemp("sweep")
+    run_sweep(out, workers=2, episode_fn=raising_episode, render=False, progress=False, **SMALL)
+    video = out / "episodes" / "P1-C1-A1_5.5" / "episode.mp4"
+    video.parent.mkdir(parents=True)
+    video.write_bytes(b"\x00\x00\x00\x18ftypmp42" + b"\x00" * 64)  # a stand-in; only embedded
+    render_report(out)
+    return out
+
+
+def test_table1_csv_columns_and_rows(rendered: Path) -> None:
+    with (rendered / "table1.csv").open() as f:
+        reader = csv.reader(f)
+        header = next(reader)
+        rows = list(reader)
+    assert tuple(header) == CSV_COLUMNS
+    assert header == [
+        "pattern",
+        "clutter",
+        "speed_cm_s",
+        "episodes",
+        "targeted",
+        "performed",
+        "successes",
+        "SR",
+        "ER",
+    ]
+    keyed = {(r[0], r[1], r[2]): r for r in rows}
+    assert set(keyed) == {(p, c, s) for p in ("P1", "P2") for c in ("C1", "avg") for s in ("5.5", "11")}
+    # P1 C1 at 5.5: A1 two successes, A2 two misses (not performed): SR 1, ER 0.5
+    assert keyed["P1", "C1", "5.5"][3:] == ["2", "4", "2", "2", "1.0000", "0.5000"]
+    # P2 C1 at 11: A1 one success, A2 crashed (targeted, not performed)
+    assert keyed["P2", "C1", "11"][3:] == ["2", "2", "1", "1", "1.0000", "0.5000"]
+
+
+def test_table1_md_and_plots_written(rendered: Path) -> None:
+    md = (rendered / "table1.md").read_text()
+    assert "| P1 | SR |" in md and "| P3 |" not in md
+    assert "Average @5.5 cm/s" in md and "Average @11 cm/s" in md
+    assert "Crashed episodes" in md and "P2-C1-A2" in md
+    for name in ("sr_er.png", "failures.png", "stage_times.png"):
+        assert (rendered / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_report_html_is_self_contained(rendered: Path) -> None:
+    page = (rendered / "report.html").read_text()
+    assert "http://" not in page and "https://" not in page and "file://" not in page
+    sources = re.findall(r'src="([^"]*)"', page)
+    assert sum(s.startswith("data:image/png;base64,") for s in sources) == 3
+    assert any(s.startswith("data:video/mp4;base64,") for s in sources)
+    assert all(s.startswith("data:") or not re.match(r"^[a-z]+:|/", s) for s in sources)
+    assert "<table>" in page and "Crashed episodes" in page
+
+
+@pytest.mark.slow
+def test_one_real_episode_through_the_sweep(tmp_path: Path) -> None:
+    """A real episode (1-4 min): the default episode function in a spawned worker, then the report."""
+    result = run_sweep(
+        tmp_path,
+        speeds=(11.0,),
+        patterns=("P1",),
+        clutters=("C1",),
+        arrangements=("A1",),
+        workers=1,
+        videos=0,
+        progress=False,
+    )
+    (record,) = load_records(tmp_path / "episodes.jsonl")
+    assert result.finished == 1
+    assert record["crashed"] is False, record.get("error")
+    assert record["targets"] == 1 and len(record["attempts"]) >= 1
+    assert record["stage_totals_s"] and record["wall_s"] > 0
+    assert (tmp_path / "episodes" / "P1-C1-A1_11" / "episode.json").is_file()
+    assert (tmp_path / "report.html").is_file()
