@@ -286,6 +286,14 @@ def static_planning(
     return plan, local
 
 
+def _depth_stream(world: World, duration_s: float, fps: float) -> Any:
+    """The camera stream; depth only where the camera offers it (the tracker uses depth alone)."""
+    try:
+        return world.camera.stream(duration_s, fps, with_ids=False, with_rgb=False)  # type: ignore[call-arg]
+    except TypeError:
+        return world.camera.stream(duration_s, fps)
+
+
 def local_detection(
     world: World, local: LocalObservation, config: PipelineConfig, clouds: list[ObjectCloud] | None = None
 ) -> tuple[SpeedEstimate, SpeedEstimate, LocalObservation]:
@@ -302,7 +310,7 @@ def local_detection(
     for retry in range(config.local_retries + 1):
         traj = plan_point_to_point(world.arm.joint_positions(), local.q_rad, JointLimits())
         world.arm.move(traj, "motion:to_local_view")
-        stream = world.camera.stream(config.max_stream_s, speed_cfg.fps_hz)
+        stream = _depth_stream(world, config.max_stream_s, speed_cfg.fps_hz)
         try:
             eq2, ours = estimate_speed(stream, speed_cfg)
             return eq2, ours, local
@@ -479,7 +487,12 @@ def dynamic_grasping(
             nb: list[PlanningObject] = neighbours,
         ) -> FeasibleGrasps:
             chk = check_grasps_at(e, offset, kin, q_ref, nb, config.static, world.gripper.spec)
-            return FeasibleGrasps(chk.grasps, chk.feasible, chk.q_rad)
+            feasible = chk.feasible.copy()
+            # The pregrasp must be reachable on a branch near the grasp's (the planner checks the grasp).
+            for i in np.flatnonzero(feasible):
+                if kin.ik_nearest(actions.pregrasp_of(chk.grasps.T_frame_grasp[i]), chk.q_rad[i]) is None:
+                    feasible[i] = False
+            return FeasibleGrasps(chk.grasps, feasible, chk.q_rad)
 
         try:
             attempt = grasp_moving_object(entry.name, m, check_at, actions, world.clock, config.dynamic)

@@ -262,6 +262,11 @@ def run_episode(
     return episode
 
 
+def _phase(r: dict[str, Any], name: str) -> float:
+    """World time a phase of the attempt ended (inf when it never did)."""
+    return float((r.get("phase_times") or {}).get(name, np.inf))
+
+
 def _sequence_record(e: Any) -> dict[str, Any]:
     return {
         "object": e.name,
@@ -289,11 +294,10 @@ def _classify(r: dict[str, Any]) -> dict[str, Any]:
     out["performed"] = performed
     if not held:
         out["outcome"] = "collision" if r.get("collided_with") else "missed"
-    elif r.get("in_box") and r.get("lost_at_s") is None:
-        out["outcome"] = "success"
-    elif r.get("lost_at_s") is not None:
-        lifted = (r.get("phase_times") or {}).get("lifted_s", np.inf)
-        out["outcome"] = "slipped" if r["lost_at_s"] <= lifted else "dropped_in_transit"
+    elif r.get("lost_at_s") is not None and r["lost_at_s"] < _phase(r, "carried_s"):
+        out["outcome"] = "slipped" if r["lost_at_s"] <= _phase(r, "lifted_s") else "dropped_in_transit"
+    elif r.get("in_box"):
+        out["outcome"] = "success"  # it left the pads only when the gripper opened over the box
     else:
         out["outcome"] = "not_in_box"
     return out

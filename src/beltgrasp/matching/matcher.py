@@ -38,14 +38,15 @@ class MatchConfig:
     """Settings of similarity matching.
 
     Attributes:
-        k: candidates asked of the pre-screener per object.
+        k: candidates asked of the pre-screener per object (the paper's 5; 8 took 1.6x the time,
+            and the winner among 8 was ranked 6th by the offline pre-screen for 3 of 25 P3 objects).
         cloud: object-cloud settings.
         registration: registration and scoring settings.
         near_tie_margin: best and runner-up scores closer than this are a near-tie.
         min_score: a best score below this means the registration failed.
     """
 
-    k: int = 8
+    k: int = 5
     cloud: CloudConfig = field(default_factory=CloudConfig)
     registration: RegistrationConfig = field(default_factory=RegistrationConfig)
     near_tie_margin: float = 0.02

@@ -497,13 +497,14 @@ class PrescreenConfig:
     Attributes:
         kind: "offline", "llm" or "none".
         k: candidates per object (the paper asks for 5; 10 keeps match quality near the exhaustive
-            limit at about 5x less time, DESIGN.md).
+            limit at about 5x less time, DESIGN.md; 5 keeps the frame-to-motion latency within
+            issue 8's 2 s budget, see ``MatchConfig.k``).
         offline: offline pre-screener settings (also the LLM's fallback).
         llm: LLM endpoint settings.
     """
 
     kind: str = "offline"
-    k: int = 8
+    k: int = 5
     offline: OfflineConfig = field(default_factory=OfflineConfig)
     llm: LLMConfig = field(default_factory=LLMConfig)
 

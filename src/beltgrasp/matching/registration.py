@@ -30,7 +30,7 @@ from __future__ import annotations
 import logging
 import os
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 import open3d as o3d
@@ -59,14 +59,16 @@ class RegistrationConfig:
         voxel_m: voxel size of both clouds.
         fpfh_radius_factor: FPFH radius as a multiple of ``voxel_m``.
         normal_radius_factor: model normal-estimation radius (for the features) × ``voxel_m``.
-        ransac_max_iterations: RANSAC iteration cap.
+        ransac_max_iterations: RANSAC iteration cap (at the coarse voxel, with the upright starts
+            tried first, 3k chose the same references as 10k on 25 P3 objects at 15% less time).
         ransac_confidence: RANSAC's early-stop confidence.
         ransac_distance_factor: RANSAC inlier distance × ``voxel_m``.
         icp_coarse_factor: first ICP stage's correspondence distance × ``voxel_m``.
         icp_fine_factor: second ICP stage's correspondence distance × ``voxel_m``.
         icp_coarse_iterations: iterations of the coarse ICP stage (run on every hypothesis).
         icp_max_iterations: iterations of the fine ICP stage (run on the best ``refine_top``).
-        refine_top: how many hypotheses, best first after the coarse stage, are refined.
+        refine_top: how many hypotheses, best first after the coarse stage, are refined (1: on P3
+            scenarios 2 cost 30% more matching time and changed no quality figure measurably).
         tau_m: distance threshold of the fitness and the two-sided score.
         normal_max_deg: largest angle between observed and model normals for a precise point.
         window_margin_px: margin around the object's box and the model's projection scored.
@@ -77,19 +79,27 @@ class RegistrationConfig:
         min_points: fewer observed points than this is an input error.
         disk_cache: keep model features in the on-disk cache.
         seed: seed of RANSAC's random sampling (Open3D's global generator).
+        coarse_voxel_m: voxel size of FPFH and RANSAC (clouds downsampled to it; both ICP stages and
+            the score use ``voxel_m``: coarse ICP at 8 mm lost two of 15 YCB leave-one-out objects).
+            None: one voxel size for everything (the behaviour before December 2026).
+        ransac_skip_score: with the belt prior on, the upright hypotheses are tried first and RANSAC
+            is skipped when one of them scores at least this after its coarse ICP (above 1: never
+            skipped). Measured on P3 scenarios: an upright start won 20 of 24 objects.
+        coarse_score_stride_px: pixel stride of the recall in the coarse stage's scores (they only
+            rank hypotheses; the final score uses every pixel). 1: every pixel.
     """
 
     voxel_m: float = 0.005
     fpfh_radius_factor: float = 5.0
     normal_radius_factor: float = 2.5
-    ransac_max_iterations: int = 10_000
+    ransac_max_iterations: int = 3_000
     ransac_confidence: float = 0.999
     ransac_distance_factor: float = 1.5
     icp_coarse_factor: float = 3.0
     icp_fine_factor: float = 1.2
     icp_coarse_iterations: int = 15
     icp_max_iterations: int = 30
-    refine_top: int = 2
+    refine_top: int = 1
     tau_m: float = 0.008
     normal_max_deg: float = 45.0
     window_margin_px: int = 12
@@ -100,10 +110,15 @@ class RegistrationConfig:
     min_points: int = 30
     disk_cache: bool = True
     seed: int = 0
+    coarse_voxel_m: float | None = 0.008
+    ransac_skip_score: float = 0.85
+    coarse_score_stride_px: int = 2
 
     def __post_init__(self) -> None:
         if self.voxel_m <= 0 or self.tau_m <= 0:
             raise ValueError("voxel_m and tau_m must be positive")
+        if self.coarse_voxel_m is not None and self.coarse_voxel_m < self.voxel_m:
+            raise ValueError("coarse_voxel_m must be None or at least voxel_m")
         if self.ransac_max_iterations < 1:
             raise ValueError("ransac_max_iterations must be >= 1")
 
@@ -283,13 +298,18 @@ class Observation:
     Attributes:
         cloud: the object's cloud.
         pcd: the same points with normals as an Open3D cloud.
-        fpfh: its FPFH descriptors (33, n).
+        fpfh: FPFH descriptors (33, m) of :attr:`global_pcd`.
         mask: the detection mask (h, w).
         depth_m: the frame's depth image (h, w).
         intrinsics: camera intrinsics.
         T_world_camera: camera pose (4, 4) at capture.
         main_axis_yaw_rad: yaw of the main axis of the observed footprint (x-y).
         seconds: time to compute the features.
+        global_pcd: the cloud of the global stage (RANSAC, coarse ICP): :attr:`pcd` downsampled to
+            ``coarse_voxel_m``, or :attr:`pcd` itself.
+        mask_box: the mask's pixel box (u0, v0, u1, v1), u1 and v1 exclusive.
+        global_points_world: the points (m, 3) of :attr:`global_pcd`.
+        global_normals_world: their unit normals (m, 3).
     """
 
     cloud: ObjectCloud
@@ -301,12 +321,32 @@ class Observation:
     T_world_camera: NDArray[np.float64]
     main_axis_yaw_rad: float
     seconds: float
+    global_pcd: o3d.geometry.PointCloud
+    mask_box: tuple[int, int, int, int]
+    global_points_world: NDArray[np.float64]
+    global_normals_world: NDArray[np.float64]
 
     def feature(self) -> o3d.pipelines.registration.Feature:
         """The FPFH descriptors as an Open3D feature."""
         f = o3d.pipelines.registration.Feature()
         f.data = self.fpfh
         return f
+
+
+def _downsample(pcd: o3d.geometry.PointCloud, voxel_m: float) -> o3d.geometry.PointCloud:
+    """Voxel-downsampled copy with renormalised normals."""
+    out = pcd.voxel_down_sample(voxel_m)
+    normals = np.asarray(out.normals, dtype=float)
+    normals /= np.maximum(np.linalg.norm(normals, axis=1, keepdims=True), 1e-12)
+    out.normals = o3d.utility.Vector3dVector(normals)
+    return out
+
+
+def _global_config(config: RegistrationConfig) -> RegistrationConfig:
+    """The settings of the global stage's model features (the coarse voxel, when set)."""
+    if config.coarse_voxel_m is None or config.coarse_voxel_m == config.voxel_m:
+        return config
+    return replace(config, voxel_m=config.coarse_voxel_m, coarse_voxel_m=None)
 
 
 def prepare_observation(
@@ -326,17 +366,32 @@ def prepare_observation(
         )
     pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(cloud.points_world))
     pcd.normals = o3d.utility.Vector3dVector(cloud.normals_world)
-    fpfh = _fpfh(pcd, config.voxel_m, config.fpfh_radius_factor)
+    gcfg = _global_config(config)
+    global_pcd = pcd if gcfg is config else _downsample(pcd, gcfg.voxel_m)
+    if len(global_pcd.points) < config.min_points:
+        global_pcd = pcd  # a small object keeps its fine cloud for RANSAC
+        gcfg = config
+    fpfh = _fpfh(global_pcd, gcfg.voxel_m, config.fpfh_radius_factor)
+    mask = cloud.detection.mask
+    rows = np.flatnonzero(mask.any(axis=1))
+    cols = np.flatnonzero(mask.any(axis=0))
+    mask_box = (
+        (int(cols[0]), int(rows[0]), int(cols[-1]) + 1, int(rows[-1]) + 1) if len(rows) else (0, 0, 0, 0)
+    )
     return Observation(
         cloud=cloud,
         pcd=pcd,
         fpfh=fpfh,
-        mask=cloud.detection.mask,
+        mask=mask,
         depth_m=frame.depth_m,
         intrinsics=frame.intrinsics,
         T_world_camera=np.asarray(frame.T_world_camera, dtype=float),
         main_axis_yaw_rad=_main_axis_yaw(cloud.points_world[:, :2]),
         seconds=time.perf_counter() - t0,
+        global_pcd=global_pcd,
+        mask_box=mask_box,
+        global_points_world=np.asarray(global_pcd.points, dtype=float).copy(),
+        global_normals_world=np.asarray(global_pcd.normals, dtype=float).copy(),
     )
 
 
@@ -359,15 +414,30 @@ def score_pose(
     features: ModelFeatures,
     T_world_model: NDArray[np.float64],
     config: RegistrationConfig,
+    coarse: bool = False,
 ) -> _Score:
-    """Two-sided score, fitness and belt gap of a model at a pose (see the module docstring)."""
+    """Two-sided score, fitness and belt gap of a model at a pose (see the module docstring).
+
+    Args:
+        observation: the object's prepared data.
+        model: the candidate.
+        features: the candidate's features at ``config.voxel_m``.
+        T_world_model: the candidate's pose (4, 4).
+        config: settings.
+        coarse: the cheaper estimate used to rank hypotheses before refinement: recall from every
+            ``coarse_score_stride_px``-th pixel.
+    """
     T_model_world = invert(T_world_model)
-    obs_model = transform_points(T_model_world, observation.cloud.points_world)
+    # The coarse voxel's cloud would be cheaper for the precision, but it changed which yaw won
+    # on YCB leave-one-out objects (a sugar box for the mustard bottle): the fine cloud is kept.
+    points_world, normals_world = observation.cloud.points_world, observation.cloud.normals_world
+    stride = config.coarse_score_stride_px if coarse else 1
+    obs_model = transform_points(T_model_world, points_world)
     dist, idx = features.tree.query(obs_model, distance_upper_bound=max(config.tau_m * 4.0, 0.05))
     near = dist < config.tau_m
     fitness = float(near.mean())
     rmse = float(np.sqrt(np.mean(dist[near] ** 2))) if near.any() else 0.0
-    normals_model = observation.cloud.normals_world @ T_world_model[:3, :3]  # rotate into the model frame
+    normals_model = normals_world @ T_world_model[:3, :3]  # rotate into the model frame
     cos_ok = np.cos(np.radians(config.normal_max_deg))
     agree = np.zeros(len(near), dtype=bool)
     agree[near] = np.einsum("ij,ij->i", normals_model[near], features.normals[idx[near]]) > cos_ok
@@ -379,14 +449,16 @@ def score_pose(
     corners = transform_points(T_world_model, trimesh.bounds.corners(model.mesh.bounds))
     window_model = projected_window(corners, K, observation.T_world_camera, 0)
     if window_model is not None:
-        v_idx, u_idx = np.nonzero(observation.mask)
+        mu0, mv0, mu1, mv1 = observation.mask_box
         m = config.window_margin_px
-        u0 = max(0, min(window_model[0], int(u_idx.min())) - m)
-        v0 = max(0, min(window_model[1], int(v_idx.min())) - m)
-        u1 = min(K.width_px, max(window_model[2], int(u_idx.max()) + 1) + m)
-        v1 = min(K.height_px, max(window_model[3], int(v_idx.max()) + 1) + m)
+        u0 = max(0, min(window_model[0], mu0) - m)
+        v0 = max(0, min(window_model[1], mv0) - m)
+        u1 = min(K.width_px, max(window_model[2], mu1) + m)
+        v1 = min(K.height_px, max(window_model[3], mv1) + m)
         T_model_camera = T_model_world @ observation.T_world_camera
-        uu, vv = np.meshgrid(np.arange(u0, u1, dtype=float), np.arange(v0, v1, dtype=float))
+        us = np.arange(u0, u1, stride)
+        vs = np.arange(v0, v1, stride)
+        uu, vv = np.meshgrid(us.astype(float), vs.astype(float))
         dirs_cam = np.stack([(uu - K.cx_px) / K.fx_px, (vv - K.cy_px) / K.fy_px, np.ones_like(uu)], axis=-1)
         dirs_model = dirs_cam @ T_model_camera[:3, :3].T
         origin = np.broadcast_to(T_model_camera[:3, 3], dirs_model.shape)
@@ -394,8 +466,8 @@ def score_pose(
         ans = _scene_of(model).cast_rays(o3d.core.Tensor.from_numpy(rays))
         t_hit = ans["t_hit"].numpy().astype(float)
         expected = np.where(np.isfinite(t_hit), t_hit, 0.0)  # unit-z directions: t is the depth
-        observed = np.asarray(observation.depth_m[v0:v1, u0:u1], dtype=float)
-        mask = observation.mask[v0:v1, u0:u1]
+        observed = np.asarray(observation.depth_m[v0:v1:stride, u0:u1:stride], dtype=float)
+        mask = observation.mask[v0:v1:stride, u0:u1:stride]
         hit = expected > 0.0
         valid = observed > 0.0
         occluded = valid & ~mask & (observed < expected - config.tau_m)
@@ -404,7 +476,8 @@ def score_pose(
         n_should = int(should_see.sum())
         recall = float(seen.sum() / n_should) if n_should else 0.0
     f_score = 2.0 * precision * recall / (precision + recall) if precision + recall > 0 else 0.0
-    verts_world = transform_points(T_world_model, model.mesh.vertices)
+    # The lowest point of a posed mesh is a vertex of its convex hull (trimesh caches the hull).
+    verts_world = transform_points(T_world_model, model.mesh.convex_hull.vertices)
     gap = float(abs(verts_world[:, 2].min() - config.belt_z_m))
     score = f_score
     if config.use_belt_prior:
@@ -448,7 +521,10 @@ def _icp(
     config: RegistrationConfig,
     fine: bool,
 ) -> NDArray[np.float64]:
-    """Point-to-plane ICP (source observed, target model): the coarse stage, or the fine one."""
+    """Point-to-plane ICP (source observed, target model): the coarse stage, or the fine one.
+
+    Correspondence distances are multiples of ``config.voxel_m`` (the fine voxel) at both stages.
+    """
     reg = o3d.pipelines.registration
     estimation = reg.TransformationEstimationPointToPlane()
     if fine:
@@ -496,41 +572,53 @@ def register(
     seconds: dict[str, float] = {}
     t0 = time.perf_counter()
     feats = model_features(model, config)
+    # The global stage runs at the coarse voxel, unless the observation kept its fine cloud.
+    fine_global = observation.global_pcd is observation.pcd
+    gcfg = config if fine_global else _global_config(config)
+    gfeats = feats if gcfg is config else model_features(model, gcfg)
     seconds["features"] = time.perf_counter() - t0
 
-    t0 = time.perf_counter()
-    o3d.utility.random.seed(config.seed)
-    dist = config.ransac_distance_factor * config.voxel_m
-    result = reg.registration_ransac_based_on_feature_matching(
-        observation.pcd,
-        feats.pcd,
-        observation.feature(),
-        feats.feature(),
-        False,
-        dist,
-        reg.TransformationEstimationPointToPoint(False),
-        3,
-        [reg.CorrespondenceCheckerBasedOnEdgeLength(0.9), reg.CorrespondenceCheckerBasedOnDistance(dist)],
-        reg.RANSACConvergenceCriteria(config.ransac_max_iterations, config.ransac_confidence),
-    )
-    seconds["ransac"] = time.perf_counter() - t0
-
-    hypotheses: list[tuple[str, NDArray[np.float64]]] = [("ransac", np.asarray(result.transformation))]
-    if config.use_belt_prior:
-        for k, T_world_model in enumerate(_upright_hypotheses(observation, model, feats, config)):
-            hypotheses.append((f"upright{k}", invert(T_world_model)))
-    # Every hypothesis gets a short coarse ICP and a score; only the best few are refined.
+    # Every hypothesis gets a short coarse ICP and a score; only the best few are refined. Objects
+    # mostly stand on the belt, so the upright starts go first and RANSAC runs only when none of
+    # them already scores high.
     t_icp = 0.0
     t_score = 0.0
     coarse: list[tuple[float, str, NDArray[np.float64]]] = []
-    for name, T_model_world_init in hypotheses:
+
+    def coarse_stage(name: str, T_model_world_init: NDArray[np.float64]) -> float:
+        nonlocal t_icp, t_score
         t0 = time.perf_counter()
         T_model_world = _icp(observation.pcd, feats.pcd, T_model_world_init, config, fine=False)
         t_icp += time.perf_counter() - t0
         t0 = time.perf_counter()
-        s = score_pose(observation, model, feats, invert(T_model_world), config)
+        s = score_pose(observation, model, feats, invert(T_model_world), config, coarse=True)
         t_score += time.perf_counter() - t0
         coarse.append((s.score, name, T_model_world))
+        return s.score
+
+    best_upright = -1.0
+    if config.use_belt_prior:
+        for k, T_world_model in enumerate(_upright_hypotheses(observation, model, gfeats, config)):
+            best_upright = max(best_upright, coarse_stage(f"upright{k}", invert(T_world_model)))
+    seconds["ransac"] = 0.0
+    if best_upright < config.ransac_skip_score:
+        t0 = time.perf_counter()
+        o3d.utility.random.seed(config.seed)
+        dist = config.ransac_distance_factor * gcfg.voxel_m
+        result = reg.registration_ransac_based_on_feature_matching(
+            observation.global_pcd,
+            gfeats.pcd,
+            observation.feature(),
+            gfeats.feature(),
+            False,
+            dist,
+            reg.TransformationEstimationPointToPoint(False),
+            3,
+            [reg.CorrespondenceCheckerBasedOnEdgeLength(0.9), reg.CorrespondenceCheckerBasedOnDistance(dist)],
+            reg.RANSACConvergenceCriteria(config.ransac_max_iterations, config.ransac_confidence),
+        )
+        seconds["ransac"] = time.perf_counter() - t0
+        coarse_stage("ransac", np.asarray(result.transformation))
     coarse.sort(key=lambda c: -c[0])
     best: tuple[_Score, str, NDArray[np.float64]] | None = None
     for _, name, T_model_world_coarse in coarse[: config.refine_top]:

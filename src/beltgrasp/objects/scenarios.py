@@ -22,6 +22,7 @@ import hashlib
 import json
 import logging
 import math
+import os
 import re
 import sys
 from dataclasses import dataclass
@@ -243,7 +244,9 @@ def settle_scenario(scenario: Scenario, seconds: float = 1.5) -> Scenario:
             "poses": [T.tolist() for T in poses],
             "max_penetration_m": penetration,
         }
-        path.write_text(json.dumps(record))
+        tmp = path.with_suffix(f".{os.getpid()}.tmp")
+        tmp.write_text(json.dumps(record))
+        tmp.replace(path)  # atomic: parallel workers settling the same scenario never read half a file
     objects = tuple(ScenarioObject(o.name, o.model, T) for o, T in zip(scenario.objects, poses, strict=True))
     return Scenario(
         scenario.scenario_id,

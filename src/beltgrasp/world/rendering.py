@@ -32,8 +32,13 @@ def render_rgbd_ids(
     camera: str,
     scene_option: mujoco.MjvOption,
     with_ids: bool = True,
+    with_rgb: bool = True,
 ) -> tuple[NDArray[np.uint8], NDArray[np.float32], NDArray[np.int32] | None]:
-    """RGB (h, w, 3), metric depth (h, w) and (geom id, object type) per pixel (h, w, 2) or None."""
+    """RGB (h, w, 3), metric depth (h, w) and (geom id, object type) per pixel (h, w, 2) or None.
+
+    With ``with_rgb`` False the colour pass is skipped and the RGB image is black (for consumers that
+    use depth only, such as the depth-based clutter tracker), halving the cost.
+    """
     scene = getattr(renderer, "_scene", None)
     ctx = getattr(renderer, "_mjr_context", None)
     rect = getattr(renderer, "_rect", None)
@@ -44,9 +49,10 @@ def render_rgbd_ids(
     if gl:
         gl.make_current()
     h, w = renderer.height, renderer.width
-    rgb = np.empty((h, w, 3), dtype=np.uint8)
-    mujoco.mjr_render(rect, scene, ctx)
-    mujoco.mjr_readPixels(rgb, None, rect, ctx)
+    rgb = np.zeros((h, w, 3), dtype=np.uint8)
+    if with_rgb:
+        mujoco.mjr_render(rect, scene, ctx)
+        mujoco.mjr_readPixels(rgb, None, rect, ctx)
     flags = scene.flags.copy()
     try:
         scene.flags[mujoco.mjtRndFlag.mjRND_SEGMENT] = True

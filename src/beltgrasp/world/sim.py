@@ -266,15 +266,16 @@ class SimCamera:
         R = d.cam_xmat[self._cam_id].reshape(3, 3) @ np.diag([1.0, -1.0, -1.0])
         return make_transform(R, d.cam_xpos[self._cam_id])
 
-    def capture(self, with_ids: bool = True) -> RGBDFrame:
+    def capture(self, with_ids: bool = True, with_rgb: bool = True) -> RGBDFrame:
         """Render RGB, metric depth (noisy, with holes) and instance ids at the current world time.
 
         Args:
             with_ids: also produce per-pixel instance ids (skip for streams that do not need them).
+            with_rgb: also render colour (a black image otherwise; for depth-only consumers).
         """
         r = self._get_renderer()
         d = self._w.data
-        rgb, z_buffer, seg = render_rgbd_ids(r, d, WRIST_CAMERA, self._w.scene_option(), with_ids)
+        rgb, z_buffer, seg = render_rgbd_ids(r, d, WRIST_CAMERA, self._w.scene_option(), with_ids, with_rgb)
         depth = self._noisy_depth(z_buffer)
         ids = self._w.instance_ids_from_segmentation(seg) if seg is not None else None
         return RGBDFrame(
@@ -298,7 +299,9 @@ class SimCamera:
         noisy[invalid] = 0.0
         return noisy
 
-    def stream(self, duration_s: float, fps: float, with_ids: bool = True) -> Iterator[RGBDFrame]:
+    def stream(
+        self, duration_s: float, fps: float, with_ids: bool = True, with_rgb: bool = True
+    ) -> Iterator[RGBDFrame]:
         """Frames at ``fps`` for ``duration_s`` of world time.
 
         Between frames the world advances to the next frame time. If the consumer's processing of a
@@ -313,7 +316,7 @@ class SimCamera:
         k = 0
         while k * period <= duration_s + 1e-9:
             clock.advance(t_start + k * period - self._w.data.time, "sense:stream", "sense")
-            frame = self.capture(with_ids=with_ids)
+            frame = self.capture(with_ids=with_ids, with_rgb=with_rgb)
             t_yield = clock.measure()
             yield frame
             busy = (clock.measure() - t_yield) * clock.config.compute_time_scale
