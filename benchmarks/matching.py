@@ -40,7 +40,6 @@ from beltgrasp.matching.registration import model_features
 from beltgrasp.objects.model import ObjectModel
 from beltgrasp.objects.novel import leave_one_out
 from beltgrasp.objects.ycb import YcbDatabase
-from beltgrasp.paths import cache_dir
 from beltgrasp.perception.clouds import CloudConfig
 from beltgrasp.perception.segmentation import ObjectTruth, SimSegmenter
 from beltgrasp.robot.gripper import ROBOTIQ_2F140
@@ -53,21 +52,9 @@ CONTACT_TOL_M = 0.005
 
 def grasps_of(model: ObjectModel) -> GraspSet:
     """The model's planned grasps (grasping.cache when present, else planned here and cached)."""
-    try:
-        from beltgrasp.grasping.cache import load_or_plan  # type: ignore[import-not-found]
+    from beltgrasp.grasping.cache import load_or_plan
 
-        return load_or_plan(model, ROBOTIQ_2F140)  # type: ignore[no-any-return]
-    except ImportError:
-        pass
-    from beltgrasp.grasping.antipodal import plan_antipodal_grasps
-
-    path = cache_dir("bench_matching_grasps") / f"{model.mesh_hash}.npz"
-    if path.is_file():
-        with np.load(path) as data:
-            return GraspSet.from_npz_dict(dict(data))
-    grasps = plan_antipodal_grasps(model, ROBOTIQ_2F140).grasps
-    np.savez(path, **grasps.to_npz_dict())
-    return grasps
+    return load_or_plan(model, ROBOTIQ_2F140).grasps
 
 
 def valid_share(grasps_world: GraspSet, novel: ObjectModel, T_world_true: np.ndarray) -> float:
@@ -104,7 +91,7 @@ def valid_share(grasps_world: GraspSet, novel: ObjectModel, T_world_true: np.nda
     return float(np.mean(on_surface & in_cone & free))
 
 
-def observe(model: ObjectModel, rng: np.random.Generator):  # type: ignore[no-untyped-def]
+def observe(model: ObjectModel, rng: np.random.Generator):
     """One global-view frame of the model alone on the belt start, its detection and true pose."""
     from beltgrasp.experiments.scene import ObservationPoses, _move_camera_to
     from beltgrasp.robot.camera_poses import diagonal_view
@@ -202,6 +189,7 @@ def _write(path: Path, records: list[dict[str, object]], args: argparse.Namespac
         return float(np.mean(vals)) if vals else float("nan")
 
     t_off, t_none = mean("offline", "seconds"), mean("none", "seconds")
+    same = [r["offline"]["reference"] == r["none"]["reference"] for r in done]  # type: ignore[index]
     out = {
         "n_objects": len(done),
         "k_offline": args.k,
@@ -210,12 +198,7 @@ def _write(path: Path, records: list[dict[str, object]], args: argparse.Namespac
         "speedup_offline_vs_none": round(t_none / t_off, 3) if done else None,
         "transfer_valid_offline": round(mean("offline", "transfer_valid"), 4),
         "transfer_valid_none": round(mean("none", "transfer_valid"), 4),
-        "same_reference_share": round(
-            float(np.mean([r["offline"]["reference"] == r["none"]["reference"] for r in done])),
-            4,  # type: ignore[index]
-        )
-        if done
-        else None,
+        "same_reference_share": round(float(np.mean(same)), 4) if same else None,
         "objects": records,
     }
     path.parent.mkdir(parents=True, exist_ok=True)
