@@ -175,7 +175,8 @@ def _cmd_run(args: argparse.Namespace) -> int:
         ep["successes"],
         f"; stopped early: {ep['error']}" if ep.get("error") else "",
     )
-    log.info("wrote %s/episode.json, %s, timeline.png", args.out, cfg.video_name)
+    written = ["episode.json", "timeline.png"] + ([cfg.video_name] if cfg.record_video else [])
+    log.info("wrote %s in %s", ", ".join(written), args.out)
     return 0
 
 

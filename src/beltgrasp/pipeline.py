@@ -12,8 +12,10 @@ know; the episode runner (``experiments/episode.py``) judges outcomes from the s
 from __future__ import annotations
 
 import dataclasses
+import functools
 import logging
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -397,7 +399,9 @@ class WorldGraspActions:
             w.clock.wait_until(follow_end_s, "motion:follow_belt")
 
 
-def lift_and_place(world: World, config: PipelineConfig) -> dict[str, float]:
+def lift_and_place(
+    world: World, config: PipelineConfig, on_lifted: Callable[[], None] | None = None
+) -> dict[str, float]:
     """Lift straight up, carry to the box, open; returns the phase end times (world clock)."""
     kin = kinematics_for(world)
     ex = config.execution
@@ -412,15 +416,28 @@ def lift_and_place(world: World, config: PipelineConfig) -> dict[str, float]:
         q[1] -= 0.25  # shoulder up: a lift without a straight line
         world.arm.move(plan_point_to_point(world.arm.joint_positions(), q), "motion:lift")
     times["lifted_s"] = world.clock.now_s()
+    if on_lifted is not None:
+        on_lifted()
     c = config.cell
     T_drop = make_transform(
         np.diag([1.0, -1.0, -1.0]),
         [c.box_center_m[0], c.box_center_m[1], c.box_center_m[2] + c.drop_height_m],
     )
+    limits = JointLimits().scaled(ex.carry_speed_fraction)
+    # Swing over on the base joint alone, so the arm keeps the lifted pose's shape: a straight
+    # joint-space move to the drop pose folds the elbow and the forearm can hit the held object
+    # (measured: a 9 cm can knocked out of the grip at the end of the carry).
+    q = world.arm.joint_positions()
+    tcp = kin.tcp_pose(q)[:3, 3] - world.arm.T_world_base[:3, 3]
+    target = np.asarray(T_drop[:3, 3]) - world.arm.T_world_base[:3, 3]
+    swing = math.atan2(target[1], target[0]) - math.atan2(tcp[1], tcp[0])
+    swing = (swing + math.pi) % (2.0 * math.pi) - math.pi
+    q_swung = q.copy()
+    q_swung[0] += swing
+    world.arm.move(plan_point_to_point(q, q_swung, limits), "motion:carry")
     q_drop = kin.ik_nearest(T_drop, world.arm.joint_positions())
     if q_drop is None:
         raise TaskCycleError("the drop pose above the box is out of reach")
-    limits = JointLimits().scaled(ex.carry_speed_fraction)
     world.arm.move(plan_point_to_point(world.arm.joint_positions(), q_drop, limits), "motion:carry")
     times["carried_s"] = world.clock.now_s()
     world.gripper.open()
@@ -504,7 +521,8 @@ def dynamic_grasping(
         if on_grasped is not None:
             on_grasped(k, record, "closed")
         if attempt.grasped:
-            record["phase_times"] = lift_and_place(world, config)
+            lifted = None if on_grasped is None else functools.partial(on_grasped, k, record, "lifted")
+            record["phase_times"] = lift_and_place(world, config, lifted)
             if on_grasped is not None:
                 on_grasped(k, record, "placed")
         records.append(record)

@@ -180,6 +180,10 @@ def run_episode(
                 if out_dir is not None and record.get("grasped"):
                     tcp = world.tcp_pose()[:3, 3]
                     snapshots[f"attempt{k}_closed.png"] = world.render_lookat(tcp, 0.45, 135.0, -30.0)
+            elif phase == "lifted":
+                if out_dir is not None:
+                    tcp = world.tcp_pose()[:3, 3]
+                    snapshots[f"attempt{k}_lifted.png"] = world.render_lookat(tcp, 0.45, 135.0, -15.0)
             elif phase == "placed":
                 world.clock.wait(cfg.settle_after_release_s, "settle_after_release")
                 record["in_box"] = judge.target is not None and judge.in_box(judge.target)

@@ -92,6 +92,11 @@ class StaticPlannerConfig:
         collision_margin_m: inflation of the gripper boxes against the neighbours' points.
         belt_top_z_m: height of the belt surface.
         belt_margin_m: every gripper box must stay this far above the belt.
+        settle_into_object: a grasp approaching from above whose TCP sits above the target's observed
+            mid-height is moved down along its approach to it, so the pads cover the object's
+            flanks (a reference model of another height puts the grasp too high; measured: a
+            7 cm can held by the pads' lower corners dropped in transit); :func:`lift_off_belt` then
+            moves it back up where the fingertips would reach the belt.
         lift_off_belt: a grasp whose fingertips would reach into the belt is moved back along its
             approach (same contacts, shallower) when its contacts then stay on the pads, at least
             ``pad_edge_margin_m`` from the pads' ends (low objects: a tuna can, a golf ball).
@@ -123,6 +128,7 @@ class StaticPlannerConfig:
     belt_top_z_m: float = 0.0
     belt_margin_m: float = 0.003
     lift_off_belt: bool = True
+    settle_into_object: bool = True
     pad_edge_margin_m: float = 0.005
     belt_center_y_m: float = 0.5
     belt_width_m: float = 0.4
@@ -589,6 +595,29 @@ class _Scene:
     areas: PlanningAreas | None
 
 
+def settle_into_object(
+    grasps: GraspSet, target_points_world: FloatArray, config: StaticPlannerConfig
+) -> GraspSet:
+    """Grasps from above (approach z < -0.7) moved down to the target's observed mid-height.
+
+    The target stands on the belt, so its mid-height is halfway between the belt and the top of its
+    observed cloud. Grasps already at or below it are left alone.
+    """
+    if len(grasps) == 0 or len(target_points_world) == 0:
+        return grasps
+    T = grasps.T_frame_grasp
+    a_z = T[:, 2, 2]
+    z_mid = 0.5 * (config.belt_top_z_m + float(np.max(target_points_world[:, 2])))
+    drop = T[:, 2, 3] - z_mid  # height to lose
+    move = (a_z < -0.7) & (drop > 0.0)
+    if not move.any():
+        return grasps
+    s = np.where(move, drop / -a_z, 0.0)  # distance along the approach that lowers the TCP by ``drop``
+    T2 = T.copy()
+    T2[:, :3, 3] += s[:, None] * T[:, :3, 2]
+    return GraspSet(T2, grasps.width_m, grasps.contacts, grasps.normals, grasps.quality, grasps.frame)
+
+
 def lift_off_belt(
     grasps: GraspSet, gripper: GripperSpec, config: StaticPlannerConfig | None = None
 ) -> GraspSet:
@@ -1011,6 +1040,10 @@ def plan_static(
     q_ref = np.asarray(q_ref_rad, dtype=float).reshape(6)
     offset = clutter_offset(objects, cfg.p0_x_m)
     at_p0 = [o.translated(offset) for o in objects]
+    if cfg.settle_into_object:
+        at_p0 = [
+            replace(o, grasps_world=settle_into_object(o.grasps_world, o.points_world, cfg)) for o in at_p0
+        ]
     if cfg.lift_off_belt:
         at_p0 = [replace(o, grasps_world=lift_off_belt(o.grasps_world, gripper, cfg)) for o in at_p0]
     hand = _hand_boxes(gripper)
