@@ -25,11 +25,11 @@ from tqdm import tqdm
 from beltgrasp.config import from_dict
 from beltgrasp.errors import InputDataError
 from beltgrasp.geometry.se3 import transform_points
+from beltgrasp.grasping.observation import ObservationConfig, local_observation_pose
 from beltgrasp.objects.scenarios import Scenario, load_scenario
 from beltgrasp.perception.speed import SpeedConfig, estimate_speed
 from beltgrasp.perception.speed_plot import plot_speed_trials
 from beltgrasp.perception.tracking import TrackerConfig
-from beltgrasp.robot.camera_poses import tcp_for_camera, topdown_view
 from beltgrasp.world.config import WorkcellConfig
 from beltgrasp.world.sim import SimWorld
 
@@ -77,24 +77,22 @@ def run_trial(scenario: Scenario, speed_m_s: float, study: SpeedStudyConfig, see
     cfg = from_dict(WorkcellConfig, {"camera": {"seed": seed}, "sim": {"textures": False}})
     with SimWorld(cfg, scenario.placed()) as world:
         world.settle(0.2)
-        pts = _clutter_points(world)
-        front = pts[np.argmax(pts[:, 0])]
-        top_z = float(pts[:, 2].max())
-        # The local observation pose (the static planner computes the same from the global clouds).
-        # Tall clutter puts the camera high, where the arm reaches less far upstream: search toward p_0.
-        q = None
-        for camera_x in np.arange(study.camera_x_m, 0.0 + 1e-9, 0.05):
-            eye = np.array([camera_x, front[1], top_z + study.camera_height_above_clutter_m])
-            T_tcp = tcp_for_camera(
-                topdown_view(eye), world.camera.T_flange_camera, world.gripper.spec.T_flange_tcp
+        # The local observation pose, as the static planner computes it (here from the true shapes).
+        obs_cfg = ObservationConfig(
+            height_above_top_m=study.camera_height_above_clutter_m, preferred_x_m=study.camera_x_m
+        )
+        try:
+            local = local_observation_pose(
+                _clutter_points(world),
+                world.kinematics,
+                world.camera.T_flange_camera,
+                world.arm.joint_positions(),
+                obs_cfg,
             )
-            q = world.kinematics.ik_nearest(T_tcp, world.arm.joint_positions())
-            if q is not None:
-                break
-        if q is None:
-            raise InputDataError(
-                f"{scenario.scenario_id}: no reachable top-down pose 30 cm above the clutter"
-            )
+        except InputDataError as exc:
+            raise InputDataError(f"{scenario.scenario_id}: {exc}") from exc
+        eye = local.T_world_camera[:3, 3]
+        q = local.q_rad
         world.arm.move_to(q, "motion:to_local_view")
         world.belt.set_speed(speed_m_s)
         # Half the field of view along the motion, at the belt: where the clutter's front enters.
