@@ -36,6 +36,9 @@ class NovelConfig:
         min_difference: a variant must differ from every database model of its category by more than
             this fraction in at least one sorted extent.
         min_size_m: no dimension of a variant is smaller than this.
+        max_height_m: variants taller than this are redrawn.
+        max_height_to_width: variants taller than this times their smallest width are redrawn
+            (a 32 cm bottle on a 5 cm base tipped over when the belt started and felled the clutter).
         max_attempts: draws before giving up.
     """
 
@@ -43,6 +46,8 @@ class NovelConfig:
     scale_max: float = 1.3
     min_difference: float = 0.05
     min_size_m: float = 0.015
+    max_height_m: float = 0.26
+    max_height_to_width: float = 3.6
     max_attempts: int = 200
 
 
@@ -204,6 +209,11 @@ def generate_novel(
         parts, symmetry = _BUILDERS[category](extents, rng)
         hue = float(rng.random())
         built_extents = _extents_of(parts)
+        tall = built_extents[2] > min(
+            cfg.max_height_m, cfg.max_height_to_width * float(min(built_extents[0], built_extents[1]))
+        )
+        if tall:
+            continue
         if all(is_distinct(built_extents, ref, cfg.min_difference) for ref in references):
             digest = hashlib.sha1(np.round(built_extents, 5).tobytes() + repr(symmetry).encode()).hexdigest()[
                 :8

@@ -51,7 +51,7 @@ PATTERNS = ("P1", "P2", "P3")
 CLUTTERS = ("C1", "C2", "C3", "C4", "C5")
 ARRANGEMENTS = tuple(f"A{i}" for i in range(1, 11))
 SCENARIO_RE = re.compile(r"^(P[1-3])-(C[1-5])-(A(?:10|[1-9]))$")
-GENERATOR_VERSION = "1"
+GENERATOR_VERSION = "2"
 MAX_ARRANGE_ATTEMPTS = 20
 DENSE_GAP_M = 0.008
 """Largest gap to the nearest neighbour accepted after settling (the paper's clutter is dense: ≤ 1 cm)."""

@@ -32,7 +32,7 @@ class BeltConfig:
     top_z_m: float = 0.0
     thickness_m: float = 0.04
     speed_m_s: float = 0.055
-    ramp_s: float = 0.2
+    ramp_s: float = 0.1
     friction: float = 1.0
     clutter_start_x_m: float = -1.25
 

@@ -61,6 +61,8 @@ class SimBelt:
         self._target = 0.0
         self._current = 0.0
         self._profile: SpeedProfile | None = None
+        self._ramp_from = 0.0
+        self._ramp_target = 0.0
 
     def speed_m_s(self) -> float:
         """Commanded speed, m/s."""
@@ -83,10 +85,14 @@ class SimBelt:
 
     def _before_step(self, dt: float) -> None:
         target = self.speed_m_s()
+        if target != self._ramp_target:
+            self._ramp_from, self._ramp_target = self._current, target
         if self._ramp_s <= 0.0:
             self._current = target
         else:
-            max_change = dt * 0.3 / self._ramp_s  # reach 0.3 m/s in ramp_s; smaller changes are quicker
+            # Any speed change takes ramp_s (at least 0.05 m/s per ramp_s): a fixed fast slope knocked
+            # tall clutter over at start (measured: a 32 cm bottle tipped at 1.5 m/s², felling a box).
+            max_change = dt * max(abs(target - self._ramp_from), 0.05) / self._ramp_s
             self._current += float(np.clip(target - self._current, -max_change, max_change))
         self._w.model.geom_surfacevel[self._w.belt_geom_id, 0] = self._current
 
