@@ -48,12 +48,17 @@ def _world(db: ObjectDatabase, ids: tuple[str, ...]) -> SimWorld:
 
 
 def render_rate(world: SimWorld, frames: int) -> dict[str, float]:
-    """Frames/s of full RGB + depth + ids captures, and of RGB alone, at the camera's resolution."""
+    """Frames/s of full RGB + depth + ids captures, of depth alone (the tracking stream), and of RGB
+    alone, at the camera's resolution."""
     world.camera.capture()  # creates the renderer and uploads textures
     t = time.perf_counter()
     for _ in range(frames):
         world.camera.capture()
     full = frames / (time.perf_counter() - t)
+    t = time.perf_counter()
+    for _ in range(frames):
+        world.camera.capture(with_ids=False, with_rgb=False)
+    depth_only = frames / (time.perf_counter() - t)
     r = world.make_renderer(world.config.camera.height_px, world.config.camera.width_px)
     opt = world.scene_option()
     t = time.perf_counter()
@@ -62,7 +67,7 @@ def render_rate(world: SimWorld, frames: int) -> dict[str, float]:
         r.render()
     rgb = frames / (time.perf_counter() - t)
     r.close()
-    return {"rgb_depth_ids_fps": full, "rgb_only_fps": rgb}
+    return {"rgb_depth_ids_fps": full, "depth_only_fps": depth_only, "rgb_only_fps": rgb}
 
 
 def sim_speed(world: SimWorld, sim_seconds: float) -> float:
