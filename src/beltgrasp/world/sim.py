@@ -187,7 +187,9 @@ class SimGripper:
         """Current opening between the pads, metres."""
         return float(self._ctl.width_m())
 
-    def _move_until_settled(self, width_m: float, stage: str, timeout_s: float = 3.0) -> None:
+    def _move_until_settled(self, width_m: float, stage: str, timeout_s: float | None = None) -> None:
+        if timeout_s is None:  # a full stroke at the closing speed, plus time to settle
+            timeout_s = self._spec.stroke_m / self._spec.closing_speed_m_s + 0.5
         self._ctl.command_width(width_m)
         t_start = self._w.data.time
         t_end = t_start + timeout_s
