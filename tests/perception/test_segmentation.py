@@ -8,14 +8,14 @@ import numpy as np
 import pytest
 import trimesh
 
-from beltgrasp.errors import InputDataError, MissingDependencyError
+from beltgrasp.errors import InputDataError
 from beltgrasp.geometry.camera import PinholeIntrinsics
 from beltgrasp.geometry.se3 import look_at, make_transform
 from beltgrasp.interfaces import RGBDFrame
 from beltgrasp.perception.clouds import raycast_depth
 from beltgrasp.perception.segmentation import (
     Detection,
-    DeticSegmenter,
+    ModelSegmenter,
     ObjectTruth,
     Segmenter,
     SimSegmenter,
@@ -102,6 +102,20 @@ def test_sim_segmenter_needs_instance_ids() -> None:
     assert SimSegmenter(list).segment(frame) == []
 
 
-def test_detic_adapter_names_the_missing_extra() -> None:
-    with pytest.raises(MissingDependencyError, match="beltgrasp\\[detic\\]"):
-        DeticSegmenter("config.yaml", "weights.pth", ["can", "box"])
+def test_model_segmenter_wraps_any_predictor() -> None:
+    rgb = np.zeros((6, 8, 3), dtype=np.uint8)
+    frame = RGBDFrame(
+        rgb, np.ones((6, 8), np.float32), np.eye(4), PinholeIntrinsics.from_fov(8, 6, 1.0, 0.8), 0.0
+    )
+    mask = np.zeros((6, 8), dtype=bool)
+    mask[1:3, 2:5] = True
+
+    def predict(image: np.ndarray) -> list[tuple[np.ndarray, str, float]]:
+        assert image is rgb
+        return [(mask, "can", 0.9), (mask, "box", 0.1), (np.zeros((6, 8), bool), "cup", 0.8)]
+
+    dets = ModelSegmenter(predict, score_threshold=0.3).segment(frame)
+    assert [(d.category, d.confidence) for d in dets] == [("can", 0.9)]
+    assert dets[0].bbox == (2, 1, 4, 2)
+    with pytest.raises(InputDataError, match="shape"):
+        ModelSegmenter(lambda image: [(np.ones((2, 2), bool), "can", 0.9)]).segment(frame)

@@ -12,8 +12,8 @@ confidence ``S_c``. Two implementations:
   camera (ground truth is fair game for a stand-in) and ε ~ N(0, noise_std) comes from a seeded
   generator, so one frame always gets the same scores. A fully visible object scores about 0.99, a
   half-hidden one about 0.75.
-* :class:`DeticSegmenter` is the adapter shape for a real open-vocabulary model; it needs torch and
-  detectron2 (not installed here) and raises :class:`~beltgrasp.errors.MissingDependencyError`.
+* :class:`ModelSegmenter` wraps any real instance-segmentation model (Detic as in the paper, Mask
+  R-CNN, ...) given as a function from RGB to (mask, class name, score) triples.
 
 Filters (paper, step 1): :func:`filter_belt_roi` drops detections whose 3D centre lies off the belt
 region, :func:`filter_contained` drops a detection whose box lies inside another's (a cap on a bottle).
@@ -21,7 +21,6 @@ region, :func:`filter_contained` drops a detection whose box lies inside another
 
 from __future__ import annotations
 
-import importlib.util
 import logging
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -31,7 +30,7 @@ import numpy as np
 import trimesh
 from numpy.typing import NDArray
 
-from beltgrasp.errors import InputDataError, MissingDependencyError
+from beltgrasp.errors import InputDataError
 from beltgrasp.geometry.se3 import transform_points
 from beltgrasp.interfaces import RGBDFrame
 from beltgrasp.perception.clouds import raycast_depth
@@ -186,42 +185,47 @@ class SimSegmenter:
         return 0 if render is None else int(render.hit.sum())
 
 
-class DeticSegmenter:
-    """Adapter for Detic (the paper's open-vocabulary detector) behind the :class:`Segmenter` interface.
+InstancePredictor = Callable[[NDArray[np.uint8]], Sequence[tuple[NDArray[np.bool_], str, float]]]
+"""A real instance-segmentation model: RGB (h, w, 3) → [(mask (h, w) bool, class name, score), ...]."""
 
-    The adapter's shape: build the predictor from a config file and weights with a custom vocabulary,
-    run it on ``frame.rgb``, and turn each instance's mask, class name and score into a
-    :class:`Detection`. Detic needs torch and detectron2, which beltgrasp does not install; with them
-    absent the constructor raises :class:`MissingDependencyError`. No weights ship with beltgrasp.
+
+class ModelSegmenter:
+    """Any instance-segmentation model behind the :class:`Segmenter` interface.
+
+    The paper used Detic (open vocabulary). To plug it in (or Mask R-CNN, SAM + a classifier, ...),
+    wrap its predictor as a function from an RGB image to ``(mask, class name, score)`` triples, e.g.
+    for a detectron2-style predictor::
+
+        def detic(rgb):
+            inst = predictor(rgb[:, :, ::-1])["instances"].to("cpu")
+            return [(m.numpy(), vocabulary[c], float(s))
+                    for m, c, s in zip(inst.pred_masks, inst.pred_classes, inst.scores)]
+
+        segmenter = ModelSegmenter(detic)
+
+    beltgrasp installs no such model (they need torch and weights from a hub); the simulator's
+    :class:`SimSegmenter` stands in, and ``LatencyConfig.segmentation_s`` charges the model's time.
 
     Args:
-        config_file: Detic config (``configs/Detic_LCOCOI21k_CLIP_SwinB_896b32_4x_ft4x_max-size.yaml``).
-        weights: path of the model weights.
-        vocabulary: category names to detect.
+        predict: the model.
         score_threshold: instances below this score are dropped.
     """
 
-    def __init__(
-        self, config_file: str, weights: str, vocabulary: Sequence[str], score_threshold: float = 0.3
-    ) -> None:
-        for package in ("torch", "detectron2"):
-            if importlib.util.find_spec(package) is None:
-                raise MissingDependencyError(package, "detic", "The Detic segmenter")
-        self.config_file = config_file
-        self.weights = weights
-        self.vocabulary = tuple(vocabulary)
+    def __init__(self, predict: InstancePredictor, score_threshold: float = 0.3) -> None:
+        self.predict = predict
         self.score_threshold = score_threshold
-        self._predictor: Callable[[NDArray[np.uint8]], Sequence[tuple[NDArray[np.bool_], str, float]]] | None
-        self._predictor = None
 
     def segment(self, frame: RGBDFrame) -> list[Detection]:
         """Detections from the model's instances (mask, class name, score) above the threshold."""
-        if self._predictor is None:
-            raise MissingDependencyError("detic", "detic", "Running the Detic segmenter (predictor wiring)")
         out = []
-        for mask, name, score in self._predictor(frame.rgb):
+        for mask, name, score in self.predict(frame.rgb):
+            mask = np.asarray(mask, dtype=bool)
+            if mask.shape != frame.rgb.shape[:2]:
+                raise InputDataError(
+                    f"the segmenter returned a mask of shape {mask.shape} for a {frame.rgb.shape[:2]} image"
+                )
             if score >= self.score_threshold and mask.any():
-                out.append(Detection.from_mask(mask, name, score))
+                out.append(Detection.from_mask(mask, str(name), float(score)))
         return out
 
 
