@@ -53,6 +53,7 @@ from beltgrasp.experiments.metrics import (
     speed_label,
 )
 from beltgrasp.experiments.report import EPISODES_FILE, SWEEP_FILE, ReportFiles, render_report
+from beltgrasp.parallel import NUMERIC_THREAD_VARS, environment
 
 log = logging.getLogger(__name__)
 
@@ -61,7 +62,7 @@ CLUTTERS = ("C1", "C2", "C3", "C4", "C5")
 ARRANGEMENTS = tuple(f"A{i}" for i in range(1, 11))
 PRESCREENS = ("offline", "llm", "none")
 
-THREAD_ENV_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
+THREAD_ENV_VARS = NUMERIC_THREAD_VARS
 """Thread-pool sizes of OpenMP (Open3D), OpenBLAS and MKL (NumPy/SciPy); pinned to 1 in workers."""
 
 EpisodeFn = Callable[["EpisodeTask"], dict[str, Any]]
@@ -367,20 +368,9 @@ def _prepare_database(database: str, config_overrides: dict[str, Any]) -> None:
 # ---------------------------------------------------------------------------------------------- running
 
 
-@contextlib.contextmanager
-def _pinned_environment() -> Iterator[None]:
+def _pinned_environment() -> contextlib.AbstractContextManager[None]:
     """Put :func:`worker_env` into os.environ while workers are spawned (they inherit it); restore after."""
-    env = worker_env()
-    saved = {k: os.environ.get(k) for k in env}
-    os.environ.update(env)
-    try:
-        yield
-    finally:
-        for k, v in saved.items():
-            if v is None:
-                os.environ.pop(k, None)
-            else:
-                os.environ[k] = v
+    return environment(worker_env())
 
 
 def _run_local(

@@ -11,7 +11,6 @@ import argparse
 import json
 import logging
 import multiprocessing
-import os
 import time
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import replace
@@ -23,12 +22,12 @@ from beltgrasp.errors import InputDataError
 from beltgrasp.grasping.antipodal import AntipodalConfig
 from beltgrasp.grasping.cache import load_or_plan
 from beltgrasp.objects.database import ObjectDatabase, open_database
+from beltgrasp.parallel import environment, one_thread_env
 from beltgrasp.robot.gripper import GripperSpec, gripper_preset
 
 log = logging.getLogger(__name__)
 
 DEFAULT_WORKERS = 2
-THREAD_ENV_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMEXPR_NUM_THREADS")
 
 
 def database_spec(database: str = "builtin", ycb_root: str | Path | None = None) -> str:
@@ -106,9 +105,7 @@ def plan_database(
             results[model_id] = _safe_plan(spec, model_id, hand, cfg, root)
             bar.update()
     else:
-        saved = {k: os.environ.get(k) for k in THREAD_ENV_VARS}
-        os.environ.update(dict.fromkeys(THREAD_ENV_VARS, "1"))  # read by the spawned workers' numpy
-        try:
+        with environment(one_thread_env()):  # read by the spawned workers' numpy
             ctx = multiprocessing.get_context("spawn")
             with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
                 futures = {pool.submit(_plan_one, spec, i, hand, cfg, root): i for i in ids}
@@ -121,12 +118,6 @@ def plan_database(
                         results[model_id] = {"model_id": model_id, "n_grasps": 0, "error": str(exc)}
                     bar.update()
                     bar.set_postfix_str(f"{model_id}: {results[model_id].get('n_grasps')}")
-        finally:
-            for k, v in saved.items():
-                if v is None:
-                    os.environ.pop(k, None)
-                else:
-                    os.environ[k] = v
     bar.close()
     return {i: results[i] for i in ids}
 
