@@ -6,7 +6,7 @@ scans with the ``offline`` pre-screener and with ``none``. Per object and method
 (cloud, features, pre-screen, registration; database features and extents are precomputed, as in
 use), the reference chosen, and the quality of what the match is for: of the reference's top 10
 planned grasps transferred by ``T_world_model``, the share still valid on the novel object's true
-mesh at its true pose (both contacts within 5 mm of its surface, its surface normals there within
+mesh at its true pose (the jaw opening fits the stroke, both contacts within 5 mm of its surface, its surface normals there within
 the friction cone of the jaw axis, no gripper collision box penetrating it at the pre-grasp opening).
 
     python benchmarks/matching.py --ycb-root ../shared/ycb --out matching.json [--limit N]
@@ -82,6 +82,7 @@ def valid_share(grasps_world: GraspSet, novel: ObjectModel, T_world_true: np.nda
     cos0 = np.einsum("ij,ij->i", normals[:, 0], jaw)  # finger 0 on +y: outward normal along +y
     cos1 = np.einsum("ij,ij->i", normals[:, 1], -jaw)
     in_cone = (cos0 >= math.cos(cone)) & (cos1 >= math.cos(cone))
+    in_cone &= g.width_m + cfg.min_open_clearance_m <= ROBOTIQ_2F140.stroke_m  # a scaled grasp may not fit
     checker = GripperMeshChecker(novel.mesh, ROBOTIQ_2F140, MeshRayCaster(novel.mesh))
     free = np.zeros(n, dtype=bool)
     for i in range(n):
@@ -153,12 +154,13 @@ def main(argv: list[str] | None = None) -> int:
             if r.reference is not None and r.T_world_model is not None:
                 grasps = grasps_of(rest.get(r.reference)).sorted_by_quality()
                 top = grasps.subset(np.arange(min(TOP_GRASPS, len(grasps))))
-                valid = valid_share(transfer_grasps(top, r.T_world_model), novel, T_true)
+                valid = valid_share(transfer_grasps(top, r.T_world_model, r.scale), novel, T_true)
             rec[name] = {
                 "seconds": round(seconds, 4),
                 "steps": {k: round(v, 4) for k, v in r.seconds.items()},
                 "n_candidates": len(r.candidates),
                 "reference": r.reference,
+                "scale": round(r.scale, 4),
                 "S_f": round(r.fitness, 4),
                 "score": round(r.score, 4),
                 "near_tie": r.near_tie,
@@ -166,11 +168,12 @@ def main(argv: list[str] | None = None) -> int:
                 "error": r.error,
             }
             log.info(
-                "%-26s %-7s %6.2f s  -> %-26s score %.3f S_f %.3f valid %.2f",
+                "%-26s %-7s %6.2f s  -> %-26s x%.2f score %.3f S_f %.3f valid %.2f",
                 model_id,
                 name,
                 seconds,
                 r.reference,
+                r.scale,
                 r.score,
                 r.fitness,
                 valid,

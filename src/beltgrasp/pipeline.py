@@ -20,11 +20,10 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
-import trimesh
 from numpy.typing import NDArray
 
 from beltgrasp.errors import BeltgraspError, InputDataError
-from beltgrasp.geometry.se3 import make_transform, transform_points
+from beltgrasp.geometry.se3 import make_transform
 from beltgrasp.grasping.antipodal import AntipodalConfig
 from beltgrasp.grasping.cache import load_or_plan
 from beltgrasp.grasping.dynamic_planner import (
@@ -44,7 +43,13 @@ from beltgrasp.grasping.static_planner import (
     plan_static,
 )
 from beltgrasp.interfaces import RGBDFrame, World
-from beltgrasp.matching.matcher import MatchConfig, MatchResult, match_objects, transfer_grasps
+from beltgrasp.matching.matcher import (
+    MatchConfig,
+    MatchResult,
+    match_objects,
+    posed_reference_points,
+    transfer_match_grasps,
+)
 from beltgrasp.matching.prescreen import PrescreenConfig, make_prescreener
 from beltgrasp.objects.database import ObjectDatabase
 from beltgrasp.perception.clouds import CloudConfig, ObjectCloud, object_clouds
@@ -251,10 +256,11 @@ def planning_objects(
             continue
         model = database.get(match.reference)
         cached = load_or_plan(model, world.gripper.spec, config.antipodal)
-        grasps = transfer_grasps(cached.grasps, match.T_world_model)
+        grasps = transfer_match_grasps(
+            cached.grasps, match, world.gripper.spec.stroke_m, config.antipodal.min_open_clearance_m
+        )
         # The model's unseen sides join the cloud in the collision checks (its registered surface).
-        surface, _ = trimesh.sample.sample_surface(model.mesh, config.model_surface_points, seed=i)
-        model_pts = transform_points(match.T_world_model, surface)
+        model_pts = posed_reference_points(model, match, config.model_surface_points, seed=i)
         out.append(
             PlanningObject(
                 name=f"{cloud.detection.category}{i}",

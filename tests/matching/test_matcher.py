@@ -91,3 +91,32 @@ def test_transfer_grasps() -> None:
     assert np.allclose(w.normals[0, 0], [-1.0, 0.0, 0.0])
     s = transfer_grasps(g, np.eye(4), scale=2.0)
     assert np.allclose(s.width_m, 0.08) and np.allclose(s.contacts, 2.0 * contacts)
+
+
+def test_larger_object_matched_to_a_smaller_model_scaled(db, render_frame) -> None:  # type: ignore[no-untyped-def]
+    """A soup can 1.35 times its size is matched to the soup can at about that scale, beating a
+    taller model at its own size; its transferred grasps open wider and stay inside the stroke."""
+    from beltgrasp.grasping.cache import load_or_plan
+    from beltgrasp.matching.matcher import transfer_match_grasps
+    from beltgrasp.robot.gripper import ROBOTIQ_2F140
+
+    can = db.get("005_tomato_soup_can")
+    big = can.mesh.copy()
+    big.apply_scale(1.35)
+    T_true = make_transform(translation=[-1.2, 0.5, 0.0])
+    frame = render_frame([(big, T_true)], np.random.default_rng(3))
+    det = Detection.from_mask(frame.instance_ids == 0, "can", 0.9, 0)
+    candidates = _Fixed(["005_tomato_soup_can", "006_mustard_bottle"])
+    (r,) = match_objects(frame, [det], db, candidates, MatchConfig(k=2))
+    assert r.reference == "005_tomato_soup_can"
+    assert r.scale == pytest.approx(1.35, rel=0.08)
+    assert r.score > 0.85
+    assert r.to_json()["scale"] == pytest.approx(r.scale, abs=1e-4)
+    (plain,) = match_objects(frame, [det], db, candidates, MatchConfig(k=2, rescale=False))
+    assert plain.score < r.score - 0.1
+    grasps = load_or_plan(can, ROBOTIQ_2F140).grasps
+    world = transfer_match_grasps(grasps, r, ROBOTIQ_2F140.stroke_m, 0.006)
+    scaled_widths = grasps.width_m * r.scale
+    fits = scaled_widths + 0.006 <= ROBOTIQ_2F140.stroke_m
+    assert 0 < len(world) == int(fits.sum()) < len(grasps)  # the grasps across the can's height go
+    assert np.allclose(world.width_m, scaled_widths[fits])

@@ -96,3 +96,30 @@ def test_model_features_disk_cache(db, isolated_cache) -> None:  # type: ignore[
     registration._MEMORY_FEATURES.clear()
     b = model_features(model, cfg)
     assert np.array_equal(a.fpfh, b.fpfh)
+
+
+def test_registers_a_model_at_another_scale(db, render_frame) -> None:  # type: ignore[no-untyped-def]
+    """The sugar box scaled by 1.3 (no symmetry) is found at scale 1.3 with its pose, and fits better so."""
+    model = db.get("004_sugar_box")
+    scale = 1.3
+    T_true = make_transform(rot_z(0.6), [-1.21, 0.52, 0.0])
+    big = model.mesh.copy()
+    big.apply_scale(scale)
+    frame = render_frame([(big, T_true)], np.random.default_rng(2))
+    det = Detection.from_mask(frame.instance_ids == 0, "box", 0.9, 0)
+    obs = prepare_observation(object_cloud(frame, det), frame)
+    scaled = register(obs, model, scale=scale)
+    plain = register(obs, model)
+    assert scaled.scale == pytest.approx(scale)
+    # A point of the model lands where the scaled object's point is: T @ (scale * p).
+    corners = np.asarray(model.mesh.bounding_box.vertices)
+    want = corners * scale @ T_true[:3, :3].T + T_true[:3, 3]
+    got = corners * scale @ scaled.T_world_model[:3, :3].T + scaled.T_world_model[:3, 3]
+    sym_err = min(  # the box is unchanged by a half turn about z
+        float(np.abs(got - want).max()),
+        float(np.abs(got - (corners * scale @ (T_true[:3, :3] @ rot_z(np.pi)).T + T_true[:3, 3])).max()),
+    )
+    assert sym_err < 2 * TRANSLATION_TOL_M, sym_err
+    assert scaled.score > 0.85
+    assert scaled.score - plain.score > 0.1
+    assert scaled.bottom_gap_m < 0.01

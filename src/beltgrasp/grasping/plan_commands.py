@@ -21,6 +21,7 @@ from typing import Any
 import numpy as np
 
 from beltgrasp.errors import InputDataError
+from beltgrasp.grasping.antipodal import AntipodalConfig
 from beltgrasp.grasping.grasps import GraspSet
 from beltgrasp.grasping.observation import ObservationConfig, local_observation_pose
 from beltgrasp.grasping.static_planner import PlanningObject, StaticPlannerConfig, plan_static
@@ -86,16 +87,6 @@ def reference_grasps(database: ObjectDatabase, model_id: str) -> GraspSet:
     return _GRASP_CACHE[key]
 
 
-def _model_points(
-    database: ObjectDatabase, model_id: str, T_world_model: np.ndarray, n: int, seed: int
-) -> np.ndarray:
-    import trimesh
-
-    mesh = database.get(model_id).mesh
-    pts, _ = trimesh.sample.sample_surface(mesh, n, seed=seed)
-    return np.asarray(pts, dtype=float) @ T_world_model[:3, :3].T + T_world_model[:3, 3]
-
-
 def run_plan(
     out_dir: Path,
     scenario: str,
@@ -111,7 +102,12 @@ def run_plan(
         InputDataError: unknown scenario, or the matching module is missing.
     """
     try:
-        from beltgrasp.matching.matcher import MatchConfig, match_objects, transfer_grasps
+        from beltgrasp.matching.matcher import (
+            MatchConfig,
+            match_objects,
+            posed_reference_points,
+            transfer_match_grasps,
+        )
         from beltgrasp.matching.prescreen import make_prescreener
     except ImportError as exc:  # the matching stage is another issue's
         raise InputDataError(f"'plan' needs the matching stage (beltgrasp.matching): {exc}") from exc
@@ -186,10 +182,10 @@ def run_plan(
             g_obj = reference_grasps(database, r.reference)
             seconds["grasp_preplanning"] += time.perf_counter() - t1
             t1 = time.perf_counter()
-            g_world = transfer_grasps(g_obj, r.T_world_model)
+            g_world = transfer_match_grasps(g_obj, r, stroke, AntipodalConfig().min_open_clearance_m)
             seconds["transfer"] += time.perf_counter() - t1
             pts = (
-                _model_points(database, r.reference, r.T_world_model, model_points, seed)
+                posed_reference_points(database.get(r.reference), r, model_points, seed)
                 if model_points
                 else None
             )

@@ -208,8 +208,9 @@ def overlay_image(
     for i, (det, r) in enumerate(zip(detections, results, strict=True)):
         colour = _COLOURS[i % len(_COLOURS)]
         if r.reference is not None and r.T_world_model is not None:
+            T_world_scaled = r.T_world_model @ np.diag([r.scale, r.scale, r.scale, 1.0])
             render = raycast_depth(
-                database.get(r.reference).mesh, r.T_world_model, frame.intrinsics, frame.T_world_camera
+                database.get(r.reference).mesh, T_world_scaled, frame.intrinsics, frame.T_world_camera
             )
             if render is not None:
                 hit = render.full_image((h, w)) > 0.0
@@ -217,7 +218,8 @@ def overlay_image(
         out = img.astype(np.uint8)
         contours, _ = cv2.findContours(det.mask.astype(np.uint8), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
         cv2.drawContours(out, contours, -1, tuple(int(c) for c in colour), 1)
-        label = f"{det.category}: {r.reference or 'FAILED'} S_f {r.fitness:.2f} F {r.score:.2f}"
+        size = f" x{r.scale:.2f}" if r.scale != 1.0 else ""
+        label = f"{det.category}: {r.reference or 'FAILED'}{size} S_f {r.fitness:.2f} F {r.score:.2f}"
         u0, v0 = det.bbox[0], max(det.bbox[1] - 4, 10)
         cv2.putText(out, label, (u0, v0), cv2.FONT_HERSHEY_SIMPLEX, 0.35, (255, 255, 255), 2, cv2.LINE_AA)
         cv2.putText(

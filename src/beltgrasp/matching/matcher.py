@@ -1,7 +1,10 @@
 """Similarity matching of every detected object, and grasp transfer.
 
 For each detection: build its cloud, ask the pre-screener for candidates, register each candidate
-(:mod:`beltgrasp.matching.registration`), keep the best by the two-sided score. Trouble with one
+(:mod:`beltgrasp.matching.registration`), keep the best by the two-sided score. A candidate whose
+visible extents say it is of another size than the object (:func:`~beltgrasp.matching.prescreen.size_fit`)
+is also registered at that scale, and the scaled fit replaces the plain one when it scores clearly
+better; the transferred grasps then scale with it. Trouble with one
 object (too few points, no candidate, every registration failed) is reported in that object's
 :class:`MatchResult` and the others are still matched.
 """
@@ -9,24 +12,28 @@ object (too few points, no candidate, every registration failed) is reported in 
 from __future__ import annotations
 
 import logging
+import math
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
+import trimesh
 from numpy.typing import ArrayLike, NDArray
 
 from beltgrasp.errors import InputDataError
 from beltgrasp.grasping.grasps import GraspSet
 from beltgrasp.interfaces import RGBDFrame
-from beltgrasp.matching.prescreen import PreScreener
+from beltgrasp.matching.prescreen import OfflineConfig, PreScreener, size_fit
 from beltgrasp.matching.registration import (
+    Observation,
     Registration,
     RegistrationConfig,
     prepare_observation,
     register,
 )
 from beltgrasp.objects.database import ObjectDatabase
+from beltgrasp.objects.model import ObjectModel
 from beltgrasp.perception.clouds import CloudConfig, ObjectCloud, object_cloud
 from beltgrasp.perception.segmentation import Detection
 
@@ -44,6 +51,15 @@ class MatchConfig:
         registration: registration and scoring settings.
         near_tie_margin: best and runner-up scores closer than this are a near-tie.
         min_score: a best score below this means the registration failed.
+        rescale: register candidates of another size at the estimated scale too.
+        min_rescale: estimated scales within this relative difference of 1 are not tried.
+        max_rescale: scales beyond this ratio (either way) are clipped to it.
+        rescale_margin: the scaled fit must beat the plain one's score by this to be kept.
+        rescale_penalty: candidates are ranked by ``score - rescale_penalty * |log scale|``: a model
+            at its own size is the safer reference (its grasps were checked at that size), and on
+            YCB leave-one-out a sponge scaled by 1.6 otherwise edged out a sugar box for the
+            mustard bottle by 0.004.
+        extents: how the size ratio is estimated (the offline pre-screener's view extents).
     """
 
     k: int = 5
@@ -51,6 +67,18 @@ class MatchConfig:
     registration: RegistrationConfig = field(default_factory=RegistrationConfig)
     near_tie_margin: float = 0.02
     min_score: float = 0.2
+    rescale: bool = True
+    min_rescale: float = 0.1
+    max_rescale: float = 1.6
+    rescale_margin: float = 0.02
+    rescale_penalty: float = 0.1
+    extents: OfflineConfig = field(default_factory=OfflineConfig)
+
+    def __post_init__(self) -> None:
+        if self.k < 1:
+            raise ValueError(f"k must be >= 1, got {self.k}")
+        if self.min_rescale < 0.0 or self.max_rescale < 1.0:
+            raise ValueError("min_rescale must be >= 0 and max_rescale >= 1")
 
 
 @dataclass(frozen=True)
@@ -70,6 +98,7 @@ class MatchResult:
         near_tie: whether the runner-up scored within ``near_tie_margin`` of the reference.
         runner_up: the second-best model id, if any.
         registrations: every candidate's registration, best first.
+        scale: the reference's uniform scale about its canonical origin (1: as it is).
         n_points: points in the object's cloud.
         seconds: time per step ("cloud", "features", "prescreen", "registration" with its parts
             "model_features", "ransac", "icp", "score", and "total").
@@ -91,6 +120,7 @@ class MatchResult:
     n_points: int
     seconds: dict[str, float]
     error: str | None = None
+    scale: float = 1.0
 
     @property
     def ok(self) -> bool:
@@ -107,6 +137,7 @@ class MatchResult:
             "reference": self.reference,
             "S_f": round(self.fitness, 4),
             "score": round(self.score, 4),
+            "scale": round(self.scale, 4),
             "inlier_rmse_m": round(self.inlier_rmse_m, 5),
             "near_tie": self.near_tie,
             "runner_up": self.runner_up,
@@ -114,7 +145,11 @@ class MatchResult:
             "n_points": self.n_points,
             "seconds": {k: round(v, 4) for k, v in self.seconds.items()},
             "scores": {
-                r.model_id: {"score": round(r.score, 4), "S_f": round(r.fitness, 4)}
+                r.model_id: {
+                    "score": round(r.score, 4),
+                    "S_f": round(r.fitness, 4),
+                    "scale": round(r.scale, 4),
+                }
                 for r in self.registrations
             },
             "error": self.error,
@@ -181,7 +216,7 @@ def match_cloud(
     problems: list[str] = []
     for model_id in candidates:
         try:
-            registrations.append(register(observation, database.get(model_id), config.registration))
+            registrations.append(_register_candidate(observation, cloud, database.get(model_id), config))
         except (InputDataError, RuntimeError, ValueError) as exc:
             # A broken model or an Open3D failure loses this candidate, not the object.
             problems.append(f"{model_id}: {exc}")
@@ -191,7 +226,7 @@ def match_cloud(
         name = "model_features" if part == "features" else part
         seconds[name] = float(sum(r.seconds.get(part, 0.0) for r in registrations))
     seconds["total"] = seconds.get("cloud", 0.0) + time.perf_counter() - t_start
-    registrations.sort(key=lambda r: -r.score)
+    registrations.sort(key=lambda r: -_rank_score(r, config))
     if not registrations or registrations[0].score < config.min_score:
         best = (
             f"best score {registrations[0].score:.3f} ({registrations[0].model_id})" if registrations else ""
@@ -206,7 +241,10 @@ def match_cloud(
         )
     best_reg = registrations[0]
     runner = registrations[1] if len(registrations) > 1 else None
-    near_tie = runner is not None and best_reg.score - runner.score < config.near_tie_margin
+    near_tie = (
+        runner is not None
+        and _rank_score(best_reg, config) - _rank_score(runner, config) < config.near_tie_margin
+    )
     if near_tie:
         assert runner is not None
         logger.info(
@@ -232,7 +270,33 @@ def match_cloud(
         registrations=tuple(registrations),
         n_points=len(cloud),
         seconds=seconds,
+        scale=best_reg.scale,
     )
+
+
+def _register_candidate(
+    observation: Observation, cloud: ObjectCloud, model: ObjectModel, config: MatchConfig
+) -> Registration:
+    """The candidate registered as it is, or at its estimated scale when that fits clearly better."""
+    plain = register(observation, model, config.registration)
+    if not config.rescale:
+        return plain
+    scale = float(
+        np.clip(size_fit(cloud, model, config.extents).scale, 1.0 / config.max_rescale, config.max_rescale)
+    )
+    if abs(math.log(scale)) < math.log1p(config.min_rescale):
+        return plain
+    scaled = register(observation, model, config.registration, scale=scale)
+    seconds = {
+        k: plain.seconds.get(k, 0.0) + scaled.seconds.get(k, 0.0) for k in {*plain.seconds, *scaled.seconds}
+    }
+    keep_scaled = _rank_score(scaled, config) > plain.score + config.rescale_margin
+    return replace(scaled if keep_scaled else plain, seconds=seconds)
+
+
+def _rank_score(registration: Registration, config: MatchConfig) -> float:
+    """The score candidates are ranked by: the two-sided score less the rescaling penalty."""
+    return registration.score - config.rescale_penalty * abs(math.log(registration.scale))
 
 
 def match_objects(
@@ -295,3 +359,33 @@ def transfer_grasps(grasps_object: GraspSet, T_world_model: ArrayLike, scale: fl
         T[:, :3, 3] *= scale
         g = GraspSet(T, g.width_m * scale, g.contacts * scale, g.normals.copy(), g.quality.copy(), g.frame)
     return g.transformed(T_world_model, "world")
+
+
+def transfer_match_grasps(
+    grasps_object: GraspSet, match: MatchResult, stroke_m: float, min_clearance_m: float = 0.0
+) -> GraspSet:
+    """A match's reference grasps on the object (world frame), at the match's scale.
+
+    A scaled-up reference can ask for openings the hand does not have: grasps whose width leaves
+    less than ``min_clearance_m`` to ``stroke_m`` are dropped.
+
+    Raises:
+        ValueError: if the match has no reference pose.
+    """
+    if match.T_world_model is None:
+        raise ValueError(f"the match of '{match.category}' has no reference pose: {match.error}")
+    g = transfer_grasps(grasps_object, match.T_world_model, match.scale)
+    if match.scale > 1.0:
+        g = g.subset(np.flatnonzero(g.width_m + min_clearance_m <= stroke_m))
+    return g
+
+
+def posed_reference_points(
+    model: ObjectModel, match: MatchResult, n: int, seed: int = 0
+) -> NDArray[np.float64]:
+    """``n`` points sampled on the match's reference surface, scaled and posed in the world frame."""
+    if match.T_world_model is None:
+        raise ValueError(f"the match of '{match.category}' has no reference pose: {match.error}")
+    pts, _ = trimesh.sample.sample_surface(model.mesh, n, seed=seed)
+    T = match.T_world_model
+    return (np.asarray(pts, dtype=float) * match.scale) @ T[:3, :3].T + T[:3, 3]

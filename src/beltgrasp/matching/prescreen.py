@@ -182,7 +182,11 @@ class OfflineConfig:
         azimuths: number of view azimuths per elevation.
         view_distance_m: distance of the virtual camera from the model's centre.
         category_weight: weight of the category distance (0, 0.5, 1) against the shape distance
-            (sum of absolute log ratios of the three extents).
+            (sum of absolute log ratios of the three extents, after removing a common scale).
+        size_weight: weight of the size distance (``|log scale|``): below 3, a similar shape of
+            another size ranks above a different shape of the same size.
+        max_scale_ratio: the largest size ratio the matcher rescales by; beyond it a model costs
+            three times the excess on top.
         belt_z_m: height of the belt's top surface (the visible height is measured from it).
         disk_cache: keep the precomputed extents on disk.
     """
@@ -191,6 +195,8 @@ class OfflineConfig:
     azimuths: int = 8
     view_distance_m: float = 0.8
     category_weight: float = 0.3
+    size_weight: float = 1.0
+    max_scale_ratio: float = 1.6
     belt_z_m: float = 0.0
     disk_cache: bool = True
 
@@ -244,8 +250,48 @@ def model_view_extents(model: ObjectModel, config: OfflineConfig | None = None) 
     return out
 
 
+@dataclass(frozen=True)
+class SizeFit:
+    """How a model's visible extents compare with an observed object's, at the best view azimuth.
+
+    Attributes:
+        scale: the model's size relative to the object's as a uniform factor (object / model), from
+            the geometric mean of the three extent ratios.
+        shape_distance: sum of absolute log ratios of the extents after removing that scale
+            (0: the same proportions).
+        size_distance: ``|log scale|`` (0: the same size).
+    """
+
+    scale: float
+    shape_distance: float
+    size_distance: float
+
+
+def size_fit(cloud: ObjectCloud, model: ObjectModel, config: OfflineConfig | None = None) -> SizeFit:
+    """Compare the object's visible extents with the model's seen from the same elevation.
+
+    Of the precomputed view azimuths, the one with the smallest scale-free shape distance is used.
+    """
+    c = config or OfflineConfig()
+    observed = np.log(np.maximum(visible_extents(cloud.points_world, c.belt_z_m), 1e-3))
+    centre = cloud.points_world.mean(axis=0)
+    view = cloud.camera_position_world - centre
+    elevation = math.degrees(math.atan2(view[2], float(np.linalg.norm(view[:2]))))
+    table = model_view_extents(model, c)
+    i = int(np.argmin(np.abs(np.asarray(c.elevations_deg) - elevation)))
+    r = observed[None, :] - np.log(np.maximum(table[i], 1e-3))  # (azimuths, 3) log ratios
+    log_scale = r.mean(axis=1)
+    shape = np.abs(r - log_scale[:, None]).sum(axis=1)
+    j = int(np.argmin(shape))
+    return SizeFit(float(np.exp(log_scale[j])), float(shape[j]), float(abs(log_scale[j])))
+
+
 class OfflinePreScreener:
     """Category table plus visible-extent matching; no network, no model download.
+
+    The cost of a model is ``category_weight * category distance + shape distance + size_weight *
+    size distance`` (:class:`SizeFit`), and a size beyond ``max_scale_ratio`` costs as if the model
+    were unrelated, because the matcher does not rescale that far.
 
     Args:
         database: the models to choose from.
@@ -256,17 +302,11 @@ class OfflinePreScreener:
         self.database = database
         self.config = config or OfflineConfig()
 
-    def _shape_distance(self, cloud: ObjectCloud, model_id: str) -> float:
+    def _shape_cost(self, cloud: ObjectCloud, model_id: str) -> float:
         c = self.config
-        observed = visible_extents(cloud.points_world, c.belt_z_m)
-        centre = cloud.points_world.mean(axis=0)
-        view = cloud.camera_position_world - centre
-        elevation = math.degrees(math.atan2(view[2], float(np.linalg.norm(view[:2]))))
-        table = model_view_extents(self.database.get(model_id), c)
-        i = int(np.argmin(np.abs(np.asarray(c.elevations_deg) - elevation)))
-        views = np.maximum(table[i], 1e-3)
-        d = np.abs(np.log(np.maximum(observed, 1e-3)[None, :] / views)).sum(axis=1)
-        return float(d.min())
+        fit = size_fit(cloud, self.database.get(model_id), c)
+        excess = max(0.0, fit.size_distance - math.log(c.max_scale_ratio))
+        return fit.shape_distance + c.size_weight * fit.size_distance + 3.0 * excess
 
     def scores(self, category: str, cloud: ObjectCloud | None = None) -> dict[str, float]:
         """Cost per model id (lower is more similar)."""
@@ -276,7 +316,7 @@ class OfflinePreScreener:
                 category, self.database.category_of(model_id)
             )
             if cloud is not None:
-                cost += self._shape_distance(cloud, model_id)
+                cost += self._shape_cost(cloud, model_id)
             out[model_id] = cost
         return out
 

@@ -22,7 +22,12 @@ Pipeline per (object, candidate model):
    as close as possible to the world x axis); for a "sphere", the rotation is the identity about the
    sphere's centre. So an unobservable angle never carries RANSAC's random choice.
 
-No rescaling: a similar model of another size is registered as it is.
+5. Scale. A similar model of another size (a tall can for a short one) may still be the right
+   reference. :func:`register` takes a uniform ``scale`` of the model: the observation is shrunk
+   by it about a point on the belt (cloud, camera and depth image together, so the ray-cast score
+   stays exact), the model is registered to it at its own size, and the result is expressed as
+   ``T_world_model`` applied to the model scaled by ``scale`` about its canonical origin. The
+   matcher (:mod:`beltgrasp.matching.matcher`) decides which scales to try.
 """
 
 from __future__ import annotations
@@ -138,6 +143,8 @@ class Registration:
         bottom_gap_m: distance of the posed model's lowest point from the belt plane.
         hypothesis: which hypothesis won ("ransac" or "upright<k>").
         seconds: time per step ("features", "ransac", "icp", "score").
+        scale: uniform scale of the model about its canonical origin before ``T_world_model``
+            (a world point is ``T_world_model @ (scale * p_model)``); 1 for the model as it is.
     """
 
     model_id: str
@@ -150,6 +157,7 @@ class Registration:
     bottom_gap_m: float
     hypothesis: str
     seconds: dict[str, float] = field(default_factory=dict)
+    scale: float = 1.0
 
 
 @dataclass(frozen=True, eq=False)
@@ -395,6 +403,65 @@ def prepare_observation(
     )
 
 
+def scaled_observation(
+    observation: Observation, scale: float, config: RegistrationConfig | None = None
+) -> Observation:
+    """The observation as a model ``scale`` times its size would see it at its own size.
+
+    Everything is shrunk by ``1 / scale`` about the point below the cloud's centre on the belt plane:
+    points, camera centre and depth image (the camera's rotation and intrinsics are unchanged, so
+    depths scale exactly), and the FPFH features are recomputed on the shrunk cloud. The belt plane
+    stays where it is, so the belt prior still holds.
+    """
+    config = config or RegistrationConfig()
+    if not scale > 0.0:
+        raise ValueError(f"scale must be positive, got {scale}")
+    t0 = time.perf_counter()
+    pivot = np.array([*observation.cloud.points_world[:, :2].mean(axis=0), config.belt_z_m])
+
+    def shrink(p: NDArray[np.float64]) -> NDArray[np.float64]:
+        return pivot + (np.asarray(p, dtype=float) - pivot) / scale
+
+    cloud = replace(
+        observation.cloud,
+        points_world=shrink(observation.cloud.points_world),
+        camera_position_world=shrink(observation.cloud.camera_position_world),
+    )
+    pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(cloud.points_world))
+    pcd.normals = o3d.utility.Vector3dVector(cloud.normals_world)
+    global_points = shrink(observation.global_points_world)
+    global_pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(global_points))
+    global_pcd.normals = o3d.utility.Vector3dVector(observation.global_normals_world)
+    gcfg = _global_config(config)
+    voxel = config.voxel_m if observation.global_pcd is observation.pcd else gcfg.voxel_m
+    T_world_camera = observation.T_world_camera.copy()
+    T_world_camera[:3, 3] = shrink(T_world_camera[:3, 3])
+    return replace(
+        observation,
+        cloud=cloud,
+        pcd=pcd,
+        fpfh=_fpfh(global_pcd, voxel, config.fpfh_radius_factor),
+        depth_m=(observation.depth_m / scale).astype(np.float32),
+        T_world_camera=T_world_camera,
+        seconds=time.perf_counter() - t0,
+        global_pcd=pcd if observation.global_pcd is observation.pcd else global_pcd,
+        global_points_world=global_points,
+    )
+
+
+def _unshrink_pose(
+    T_shrunk_model: NDArray[np.float64], scale: float, pivot: NDArray[np.float64]
+) -> NDArray[np.float64]:
+    """``T_world_model`` (of the model scaled about its origin) from a pose found in the shrunk space.
+
+    A shrunk point is ``q = pivot + (p - pivot) / scale``, so ``p = pivot + scale (R m + t - pivot)``
+    ``= R (scale m) + scale t + (1 - scale) pivot``.
+    """
+    T = np.asarray(T_shrunk_model, dtype=float).copy()
+    T[:3, 3] = scale * T[:3, 3] + (1.0 - scale) * pivot
+    return T
+
+
 # --- scoring ----------------------------------------------------------------------------------------
 
 
@@ -555,7 +622,10 @@ def _upright_hypotheses(
 
 
 def register(
-    observation: Observation, model: ObjectModel, config: RegistrationConfig | None = None
+    observation: Observation,
+    model: ObjectModel,
+    config: RegistrationConfig | None = None,
+    scale: float = 1.0,
 ) -> Registration:
     """Register one candidate model to one observed object.
 
@@ -563,11 +633,29 @@ def register(
         observation: the object's prepared data (:func:`prepare_observation`).
         model: the candidate.
         config: settings.
+        scale: register the model scaled by this about its canonical origin (see the module
+            docstring); the score is computed in the model's own units.
 
     Returns:
         The best hypothesis by score. A RANSAC run that finds nothing gives a low score, not an error.
     """
     config = config or RegistrationConfig()
+    if scale != 1.0:
+        t0 = time.perf_counter()
+        shrunk = scaled_observation(observation, scale, config)
+        t_shrink = time.perf_counter() - t0
+        r = register(shrunk, model, config)
+        pivot = np.array([*observation.cloud.points_world[:, :2].mean(axis=0), config.belt_z_m])
+        timing = dict(r.seconds)
+        timing["features"] = timing.get("features", 0.0) + t_shrink
+        return replace(
+            r,
+            T_world_model=_unshrink_pose(r.T_world_model, scale, pivot),
+            inlier_rmse_m=r.inlier_rmse_m * scale,
+            bottom_gap_m=r.bottom_gap_m * scale,
+            seconds=timing,
+            scale=float(scale),
+        )
     reg = o3d.pipelines.registration
     seconds: dict[str, float] = {}
     t0 = time.perf_counter()
