@@ -114,7 +114,8 @@ def _cmd_scenarios_sheet(args: argparse.Namespace) -> int:
 def _cmd_speed(args: argparse.Namespace) -> int:
     from beltgrasp.experiments.speed_study import run_speed_study
 
-    r = run_speed_study(Path(args.out), args.speed_cm_s, args.trials)
+    scenarios = [t.strip() for t in args.scenarios.split(",") if t.strip()] if args.scenarios else None
+    r = run_speed_study(Path(args.out), args.speed_cm_s, args.trials, scenarios=scenarios)
     log.info(
         "truth %.2f cm/s (clutter %.3f): eq. 2 %.3f ± %.3f, ours %.3f ± %.3f cm/s; p_2 error max %.1f mm",
         r["truth_cm_s"],
@@ -238,6 +239,12 @@ def build_parser() -> argparse.ArgumentParser:
     sp = sub.add_parser("speed", help="belt-speed estimation trials (the paper's Fig. 5 right)")
     sp.add_argument("--speed-cm-s", type=float, default=5.5, help="belt speed in cm/s (default 5.5)")
     sp.add_argument("--trials", type=int, default=10, help="number of trials (default 10)")
+    sp.add_argument(
+        "--scenarios",
+        default=None,
+        help="comma-separated scenario ids or files to cycle through (default: patterns, sets and "
+        "arrangements varied)",
+    )
     sp.add_argument("--out", required=True, help="output directory")
     sp.set_defaults(func=_cmd_speed)
 

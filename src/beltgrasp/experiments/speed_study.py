@@ -144,15 +144,30 @@ def _stats(values: list[float]) -> dict[str, float]:
 
 
 def run_speed_study(
-    out_dir: Path, speed_cm_s: float, trials: int = 10, study: SpeedStudyConfig | None = None
+    out_dir: Path,
+    speed_cm_s: float,
+    trials: int = 10,
+    study: SpeedStudyConfig | None = None,
+    scenarios: list[str] | None = None,
 ) -> dict[str, Any]:
-    """Run the trials at one speed and write ``speed.json`` and ``speed.png`` to ``out_dir``."""
+    """Run the trials at one speed and write ``speed.json`` and ``speed.png`` to ``out_dir``.
+
+    Args:
+        out_dir: output folder.
+        speed_cm_s: belt speed.
+        trials: number of trials.
+        study: settings.
+        scenarios: scenario ids or files to cycle through (default :func:`trial_scenarios`).
+    """
     study = study or SpeedStudyConfig()
+    if trials < 1:
+        raise InputDataError(f"--trials must be at least 1, got {trials}")
+    specs = (
+        trial_scenarios(trials) if not scenarios else [scenarios[i % len(scenarios)] for i in range(trials)]
+    )
     out_dir.mkdir(parents=True, exist_ok=True)
     records = []
-    for i, sid in enumerate(
-        tqdm(trial_scenarios(trials), desc=f"speed trials at {speed_cm_s} cm/s", unit="trial")
-    ):
+    for i, sid in enumerate(tqdm(specs, desc=f"speed trials at {speed_cm_s} cm/s", unit="trial")):
         records.append(run_trial(load_scenario(sid), speed_cm_s / 100.0, study, seed=i))
     result: dict[str, Any] = {
         "truth_cm_s": speed_cm_s,
