@@ -5,9 +5,10 @@ wrist camera from the global (diagonal) observation pose, segmented, and matched
 scans with the ``offline`` pre-screener and with ``none``. Per object and method: time of matching
 (cloud, features, pre-screen, registration; database features and extents are precomputed, as in
 use), the reference chosen, and the quality of what the match is for: of the reference's top 10
-planned grasps transferred by ``T_world_model``, the share still valid on the novel object's true
-mesh at its true pose (the jaw opening fits the stroke, both contacts within 5 mm of its surface, its surface normals there within
-the friction cone of the jaw axis, no gripper collision box penetrating it at the pre-grasp opening).
+planned grasps transferred by ``T_world_model`` (at the match's scale), the share still valid on the
+novel object's true mesh at its true pose (the jaw opening fits the stroke, both contacts within 5 mm
+of its surface, its surface normals there within the friction cone of the jaw axis, no gripper
+collision box penetrating it at the pre-grasp opening).
 
     python benchmarks/matching.py --ycb-root ../shared/ycb --out matching.json [--limit N]
 

@@ -113,12 +113,17 @@ class ExecutionConfig:
         lift_m: straight lift after closing.
         lift_s: duration of the lift.
         carry_speed_fraction: share of the joint speed limit for the carry to the box.
+        max_approach_turn_rad: a grasp is usable only if its pregrasp has an IK solution within
+            this (max over joints) of the grasp's own: the straight approach stays on one IK branch.
+            Near the edge of the reach the pregrasp's nearest solution can be on another branch, and
+            moving there swings the whole arm (measured: 2.9 rad on the base joint, through a bottle).
     """
 
     track_belt_while_closing: bool = True
     lift_m: float = 0.15
     lift_s: float = 0.6
     carry_speed_fraction: float = 0.8
+    max_approach_turn_rad: float = 1.0
 
 
 @dataclass(frozen=True)
@@ -511,9 +516,13 @@ def dynamic_grasping(
         ) -> FeasibleGrasps:
             chk = check_grasps_at(e, offset, kin, q_ref, nb, config.static, world.gripper.spec)
             feasible = chk.feasible.copy()
-            # The pregrasp must be reachable on a branch near the grasp's (the planner checks the grasp).
+            # The pregrasp must be reachable on the grasp's own IK branch (the planner checks the grasp).
             for i in np.flatnonzero(feasible):
-                if kin.ik_nearest(actions.pregrasp_of(chk.grasps.T_frame_grasp[i]), chk.q_rad[i]) is None:
+                q_pre = kin.ik_nearest(actions.pregrasp_of(chk.grasps.T_frame_grasp[i]), chk.q_rad[i])
+                if (
+                    q_pre is None
+                    or np.max(np.abs(q_pre - chk.q_rad[i])) > config.execution.max_approach_turn_rad
+                ):
                     feasible[i] = False
             return FeasibleGrasps(chk.grasps, feasible, chk.q_rad)
 

@@ -153,3 +153,30 @@ def test_chooses_the_feasible_grasp_nearest_the_current_configuration() -> None:
     assert choose_grasp(check, np.zeros(6)) == 1
     check.feasible[:] = False
     assert choose_grasp(check, np.zeros(6)) is None
+    check.feasible[:] = True
+    assert choose_grasp(check, np.full(6, 2.0), max_distance_rad=0.5) is None  # nearest is 1 rad away
+    assert choose_grasp(check, np.full(6, 1.2), max_distance_rad=0.5) == 4
+
+
+def test_no_big_swing_once_beside_the_clutter() -> None:
+    """After a first pregrasp, a state whose only grasp needs a large joint swing is skipped without
+    moving; the robot takes a later state whose grasp is near where it waits."""
+    clock = ScriptedClock(t0_s=0.0, planning_s=0.1)
+    robot = ScriptedRobot(clock, [1.2, 0.2])
+
+    def check_at(offset: np.ndarray, q: np.ndarray) -> FeasibleGrasps:
+        near = _grasps(1)
+        near.q_rad[:] = 0.3  # the grasp first moved to
+        if offset[0] < 0.15:
+            return near
+        if offset[0] < 0.25:  # n = 4: the only feasible grasp is on another branch
+            far = _grasps(1)
+            far.q_rad[:] = 2.5
+            return far
+        return near  # n = 5 onwards
+
+    a = grasp_moving_object("o1", ClutterMotion(0.0, 0.0, 0.1, 0.0), check_at, robot, clock)
+    assert [s.n for s in a.tries] == [3, 4, 5]
+    assert [s.t_m_s for s in a.tries] == pytest.approx([1.2, 0.0, 0.2])
+    assert a.grasped and a.n == 5
+    assert np.allclose(robot.q, 0.3)

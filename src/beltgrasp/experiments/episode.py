@@ -177,6 +177,7 @@ def run_episode(
                 judge.lost_at_s = None
                 record["performed"] = bool(inside) and record.get("grasped", False)
                 record["collided_with"] = sorted(judge.touched_before_close)
+                record["tcp_offset_m"] = _tcp_offset(world)
                 if out_dir is not None and record.get("grasped"):
                     tcp = world.tcp_pose()[:3, 3]
                     snapshots[f"attempt{k}_closed.png"] = world.render_lookat(tcp, 0.45, 135.0, -30.0)
@@ -264,6 +265,23 @@ def run_episode(
                 world.clock.timeline, out_dir / "timeline.png", title=f"{scenario_id} at {speed_cm_s} cm/s"
             )
     return episode
+
+
+def _tcp_offset(world: SimWorld) -> dict[str, Any]:
+    """Where the closed hand is relative to the nearest object: the TCP minus the centre of that
+    object's bounding box (world axes, x along the belt), so a miss says by how much and which way."""
+    tcp = world.tcp_pose()[:3, 3]
+    best: tuple[float, int, Any] | None = None
+    for i, placed in enumerate(world.placed_objects):
+        centre_model = np.asarray(placed.model.mesh.bounds, dtype=float).mean(axis=0)
+        T = world.object_pose(i)
+        offset = tcp - (T[:3, :3] @ centre_model + T[:3, 3])
+        d = float(np.linalg.norm(offset))
+        if best is None or d < best[0]:
+            best = (d, i, offset)
+    if best is None:
+        return {}
+    return {"instance": best[1], "xyz": [round(float(v), 4) for v in best[2]]}
 
 
 def _phase(r: dict[str, Any], name: str) -> float:

@@ -41,16 +41,25 @@ class DynamicPlannerConfig:
         approach_s: t_a, time of the straight approach from pregrasp to grasp.
         first_n: the first future state (the paper starts at n = 3, one Δt after t_2).
         max_lookahead_s: give up when ``t_n − t_2`` exceeds this (the clutter has left the reach).
+        max_switch_rad: once the hand waits at a pregrasp beside the clutter, a later state's grasp
+            whose joint solution is further than this (max over joints) from the current one is not
+            taken; the robot stays and the next state is tried. The move to it is a joint-space
+            swing (often to another IK branch) that no collision check covers; measured: a 2.9 rad
+            base-and-shoulder swing from one side pregrasp to the next knocked a 21 cm bottle over.
+            Following the same grasp along the belt turns joints by about 0.1 rad per Δt.
     """
 
     dt_s: float = 1.0
     approach_s: float = 0.5
     first_n: int = 3
     max_lookahead_s: float = 40.0
+    max_switch_rad: float = 0.5
 
     def __post_init__(self) -> None:
         if self.dt_s <= 0.0 or self.approach_s < 0.0 or self.first_n < 3:
             raise ValueError("dt_s must be > 0, approach_s >= 0 and first_n >= 3")
+        if self.max_switch_rad <= 0.0:
+            raise ValueError("max_switch_rad must be positive")
 
 
 @dataclass(frozen=True)
@@ -168,13 +177,21 @@ class DynamicAttempt:
     reason: str | None = None
 
 
-def choose_grasp(check: FeasibleGrasps, q_current_rad: NDArray[np.float64]) -> int | None:
-    """Index of the feasible grasp whose IK solution is nearest ``q_current_rad`` (max-norm), or None."""
+def choose_grasp(
+    check: FeasibleGrasps, q_current_rad: NDArray[np.float64], max_distance_rad: float = np.inf
+) -> int | None:
+    """Index of the feasible grasp whose IK solution is nearest ``q_current_rad`` (max-norm), or None.
+
+    None too when even the nearest is further than ``max_distance_rad``.
+    """
     idx = np.flatnonzero(check.feasible)
     if idx.size == 0:
         return None
     dist = np.max(np.abs(check.q_rad[idx] - np.asarray(q_current_rad, dtype=float)), axis=1)
-    return int(idx[int(np.argmin(dist))])
+    best = int(np.argmin(dist))
+    if dist[best] > max_distance_rad:
+        return None
+    return int(idx[best])
 
 
 def grasp_moving_object(
@@ -209,7 +226,9 @@ def grasp_moving_object(
         start = clock.now_s()
         with clock.compute("dynamic_planning"):
             check = check_at(offset, robot.joint_positions())
-            best = choose_grasp(check, robot.joint_positions())
+            # Beside the clutter (after a first pregrasp move) only small moves are safe.
+            limit = cfg.max_switch_rad if attempt.t_m_s > 0.0 else np.inf
+            best = choose_grasp(check, robot.joint_positions(), limit)
         t_p = clock.now_s() - start
         attempt.t_p_s += t_p
         t_m = 0.0
