@@ -79,7 +79,9 @@ class CellGeometry:
         belt_upstream_x_m: upstream end (the region of interest starts here).
         belt_downstream_x_m: downstream end.
         box_center_m: centre of the box's opening (x, y) and its floor height.
-        drop_height_m: TCP height above the box floor when releasing.
+        box_rim_z_m: height of the top of the box's walls.
+        drop_height_m: TCP height above the box floor when releasing (raised where a tall object
+            held low would not clear the rim).
     """
 
     belt_top_z_m: float = 0.0
@@ -88,6 +90,7 @@ class CellGeometry:
     belt_upstream_x_m: float = -1.55
     belt_downstream_x_m: float = 0.85
     box_center_m: tuple[float, float, float] = (0.0, -0.50, 0.0)
+    box_rim_z_m: float = 0.15
     drop_height_m: float = 0.30
 
 
@@ -110,8 +113,13 @@ class ExecutionConfig:
 
     Attributes:
         track_belt_while_closing: move the hand with the estimated belt speed while the jaws close.
-        lift_m: straight lift after closing.
-        lift_s: duration of the lift.
+        lift_m: straight lift after closing (at least; higher when the held object must clear the
+            box's rim on the way over).
+        lift_s: duration of a lift of ``lift_m`` (longer lifts take proportionally longer).
+        rim_clearance_m: the held object's bottom passes this far above the box's rim. It hangs
+            as far below the TCP as the TCP was above the belt when the jaws closed (measured
+            before this: cans held at mid-height were swept into the box's outer wall, 10 of the
+            first 17 Table 1 episodes lost one so).
         carry_speed_fraction: share of the joint speed limit for the carry to the box.
         max_approach_turn_rad: a grasp is usable only if its pregrasp has an IK solution within
             this (max over joints) of the grasp's own: the straight approach stays on one IK branch.
@@ -124,6 +132,7 @@ class ExecutionConfig:
     lift_s: float = 0.6
     carry_speed_fraction: float = 0.8
     max_approach_turn_rad: float = 1.0
+    rim_clearance_m: float = 0.03
 
 
 @dataclass(frozen=True)
@@ -417,11 +426,15 @@ def lift_and_place(
     kin = kinematics_for(world)
     ex = config.execution
     times: dict[str, float] = {}
+    c = config.cell
     T = kin.tcp_pose(world.arm.joint_positions())
+    # The object hangs below the TCP by the TCP's height above the belt at closing.
+    clear_z = c.box_rim_z_m + (T[2, 3] - c.belt_top_z_m) + ex.rim_clearance_m
     T_up = T.copy()
-    T_up[2, 3] += ex.lift_m
+    T_up[2, 3] = max(T[2, 3] + ex.lift_m, clear_z)
+    lift_s = ex.lift_s * max(1.0, (T_up[2, 3] - T[2, 3]) / ex.lift_m)
     try:
-        world.arm.move(linear_path(kin, world.arm.joint_positions(), T_up, ex.lift_s), "motion:lift")
+        world.arm.move(linear_path(kin, world.arm.joint_positions(), T_up, lift_s), "motion:lift")
     except UnreachableError:
         q = world.arm.joint_positions().copy()
         q[1] -= 0.25  # shoulder up: a lift without a straight line
@@ -429,10 +442,9 @@ def lift_and_place(
     times["lifted_s"] = world.clock.now_s()
     if on_lifted is not None:
         on_lifted()
-    c = config.cell
     T_drop = make_transform(
         np.diag([1.0, -1.0, -1.0]),
-        [c.box_center_m[0], c.box_center_m[1], c.box_center_m[2] + c.drop_height_m],
+        [c.box_center_m[0], c.box_center_m[1], max(c.box_center_m[2] + c.drop_height_m, clear_z)],
     )
     limits = JointLimits().scaled(ex.carry_speed_fraction)
     # Swing over on the base joint alone, so the arm keeps the lifted pose's shape: a straight
@@ -446,7 +458,14 @@ def lift_and_place(
     q_swung = q.copy()
     q_swung[0] += swing
     world.arm.move(plan_point_to_point(q, q_swung, limits), "motion:carry")
-    q_drop = kin.ik_nearest(T_drop, world.arm.joint_positions())
+    # Then straight to the point above the box with the hand's orientation kept: a fixed drop
+    # orientation made the nearest IK solution a looping move whose wrist turn flung the object
+    # out of the jaws (measured: a 9 cm can, the jaws forced open to 0.17 m).
+    T_keep = kin.tcp_pose(world.arm.joint_positions())
+    T_keep[:3, 3] = T_drop[:3, 3]
+    q_drop = kin.ik_nearest(T_keep, world.arm.joint_positions())
+    if q_drop is None:
+        q_drop = kin.ik_nearest(T_drop, world.arm.joint_positions())
     if q_drop is None:
         raise TaskCycleError("the drop pose above the box is out of reach")
     world.arm.move(plan_point_to_point(world.arm.joint_positions(), q_drop, limits), "motion:carry")

@@ -68,6 +68,7 @@ def cell_geometry(w: WorkcellConfig) -> CellGeometry:
         belt_upstream_x_m=b.upstream_x_m,
         belt_downstream_x_m=b.downstream_x_m,
         box_center_m=(x.center_x_m, x.center_y_m, x.floor_z_m),
+        box_rim_z_m=x.floor_z_m + x.inner_size_m[2],
     )
 
 
