@@ -10,7 +10,7 @@ novel object's true mesh at its true pose (the jaw opening fits the stroke, both
 of its surface, its surface normals there within the friction cone of the jaw axis, no gripper
 collision box penetrating it at the pre-grasp opening).
 
-    python benchmarks/matching.py --ycb-root ../shared/ycb --out matching.json [--limit N]
+    python benchmarks/matching.py --ycb-root ../shared/ycb --out matching.json [--limit N] [--no-rescale]
 
 Writes ``speedup_offline_vs_none`` (mean time with none / mean time with offline),
 ``transfer_valid_offline`` and ``transfer_valid_none`` (means over objects) and per-object records.
@@ -120,6 +120,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--limit", type=int, default=None, help="only the first N objects (spread over the set)")
     p.add_argument("--k", type=int, default=MatchConfig().k, help="offline candidates per object")
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--no-rescale", action="store_true", help="register every model at its own size only")
     args = p.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(levelname)s %(name)s: %(message)s")
     if not args.ycb_root.is_dir():
@@ -129,7 +130,7 @@ def main(argv: list[str] | None = None) -> int:
     ids = list(full.ids())
     if args.limit is not None and args.limit < len(ids):
         ids = [ids[i] for i in np.linspace(0, len(ids) - 1, args.limit).round().astype(int)]
-    config = MatchConfig(k=args.k, cloud=CloudConfig())
+    config = MatchConfig(k=args.k, cloud=CloudConfig(), rescale=not args.no_rescale)
     t0 = time.perf_counter()
     models = [m for m in full]  # loads every scan; broken ones are skipped with a warning
     for m in models:  # offline precomputation (as in use): registration features and view extents
@@ -197,6 +198,7 @@ def _write(path: Path, records: list[dict[str, object]], args: argparse.Namespac
     out = {
         "n_objects": len(done),
         "k_offline": args.k,
+        "rescale": not args.no_rescale,
         "seconds_per_object_offline": round(t_off, 4),
         "seconds_per_object_none": round(t_none, 4),
         "speedup_offline_vs_none": round(t_none / t_off, 3) if done else None,
