@@ -50,7 +50,10 @@ def plot_speed_trials(
         ):
             if values.size == 0:
                 continue
-            mean, std = float(values.mean()), float(values.std())
+            mean, std = (
+                float(values.mean()),
+                float(values.std(ddof=1)) if values.size > 1 else 0.0,
+            )  # as in speed.json
             ax.plot(
                 idx,
                 values,
