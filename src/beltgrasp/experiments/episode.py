@@ -154,12 +154,16 @@ def run_episode(
     if pcfg.cell == CellGeometry():  # not set by the user: tell the pipeline the simulated cell's geometry
         pcfg = dataclasses.replace(pcfg, cell=cell_geometry(wcfg))
     with SimWorld(wcfg, scenario.placed()) as world:
+        poses_at_global_view: list[Any] = []
 
         def current_truth() -> list[ObjectTruth]:
-            return [
+            truth = [
                 ObjectTruth(p.model.category, p.model.mesh, world.object_pose(i))
                 for i, p in enumerate(world.placed_objects)
             ]
+            if not poses_at_global_view:  # the first segmentation is the global view's
+                poses_at_global_view.extend(t.T_world_object for t in truth)
+            return truth
 
         segmenter = SimSegmenter(current_truth, SimSegmenterConfig(seed=seed))
         if cfg.record_video:
@@ -211,7 +215,7 @@ def run_episode(
                 {"name": o.name, "model": o.model.model_id, "category": o.model.category}
                 for o in scenario.objects
             ],
-            "matches": [m.to_json() for m in cycle.matches],
+            "matches": [_match_record(m, world, database, poses_at_global_view) for m in cycle.matches],
             "sequence": []
             if cycle.plan is None
             else [
@@ -266,6 +270,31 @@ def run_episode(
                 world.clock.timeline, out_dir / "timeline.png", title=f"{scenario_id} at {speed_cm_s} cm/s"
             )
     return episode
+
+
+def _match_record(
+    match: Any, world: SimWorld, database: ObjectDatabase, true_poses: list[Any]
+) -> dict[str, Any]:
+    """A match's JSON with how far its reference landed from the truth at the global view.
+
+    ``centre_error_m``: the registered (scaled) reference's bounding-box centre minus the true
+    object's, world axes; None when the match failed or the instance is unknown.
+    """
+    rec: dict[str, Any] = match.to_json()
+    i = match.instance_index
+    rec["centre_error_m"] = None
+    if match.T_world_model is None or match.reference not in database:
+        return rec
+    if i is None or not 0 <= i < len(true_poses):
+        return rec
+    true_centre = np.asarray(world.placed_objects[i].model.mesh.bounds, dtype=float).mean(axis=0)
+    T_true = true_poses[i]
+    ref_model = database.get(match.reference)
+    ref_centre = np.asarray(ref_model.mesh.bounds, dtype=float).mean(axis=0) * match.scale
+    T = match.T_world_model
+    err = (T[:3, :3] @ ref_centre + T[:3, 3]) - (T_true[:3, :3] @ true_centre + T_true[:3, 3])
+    rec["centre_error_m"] = [round(float(v), 4) for v in err]
+    return rec
 
 
 def _tcp_offset(world: SimWorld) -> dict[str, Any]:
