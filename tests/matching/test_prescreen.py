@@ -23,6 +23,7 @@ from beltgrasp.matching.prescreen import (
     extract_model_ids,
     make_prescreener,
     normalize_category,
+    size_fit,
 )
 from beltgrasp.objects.database import ObjectDatabase, open_database
 from beltgrasp.perception.clouds import ObjectCloud
@@ -262,6 +263,20 @@ def test_offline_uses_size_and_category(database: ObjectDatabase, isolated_cache
     t0 = time.perf_counter()
     pre.candidates("box", 5, cloud)
     assert time.perf_counter() - t0 < 0.1  # milliseconds once the extents are precomputed
+
+
+def test_size_fit_finds_the_scale_of_a_similar_shape(database: ObjectDatabase, isolated_cache) -> None:
+    """A box shaped like the sugar box but 1.3 times its size: same proportions, scale about 1.3; and
+    the offline pre-screen still proposes the sugar box among its five."""
+    sugar = database.get("004_sugar_box")
+    cloud = _box_cloud((0.094 * 1.3, 0.049 * 1.3, 0.176 * 1.3), np.random.default_rng(1))
+    fit = size_fit(cloud, sugar)
+    assert fit.scale == pytest.approx(1.3, rel=0.1)
+    assert fit.size_distance == pytest.approx(abs(np.log(fit.scale)))
+    same = size_fit(_box_cloud((0.094, 0.049, 0.176), np.random.default_rng(1)), sugar)
+    assert same.scale == pytest.approx(1.0, rel=0.1)
+    assert fit.shape_distance == pytest.approx(same.shape_distance, abs=0.1)  # the scale is removed
+    assert "004_sugar_box" in OfflinePreScreener(database).candidates("box", 5, cloud)
 
 
 def test_none_and_factory(database: ObjectDatabase) -> None:

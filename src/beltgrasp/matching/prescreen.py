@@ -255,8 +255,8 @@ class SizeFit:
     """How a model's visible extents compare with an observed object's, at the best view azimuth.
 
     Attributes:
-        scale: the model's size relative to the object's as a uniform factor (object / model), from
-            the geometric mean of the three extent ratios.
+        scale: the uniform factor that brings the model to the object's size (object / model), the
+            geometric mean of the three extent ratios.
         shape_distance: sum of absolute log ratios of the extents after removing that scale
             (0: the same proportions).
         size_distance: ``|log scale|`` (0: the same size).
@@ -290,8 +290,8 @@ class OfflinePreScreener:
     """Category table plus visible-extent matching; no network, no model download.
 
     The cost of a model is ``category_weight * category distance + shape distance + size_weight *
-    size distance`` (:class:`SizeFit`), and a size beyond ``max_scale_ratio`` costs as if the model
-    were unrelated, because the matcher does not rescale that far.
+    size distance`` (:class:`SizeFit`), plus three times the part of the size distance beyond
+    ``max_scale_ratio``, because the matcher does not rescale that far.
 
     Args:
         database: the models to choose from.
