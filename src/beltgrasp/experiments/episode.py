@@ -216,19 +216,7 @@ def run_episode(
                 for o in scenario.objects
             ],
             "matches": [_match_record(m, world, database, poses_at_global_view) for m in cycle.matches],
-            "sequence": []
-            if cycle.plan is None
-            else [
-                {
-                    "object": e.name,
-                    "P": round(e.P, 4),
-                    "G_p": e.G_p,
-                    "G_u": e.G_u,
-                    "usable": len(e.grasps),
-                    "reason": e.reason,
-                }
-                for e in cycle.plan.sequence
-            ],
+            "sequence": [] if cycle.plan is None else [_sequence_record(e) for e in cycle.plan.sequence],
             "timeline": [
                 {
                     "stage": e.stage,
@@ -272,6 +260,12 @@ def run_episode(
     return episode
 
 
+def _posed_centre(mesh: Any, T_world_mesh: Any, scale: float = 1.0) -> Any:
+    """World position of the centre of a mesh's bounding box, the mesh scaled then posed."""
+    centre = np.asarray(mesh.bounds, dtype=float).mean(axis=0) * scale
+    return T_world_mesh[:3, :3] @ centre + T_world_mesh[:3, 3]
+
+
 def _match_record(
     match: Any, world: SimWorld, database: ObjectDatabase, true_poses: list[Any]
 ) -> dict[str, Any]:
@@ -287,12 +281,10 @@ def _match_record(
         return rec
     if i is None or not 0 <= i < len(true_poses):
         return rec
-    true_centre = np.asarray(world.placed_objects[i].model.mesh.bounds, dtype=float).mean(axis=0)
-    T_true = true_poses[i]
-    ref_model = database.get(match.reference)
-    ref_centre = np.asarray(ref_model.mesh.bounds, dtype=float).mean(axis=0) * match.scale
-    T = match.T_world_model
-    err = (T[:3, :3] @ ref_centre + T[:3, 3]) - (T_true[:3, :3] @ true_centre + T_true[:3, 3])
+    reference = database.get(match.reference).mesh
+    err = _posed_centre(reference, match.T_world_model, match.scale) - _posed_centre(
+        world.placed_objects[i].model.mesh, true_poses[i]
+    )
     rec["centre_error_m"] = [round(float(v), 4) for v in err]
     return rec
 
@@ -303,9 +295,7 @@ def _tcp_offset(world: SimWorld) -> dict[str, Any]:
     tcp = world.tcp_pose()[:3, 3]
     best: tuple[float, int, Any] | None = None
     for i, placed in enumerate(world.placed_objects):
-        centre_model = np.asarray(placed.model.mesh.bounds, dtype=float).mean(axis=0)
-        T = world.object_pose(i)
-        offset = tcp - (T[:3, :3] @ centre_model + T[:3, 3])
+        offset = tcp - _posed_centre(placed.model.mesh, world.object_pose(i))
         d = float(np.linalg.norm(offset))
         if best is None or d < best[0]:
             best = (d, i, offset)

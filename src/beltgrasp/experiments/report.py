@@ -165,6 +165,17 @@ def _plt() -> Any:
     return plt
 
 
+def _save(plt: Any, fig: Any, path: Path) -> Path:
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def _grouped_positions(n_groups: int, series: int, n_series: int, width: float) -> list[float]:
+    """Bar positions of one series among ``n_series`` side by side around each group's index."""
+    return [j + (series - (n_series - 1) / 2) * width for j in range(n_groups)]
+
+
 def plot_sr_er(rows: Sequence[CellRow], path: Path) -> Path:
     """Bars of SR and ER (the per-set mean) per pattern and speed, ours beside the paper's."""
     plt = _plt()
@@ -197,9 +208,7 @@ def plot_sr_er(rows: Sequence[CellRow], path: Path) -> Path:
     handles, names = axes[0].get_legend_handles_labels()
     fig.legend(handles, names, fontsize=8, loc="lower center", ncol=2)
     fig.tight_layout(rect=(0.0, 0.07, 1.0, 1.0))
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return _save(plt, fig, path)
 
 
 def plot_failures(failures: dict[float, Any], path: Path) -> Path:
@@ -210,7 +219,7 @@ def plot_failures(failures: dict[float, Any], path: Path) -> Path:
     fig, ax = plt.subplots(figsize=(max(6.0, 0.8 * len(classes) + 2), 3.8))
     w = 0.8 / max(1, len(speeds))
     for i, s in enumerate(speeds):
-        xs = [j + (i - (len(speeds) - 1) / 2) * w for j in range(len(classes))]
+        xs = _grouped_positions(len(classes), i, len(speeds), w)
         ax.bar(xs, [failures[s].get(k, 0) for k in classes], w, label=f"{speed_label(s)} cm/s")
     ax.set_xticks(range(len(classes)))
     ax.set_xticklabels(classes, rotation=30, ha="right", fontsize=8)
@@ -220,9 +229,7 @@ def plot_failures(failures: dict[float, Any], path: Path) -> Path:
     if speeds:
         ax.legend(fontsize=8)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return _save(plt, fig, path)
 
 
 def plot_stage_times(times: dict[float, Any], path: Path, top: int = 14) -> Path:
@@ -238,7 +245,7 @@ def plot_stage_times(times: dict[float, Any], path: Path, top: int = 14) -> Path
     h = 0.8 / max(1, len(speeds))
     for i, s in enumerate(speeds):
         med = {st.stage: st.median_s for st in times[s]}
-        ys = [j + (i - (len(speeds) - 1) / 2) * h for j in range(len(stages))]
+        ys = _grouped_positions(len(stages), i, len(speeds), h)
         ax.barh(ys, [med.get(k, 0.0) for k in stages], h, label=f"{speed_label(s)} cm/s")
     ax.set_yticks(range(len(stages)))
     ax.set_yticklabels(stages, fontsize=8)
@@ -248,9 +255,7 @@ def plot_stage_times(times: dict[float, Any], path: Path, top: int = 14) -> Path
     if speeds:
         ax.legend(fontsize=8)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return _save(plt, fig, path)
 
 
 def _failures_markdown(failures: dict[float, Any]) -> str:

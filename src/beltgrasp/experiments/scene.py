@@ -11,6 +11,7 @@ from __future__ import annotations
 import json
 import logging
 import math
+import time
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -20,8 +21,16 @@ import numpy as np
 from beltgrasp.errors import InputDataError
 from beltgrasp.experiments.images import colorize_depth, colorize_ids, write_video
 from beltgrasp.geometry.se3 import make_transform, rot_z
+from beltgrasp.interfaces import RGBDFrame
 from beltgrasp.objects.database import ObjectDatabase
 from beltgrasp.objects.model import ObjectModel
+from beltgrasp.perception.segmentation import (
+    Detection,
+    ObjectTruth,
+    SimSegmenter,
+    filter_belt_roi,
+    filter_contained,
+)
 from beltgrasp.robot.camera_poses import diagonal_view, tcp_for_camera, topdown_view
 from beltgrasp.world.builder import PlacedObject
 from beltgrasp.world.config import BeltConfig, WorkcellConfig
@@ -155,6 +164,34 @@ def run_scene(
         }
     (out_dir / "scene.json").write_text(json.dumps(result, indent=2))
     return result
+
+
+def observe_global_view(
+    world: SimWorld, poses: ObservationPoses | None = None
+) -> tuple[RGBDFrame, list[Detection], float]:
+    """Settle the cell, take the global (diagonal) view and segment it from the simulator's truth.
+
+    Detections outside the belt's region of interest and those inside another's box are dropped,
+    as in the pipeline's global detection.
+
+    Returns:
+        The frame, the detections, and the seconds segmentation and filtering took.
+    """
+    poses = poses or ObservationPoses()
+    world.settle(1.0)
+    _move_camera_to(world, diagonal_view(poses.global_eye_m, poses.global_target_m), "motion:to_global_view")
+    frame = world.camera.capture()
+    truths = [
+        ObjectTruth(p.model.category, p.model.mesh, world.object_pose(i))
+        for i, p in enumerate(world.placed_objects)
+    ]
+    t0 = time.perf_counter()
+    detections = SimSegmenter(lambda: truths).segment(frame)
+    b = world.config.belt
+    roi_lo = (b.upstream_x_m, b.center_y_m - b.width_m / 2.0, b.top_z_m - 0.02)
+    roi_hi = (b.downstream_x_m, b.center_y_m + b.width_m / 2.0, b.top_z_m + 0.5)
+    detections = filter_contained(filter_belt_roi(frame, detections, roi_lo, roi_hi))
+    return frame, detections, time.perf_counter() - t0
 
 
 def _move_camera_to(world: SimWorld, T_world_camera: np.ndarray, stage: str) -> None:

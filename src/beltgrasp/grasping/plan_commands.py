@@ -111,12 +111,10 @@ def run_plan(
         from beltgrasp.matching.prescreen import make_prescreener
     except ImportError as exc:  # the matching stage is another issue's
         raise InputDataError(f"'plan' needs the matching stage (beltgrasp.matching): {exc}") from exc
-    from beltgrasp.experiments.scene import ObservationPoses, _move_camera_to
+    from beltgrasp.experiments.scene import ObservationPoses, observe_global_view
     from beltgrasp.grasping.plan_figure import write_plan_figure
     from beltgrasp.objects.scenarios import load_scenario
     from beltgrasp.perception.clouds import object_cloud
-    from beltgrasp.perception.segmentation import ObjectTruth, SimSegmenter, filter_belt_roi, filter_contained
-    from beltgrasp.robot.camera_poses import diagonal_view
     from beltgrasp.world.config import WorkcellConfig
     from beltgrasp.world.sim import SimWorld
 
@@ -134,21 +132,7 @@ def run_plan(
     mcfg = MatchConfig()
     poses = ObservationPoses()
     with SimWorld(cell, placed) as world:
-        world.settle(1.0)
-        _move_camera_to(
-            world, diagonal_view(poses.global_eye_m, poses.global_target_m), "motion:to_global_view"
-        )
-        frame = world.camera.capture()
-        truths = [
-            ObjectTruth(p.model.category, p.model.mesh, world.object_pose(i))
-            for i, p in enumerate(world.placed_objects)
-        ]
-        t0 = time.perf_counter()
-        detections = SimSegmenter(lambda: truths).segment(frame)
-        roi_lo = (b.upstream_x_m, b.center_y_m - b.width_m / 2.0, b.top_z_m - 0.02)
-        roi_hi = (b.downstream_x_m, b.center_y_m + b.width_m / 2.0, b.top_z_m + 0.5)
-        detections = filter_contained(filter_belt_roi(frame, detections, roi_lo, roi_hi))
-        seconds["segmentation"] = time.perf_counter() - t0
+        frame, detections, seconds["segmentation"] = observe_global_view(world, poses)
         t0 = time.perf_counter()
         clouds, kept = [], []
         unplanned: list[dict[str, Any]] = []

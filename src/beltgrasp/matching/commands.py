@@ -17,7 +17,6 @@ import argparse
 import importlib
 import json
 import logging
-import time
 from pathlib import Path
 from typing import Any
 
@@ -32,10 +31,6 @@ from beltgrasp.objects.database import ObjectDatabase, open_database
 from beltgrasp.perception.clouds import raycast_depth
 from beltgrasp.perception.segmentation import (
     Detection,
-    ObjectTruth,
-    SimSegmenter,
-    filter_belt_roi,
-    filter_contained,
 )
 
 logger = logging.getLogger(__name__)
@@ -126,8 +121,7 @@ def run_match(
     seed: int = 0,
 ) -> dict[str, Any]:
     """Build the cell, observe once, match, write ``match.json`` and ``match.png``; returns the JSON."""
-    from beltgrasp.experiments.scene import ObservationPoses, _move_camera_to
-    from beltgrasp.robot.camera_poses import diagonal_view
+    from beltgrasp.experiments.scene import observe_global_view
     from beltgrasp.world.config import WorkcellConfig
     from beltgrasp.world.sim import SimWorld
 
@@ -136,25 +130,9 @@ def run_match(
     config = config or MatchConfig()
     placed = scenario_objects(scenario, database, seed)
     cell = WorkcellConfig()
-    poses = ObservationPoses()
     with SimWorld(cell, placed) as world:
-        world.settle(1.0)
-        _move_camera_to(
-            world, diagonal_view(poses.global_eye_m, poses.global_target_m), "motion:to_global_view"
-        )
-        frame = world.camera.capture()
-        truths = [
-            ObjectTruth(p.model.category, p.model.mesh, world.object_pose(i))
-            for i, p in enumerate(world.placed_objects)
-        ]
-        seconds_seg: dict[str, float] = {}
-        t0 = time.perf_counter()
-        detections = SimSegmenter(lambda: truths).segment(frame)
-        b = cell.belt
-        roi_lo = (b.upstream_x_m, b.center_y_m - b.width_m / 2.0, b.top_z_m - 0.02)
-        roi_hi = (b.downstream_x_m, b.center_y_m + b.width_m / 2.0, b.top_z_m + 0.5)
-        detections = filter_contained(filter_belt_roi(frame, detections, roi_lo, roi_hi))
-        seconds_seg["segmentation"] = time.perf_counter() - t0
+        frame, detections, segmentation_s = observe_global_view(world)
+        seconds_seg = {"segmentation": segmentation_s}
         prescreener = make_prescreener(prescreen, database, prescreen_config)
         results = match_objects(frame, detections, database, prescreener, config)
         objects = []
@@ -164,9 +142,8 @@ def run_match(
             if det.instance_index is not None:
                 truth = world.placed_objects[det.instance_index]
                 rec["true_model"] = truth.model.model_id
-                rec["true_position_m"] = np.round(
-                    truths[det.instance_index].T_world_object[:3, 3], 5
-                ).tolist()
+                # Nothing has stepped the simulation since the frame was taken.
+                rec["true_position_m"] = np.round(world.object_pose(det.instance_index)[:3, 3], 5).tolist()
             objects.append(rec)
         out = {
             "scenario": scenario,
