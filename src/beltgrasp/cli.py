@@ -297,6 +297,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     except BeltgraspError as exc:
         log.error("%s", exc)
         return 2
+    except (FileExistsError, NotADirectoryError) as exc:
+        # An output folder whose path is taken by a file (``--out`` pointing at one).
+        log.error("%s exists and is not a folder: give --out a folder path", exc.filename)
+        return 2
     except KeyboardInterrupt:
         log.error("interrupted")
         return 130
