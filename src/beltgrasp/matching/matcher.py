@@ -22,6 +22,7 @@ import trimesh
 from numpy.typing import ArrayLike, NDArray
 
 from beltgrasp.errors import InputDataError
+from beltgrasp.geometry.se3 import transform_points
 from beltgrasp.grasping.grasps import GraspSet
 from beltgrasp.interfaces import RGBDFrame
 from beltgrasp.matching.prescreen import OfflineConfig, PreScreener, size_fit
@@ -387,5 +388,4 @@ def posed_reference_points(
     if match.T_world_model is None:
         raise ValueError(f"the match of '{match.category}' has no reference pose: {match.error}")
     pts, _ = trimesh.sample.sample_surface(model.mesh, n, seed=seed)
-    T = match.T_world_model
-    return (np.asarray(pts, dtype=float) * match.scale) @ T[:3, :3].T + T[:3, 3]
+    return transform_points(match.T_world_model, np.asarray(pts, dtype=float) * match.scale)

@@ -417,7 +417,7 @@ def scaled_observation(
     if not scale > 0.0:
         raise ValueError(f"scale must be positive, got {scale}")
     t0 = time.perf_counter()
-    pivot = np.array([*observation.cloud.points_world[:, :2].mean(axis=0), config.belt_z_m])
+    pivot = _shrink_pivot(observation, config)
 
     def shrink(p: NDArray[np.float64]) -> NDArray[np.float64]:
         return pivot + (np.asarray(p, dtype=float) - pivot) / scale
@@ -447,6 +447,11 @@ def scaled_observation(
         global_pcd=pcd if observation.global_pcd is observation.pcd else global_pcd,
         global_points_world=global_points,
     )
+
+
+def _shrink_pivot(observation: Observation, config: RegistrationConfig) -> NDArray[np.float64]:
+    """The fixed point of :func:`scaled_observation`: below the cloud's centre on the belt plane."""
+    return np.array([*observation.cloud.points_world[:, :2].mean(axis=0), config.belt_z_m])
 
 
 def _unshrink_pose(
