@@ -21,9 +21,10 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 
 import numpy as np
 
-from beltgrasp.experiments.scene import ObservationPoses, _move_camera_to, demo_clutter
+from beltgrasp.experiments.scene import demo_clutter
 from beltgrasp.objects.database import ObjectDatabase, open_database
 from beltgrasp.objects.ycb import find_ycb_root
+from beltgrasp.pipeline import PipelineConfig, move_camera_to
 from beltgrasp.robot.camera_poses import diagonal_view
 from beltgrasp.world.config import WorkcellConfig
 from beltgrasp.world.sim import SimWorld
@@ -42,8 +43,8 @@ def _world(db: ObjectDatabase, ids: tuple[str, ...]) -> SimWorld:
     placed = demo_clutter([db.get(i) for i in ids], cfg.belt, np.random.default_rng(0)) if ids else []
     w = SimWorld(cfg, placed)
     w.settle(1.0)
-    p = ObservationPoses()
-    _move_camera_to(w, diagonal_view(p.global_eye_m, p.global_target_m), "motion:to_global_view")
+    p = PipelineConfig()
+    move_camera_to(w, diagonal_view(p.global_eye_m, p.global_target_m), "motion:to_global_view")
     return w
 
 

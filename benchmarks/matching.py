@@ -95,18 +95,18 @@ def valid_share(grasps_world: GraspSet, novel: ObjectModel, T_world_true: np.nda
 
 def observe(model: ObjectModel, rng: np.random.Generator):
     """One global-view frame of the model alone on the belt start, its detection and true pose."""
-    from beltgrasp.experiments.scene import ObservationPoses, _move_camera_to
+    from beltgrasp.objects.model import PlacedObject
+    from beltgrasp.pipeline import PipelineConfig, move_camera_to
     from beltgrasp.robot.camera_poses import diagonal_view
-    from beltgrasp.world.builder import PlacedObject
     from beltgrasp.world.config import WorkcellConfig
     from beltgrasp.world.sim import SimWorld
 
     yaw = float(rng.uniform(-math.pi, math.pi))
     T_place = make_transform(rot_z(yaw), [-1.22, 0.50, 0.003])
-    poses = ObservationPoses()
+    poses = PipelineConfig()
     with SimWorld(WorkcellConfig(), [PlacedObject(model, T_place, "novel")]) as world:
         world.settle(0.5)
-        _move_camera_to(world, diagonal_view(poses.global_eye_m, poses.global_target_m), "motion")
+        move_camera_to(world, diagonal_view(poses.global_eye_m, poses.global_target_m), "motion")
         frame = world.camera.capture()
         T_true = world.object_pose(0)
     dets = SimSegmenter(lambda: [ObjectTruth(model.category, model.mesh, T_true)]).segment(frame)

@@ -10,11 +10,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from beltgrasp.experiments.episode import cell_geometry
 from beltgrasp.geometry.se3 import make_transform, rot_x, rot_z
 from beltgrasp.objects.database import open_database
+from beltgrasp.objects.model import PlacedObject
 from beltgrasp.pipeline import PipelineConfig, WorldGraspActions, kinematics_for, lift_and_place
-from beltgrasp.world.builder import PlacedObject
 from beltgrasp.world.config import WorkcellConfig
 from beltgrasp.world.sim import SimWorld
 
@@ -26,7 +25,7 @@ def test_a_tall_can_held_low_is_carried_into_the_box(yaw_rad: float) -> None:
     height_m = float(can.extents_m[2])
     x, y = -0.40, 0.55
     wcfg = WorkcellConfig()
-    config = PipelineConfig(cell=cell_geometry(wcfg))
+    config = PipelineConfig()
     with SimWorld(wcfg, [PlacedObject(can, make_transform(translation=[x, y, 0.001]), "can")]) as world:
         world.settle(0.3)
         kin = kinematics_for(world)

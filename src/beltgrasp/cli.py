@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import logging
+import math
 import os
 import sys
 from collections.abc import Sequence
@@ -15,8 +16,7 @@ import numpy as np
 from beltgrasp.errors import BeltgraspError
 
 if TYPE_CHECKING:
-    from beltgrasp.experiments.episode import EpisodeConfig
-    from beltgrasp.world.config import WorkcellConfig
+    from beltgrasp.experiments.settings import Settings
 
 log = logging.getLogger("beltgrasp")
 
@@ -29,31 +29,80 @@ def _setup_logging(verbose: bool) -> None:
     )
 
 
-def _workcell_config(args: argparse.Namespace) -> WorkcellConfig:
-    from beltgrasp.config import from_dict, load_toml
-    from beltgrasp.world.config import WorkcellConfig
+def _settings(args: argparse.Namespace) -> Settings:
+    """``--config`` (if given) over the defaults, then the command line's own overrides."""
+    from beltgrasp.experiments.settings import load_settings
 
-    data = load_toml(args.config) if getattr(args, "config", None) else {}
-    return from_dict(WorkcellConfig, data)
+    overrides: dict[str, Any] = {}
+    if getattr(args, "compute_time_scale", None) is not None:
+        overrides["clock"] = {"compute_time_scale": args.compute_time_scale}
+    if getattr(args, "prescreen", None):
+        overrides["pipeline"] = {"prescreen": {"kind": args.prescreen}}
+    if getattr(args, "no_video", False):
+        overrides["episode"] = {"record_video": False}
+    return load_settings(getattr(args, "config", None), overrides)
+
+
+def _finite_positive(text: str) -> float:
+    """argparse type: a finite number above 0 (a belt speed)."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if not math.isfinite(value) or value <= 0.0:
+        raise argparse.ArgumentTypeError(f"must be a finite number above 0, got {text}")
+    return value
+
+
+def _non_negative_int(text: str) -> int:
+    """argparse type: an integer 0 or above."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"must be 0 or more, got {text}")
+    return value
+
+
+def _positive_int(text: str) -> int:
+    """argparse type: an integer 1 or above."""
+    value = _non_negative_int(text)
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be 1 or more, got {text}")
+    return value
+
+
+def _non_negative_float(text: str) -> float:
+    """argparse type: a finite number 0 or above."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if not math.isfinite(value) or value < 0.0:
+        raise argparse.ArgumentTypeError(f"must be a finite number 0 or above, got {text}")
+    return value
 
 
 def _cmd_scene(args: argparse.Namespace) -> int:
     from beltgrasp.experiments.scene import run_scene
     from beltgrasp.objects.database import open_database
 
+    settings = _settings(args)
     placed = None
     if getattr(args, "scenario", None):
-        from beltgrasp.objects.scenarios import load_scenario
+        from beltgrasp.experiments.scenarios import load_scenario
 
-        placed = load_scenario(args.scenario).placed()
+        placed = load_scenario(args.scenario, settings.workcell).placed()
     result = run_scene(
         Path(args.out),
         open_database(args.database),
         speed_m_s=args.speed_cm_s / 100.0,
         seconds=args.seconds,
         seed=args.seed,
-        config=_workcell_config(args),
+        config=settings.workcell,
         placed=placed,
+        pipeline=settings.pipeline,
     )
     for o in result["objects"]:
         dx = o["displacement_m"][0]
@@ -74,18 +123,19 @@ def _cmd_scenarios_show(args: argparse.Namespace) -> int:
 
     import imageio.v3 as iio
 
-    from beltgrasp.objects.scenarios import load_scenario, neighbour_gaps_m
+    from beltgrasp.experiments.scenarios import load_scenario
+    from beltgrasp.objects.scenarios import neighbour_gaps_m
     from beltgrasp.world.sim import SimWorld
 
+    cfg = _settings(args).workcell
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    scenario = load_scenario(args.scenario)
+    scenario = load_scenario(args.scenario, cfg)
     data = scenario.to_json()
     gaps = neighbour_gaps_m(scenario)
     for entry, gap in zip(data["objects"], gaps, strict=True):
         entry["nearest_gap_m"] = round(float(gap), 5)
     (out / "scenario.json").write_text(json.dumps(data, indent=2))
-    cfg = _workcell_config(args)
     with SimWorld(cfg, scenario.placed()) as world:
         center = np.mean([o.T_world_object[:3, 3] for o in scenario.objects], axis=0)
         iio.imwrite(
@@ -102,10 +152,12 @@ def _cmd_scenarios_sheet(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
     from beltgrasp.experiments.scenario_views import contact_sheet
-    from beltgrasp.objects.scenarios import load_scenario, scenario_ids
+    from beltgrasp.experiments.scenarios import load_scenario
+    from beltgrasp.objects.scenarios import scenario_ids
 
+    cfg = _settings(args).workcell
     ids = scenario_ids()
-    scenarios = [load_scenario(i) for i in tqdm(ids, desc="arranging and settling", unit="scenario")]
+    scenarios = [load_scenario(i, cfg) for i in tqdm(ids, desc="arranging and settling", unit="scenario")]
     contact_sheet(scenarios, Path(args.out))
     log.info("wrote %s (%d scenarios)", args.out, len(scenarios))
     return 0
@@ -115,7 +167,14 @@ def _cmd_speed(args: argparse.Namespace) -> int:
     from beltgrasp.experiments.speed_study import run_speed_study
 
     scenarios = [t.strip() for t in args.scenarios.split(",") if t.strip()] if args.scenarios else None
-    r = run_speed_study(Path(args.out), args.speed_cm_s, args.trials, scenarios=scenarios)
+    r = run_speed_study(
+        Path(args.out),
+        args.speed_cm_s,
+        args.trials,
+        scenarios=scenarios,
+        settings=_settings(args),
+        database=args.database,
+    )
     log.info(
         "truth %.2f cm/s (clutter %.3f): eq. 2 %.3f ± %.3f, ours %.3f ± %.3f cm/s; p_2 error max %.1f mm",
         r["truth_cm_s"],
@@ -132,34 +191,19 @@ def _cmd_speed(args: argparse.Namespace) -> int:
     return 0
 
 
-def _episode_config(args: argparse.Namespace) -> EpisodeConfig:
-    from beltgrasp.config import load_toml, replace_from_dict
-    from beltgrasp.experiments.episode import EpisodeConfig
-
-    cfg = EpisodeConfig()
-    if getattr(args, "config", None):
-        cfg = replace_from_dict(cfg, load_toml(args.config))
-    overrides: dict[str, Any] = {}
-    if getattr(args, "compute_time_scale", None) is not None:
-        overrides["workcell"] = {"clock": {"compute_time_scale": args.compute_time_scale}}
-    if getattr(args, "prescreen", None):
-        overrides["pipeline"] = {"prescreen": {"kind": args.prescreen}}
-    if getattr(args, "no_video", False):
-        overrides["record_video"] = False
-    return replace_from_dict(cfg, overrides) if overrides else cfg
-
-
 def _cmd_run(args: argparse.Namespace) -> int:
     from beltgrasp.experiments.episode import run_episode
     from beltgrasp.grasping.commands import plan_database
     from beltgrasp.objects.database import open_database
 
     database = open_database(args.database)
-    cfg = _episode_config(args)
+    settings = _settings(args)
     # Grasps are pre-planned offline on every database model (cached after the first run), as in the paper.
-    plan_database(args.database, config=cfg.pipeline.antipodal, gripper=cfg.workcell.sim.gripper)
+    plan_database(args.database, config=settings.pipeline.antipodal, gripper=settings.cell.gripper)
     log.info("episode %s at %.1f cm/s -> %s", args.scenario, args.speed_cm_s, args.out)
-    ep = run_episode(args.scenario, args.speed_cm_s, database, Path(args.out), args.targets, args.seed, cfg)
+    ep = run_episode(
+        args.scenario, args.speed_cm_s, database, Path(args.out), args.targets, args.seed, settings
+    )
     for a in ep["attempts"]:
         log.info(
             "attempt on %s: %s (t_p %s s, t_m %s s, wait %s s)",
@@ -170,14 +214,72 @@ def _cmd_run(args: argparse.Namespace) -> int:
             a.get("wait"),
         )
     log.info(
-        "targets %d, performed %d, successes %d%s",
+        "targets %d, performed %d (closed on the target %d), successes %d%s",
         ep["targets"],
         ep["performed"],
+        ep["closed_on_target"],
         ep["successes"],
         f"; stopped early: {ep['error']}" if ep.get("error") else "",
     )
-    written = ["episode.json", "timeline.png"] + ([cfg.video_name] if cfg.record_video else [])
+    rec = settings.episode
+    written = ["episode.json", "timeline.png"] + ([rec.video_name] if rec.record_video else [])
     log.info("wrote %s in %s", ", ".join(written), args.out)
+    return 0
+
+
+def _cmd_match(args: argparse.Namespace) -> int:
+    from beltgrasp.experiments.inspect import run_match
+    from beltgrasp.objects.database import open_database
+
+    out = run_match(
+        Path(args.out),
+        args.scenario,
+        open_database(args.database),
+        args.speed_cm_s,
+        _settings(args),
+        args.seed,
+    )
+    for o in out["objects"]:
+        log.info(
+            "%-8s S_c %.2f -> %-24s S_f %.2f score %.2f %s",
+            o["category"],
+            o["S_c"],
+            o["reference"],
+            o["S_f"],
+            o["score"],
+            o.get("error") or "",
+        )
+    log.info("wrote %s/match.json and match.png", args.out)
+    return 0
+
+
+def _cmd_plan(args: argparse.Namespace) -> int:
+    from beltgrasp.experiments.inspect import run_plan
+    from beltgrasp.objects.database import open_database
+
+    out = run_plan(
+        Path(args.out),
+        args.scenario,
+        open_database(args.database),
+        args.speed_cm_s,
+        _settings(args),
+        args.seed,
+    )
+    for e in out["plan"]["sequence"]:
+        log.info(
+            "%d. %-12s P %.3f |G_p| %d |G_u| %d S_c %.2f S_f %.2f%s",
+            e["rank"] + 1,
+            e["object"],
+            e["P"],
+            e["G_p"],
+            e["G_u"],
+            e["S_c"],
+            e["S_f"],
+            "" if e["reason"] is None else f"  ({e['reason']})",
+        )
+    for u in out["unplanned"]:
+        log.info("not planned: %s (%s)", u["category"], u["reason"])
+    log.info("wrote %s/plan.json and plan.png", args.out)
     return 0
 
 
@@ -200,6 +302,22 @@ def _cmd_demo(args: argparse.Namespace) -> int:
     return _cmd_run(args)
 
 
+def config_arg(sp: argparse.ArgumentParser) -> None:
+    """``--config FILE.toml``: one settings layout for every command (beltgrasp.experiments.settings)."""
+    sp.add_argument(
+        "--config",
+        type=Path,
+        default=None,
+        help="TOML settings file ([cell], [cell.belt], [cell.box], [camera], [arm], [sim], [clock], "
+        "[pipeline.*], [episode]); an unknown key is an error",
+    )
+
+
+def database_arg(sp: argparse.ArgumentParser) -> None:
+    """``--database builtin|DIR``."""
+    sp.add_argument("--database", default="builtin", help="object database: 'builtin' or a YCB folder")
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser (exposed for tests and docs)."""
     p = argparse.ArgumentParser(
@@ -210,13 +328,20 @@ def build_parser() -> argparse.ArgumentParser:
     sub = p.add_subparsers(dest="command", required=True)
 
     def common(sp: argparse.ArgumentParser) -> None:
-        sp.add_argument("--database", default="builtin", help="object database: 'builtin' or a YCB folder")
-        sp.add_argument("--config", type=Path, default=None, help="TOML file overriding workcell settings")
+        database_arg(sp)
+        config_arg(sp)
 
     sp = sub.add_parser("scene", help="build the workcell, take the observation views, run the belt")
     sp.add_argument("--out", required=True, help="output directory")
-    sp.add_argument("--speed-cm-s", type=float, default=11.0, help="belt speed in cm/s (default 11)")
-    sp.add_argument("--seconds", type=float, default=3.0, help="simulated seconds of belt motion (default 3)")
+    sp.add_argument(
+        "--speed-cm-s", type=_finite_positive, default=11.0, help="belt speed in cm/s (default 11)"
+    )
+    sp.add_argument(
+        "--seconds",
+        type=_non_negative_float,
+        default=3.0,
+        help="simulated seconds of belt motion (default 3)",
+    )
     sp.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
     sp.add_argument("--scenario", default=None, help="scenario id (P1-C1-A1 ...) or scenario file")
     common(sp)
@@ -230,15 +355,18 @@ def build_parser() -> argparse.ArgumentParser:
     sp = sc.add_parser("show", help="write scenario.json and pictures of one scenario")
     sp.add_argument("scenario", help="scenario id (e.g. P2-C3-A7) or a scenario file (.toml/.json)")
     sp.add_argument("--out", required=True, help="output directory")
-    sp.add_argument("--config", type=Path, default=None, help="TOML file overriding workcell settings")
+    config_arg(sp)
     sp.set_defaults(func=_cmd_scenarios_show)
     sp = sc.add_parser("sheet", help="draw a contact sheet of all 150 scenarios from above")
     sp.add_argument("--out", required=True, help="output PNG file")
+    config_arg(sp)
     sp.set_defaults(func=_cmd_scenarios_sheet)
 
     sp = sub.add_parser("speed", help="belt-speed estimation trials (the paper's Fig. 5 right)")
-    sp.add_argument("--speed-cm-s", type=float, default=5.5, help="belt speed in cm/s (default 5.5)")
-    sp.add_argument("--trials", type=int, default=10, help="number of trials (default 10)")
+    sp.add_argument(
+        "--speed-cm-s", type=_finite_positive, default=5.5, help="belt speed in cm/s (default 5.5)"
+    )
+    sp.add_argument("--trials", type=_positive_int, default=10, help="number of trials (default 10)")
     sp.add_argument(
         "--scenarios",
         default=None,
@@ -246,18 +374,23 @@ def build_parser() -> argparse.ArgumentParser:
         "arrangements varied)",
     )
     sp.add_argument("--out", required=True, help="output directory")
+    common(sp)
     sp.set_defaults(func=_cmd_speed)
 
     sp = sub.add_parser("run", help="one episode of the paper's task cycle (the main job)")
     sp.add_argument("--scenario", default="P1-C2-A1", help="scenario id or file (default P1-C2-A1)")
-    sp.add_argument("--speed-cm-s", type=float, default=5.5, help="belt speed in cm/s (default 5.5)")
-    sp.add_argument("--targets", type=int, default=None, help="objects to grasp (default 2 at 5.5, 1 at 11)")
+    sp.add_argument(
+        "--speed-cm-s", type=_finite_positive, default=5.5, help="belt speed in cm/s (default 5.5)"
+    )
+    sp.add_argument(
+        "--targets", type=_non_negative_int, default=None, help="objects to grasp (default 2 at 5.5, 1 at 11)"
+    )
     sp.add_argument("--out", default="out/run", help="output directory (default out/run)")
     sp.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
     sp.add_argument("--prescreen", choices=("offline", "llm", "none"), default=None, help="pre-screener")
     sp.add_argument(
         "--compute-time-scale",
-        type=float,
+        type=_non_negative_float,
         default=None,
         help="world seconds charged per compute second (1 default; 0 freezes the world: exact replay)",
     )
@@ -265,19 +398,32 @@ def build_parser() -> argparse.ArgumentParser:
     common(sp)
     sp.set_defaults(func=_cmd_run)
 
+    for name, func, text in (
+        ("match", _cmd_match, "global detection and similarity matching, as an episode does them"),
+        ("plan", _cmd_plan, "matching plus static grasp planning, as an episode does them"),
+    ):
+        sp = sub.add_parser(name, help=text)
+        sp.add_argument("--scenario", required=True, help="scenario id (P3-C1-A1 ...) or scenario file")
+        sp.add_argument(
+            "--speed-cm-s", type=_finite_positive, default=5.5, help="belt speed in cm/s (default 5.5)"
+        )
+        sp.add_argument("--out", required=True, help="output directory")
+        sp.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+        sp.add_argument("--prescreen", choices=("offline", "llm", "none"), default=None, help="pre-screener")
+        sp.add_argument(
+            "--compute-time-scale",
+            type=_non_negative_float,
+            default=None,
+            help="world seconds per compute second (0: what an episode with the same setting plans)",
+        )
+        common(sp)
+        sp.set_defaults(func=func)
+
+    from beltgrasp.experiments.commands import add_experiment_parser
     from beltgrasp.grasping.commands import add_grasps_parser
-    from beltgrasp.grasping.plan_commands import add_plan_parser
-    from beltgrasp.matching.commands import add_match_parser
 
     add_grasps_parser(sub)
-    add_match_parser(sub)
-    add_plan_parser(sub)
-    try:
-        from beltgrasp.experiments.commands import add_experiment_parser
-    except ImportError:  # the experiments module is optional while it is being written
-        pass
-    else:
-        add_experiment_parser(sub)
+    add_experiment_parser(sub)
 
     sp = sub.add_parser("demo", help="the main job on the built-in defaults (the README's first command)")
     sp.add_argument("--out", default="out/demo", help="output directory (default out/demo)")

@@ -8,6 +8,7 @@ naming the full dotted key, so a typo never silently falls back to a default.
 from __future__ import annotations
 
 import dataclasses
+import math
 import sys
 import types
 import typing
@@ -63,6 +64,8 @@ def _coerce(value: Any, tp: Any, key: str) -> Any:
     if tp is float:
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise ConfigError(f"config key '{key}' must be a number, got {value!r}")
+        if not math.isfinite(value):
+            raise ConfigError(f"config key '{key}' must be a finite number, got {value!r}")
         return float(value)
     if tp is int:
         if isinstance(value, bool) or not isinstance(value, int):
@@ -99,6 +102,16 @@ def from_dict(cls: type[T], data: dict[str, Any], prefix: str = "") -> T:
     return replace_from_dict(cls(), data, prefix=prefix)
 
 
+def _nested_home(instance: Any, key: str, prefix: str) -> str | None:
+    """The dotted path of a sub-config one level down that has a field ``key`` (for a hint), or None."""
+    for f in dataclasses.fields(instance):
+        child = getattr(instance, f.name)
+        is_config = dataclasses.is_dataclass(child) and not isinstance(child, type)
+        if is_config and key in {g.name for g in dataclasses.fields(child)}:
+            return f"{prefix}{f.name}.{key}"
+    return None
+
+
 def replace_from_dict(instance: T, data: dict[str, Any], prefix: str = "") -> T:
     """Return a copy of config ``instance`` with the fields in ``data`` replaced (nested tables merge)."""
     cls = type(instance)
@@ -106,8 +119,10 @@ def replace_from_dict(instance: T, data: dict[str, Any], prefix: str = "") -> T:
     fields = {f.name for f in dataclasses.fields(instance)}  # type: ignore[arg-type]
     unknown = sorted(set(data) - fields)
     if unknown:
+        hint = _nested_home(instance, unknown[0], prefix)
         raise ConfigError(
             f"unknown config key '{prefix}{unknown[0]}'; known keys here: {', '.join(sorted(fields))}"
+            + (f" (did you mean '{hint}'?)" if hint else "")
         )
     changes: dict[str, Any] = {}
     for name, value in data.items():

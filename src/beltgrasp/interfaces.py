@@ -18,9 +18,10 @@ from typing import Protocol, runtime_checkable
 import numpy as np
 from numpy.typing import NDArray
 
+from beltgrasp.cell import Cell
 from beltgrasp.geometry.camera import PinholeIntrinsics
 from beltgrasp.robot.gripper import GripperSpec
-from beltgrasp.robot.trajectory import JointTrajectory
+from beltgrasp.robot.trajectory import JointLimits, JointTrajectory
 
 
 @dataclass(frozen=True)
@@ -124,6 +125,11 @@ class Arm(Protocol):
         """Pose (4, 4) of the robot base in the world frame."""
         ...
 
+    @property
+    def limits(self) -> JointLimits:
+        """The joint speed and acceleration limits every planned motion must keep (the arm's own)."""
+        ...
+
     def joint_positions(self) -> NDArray[np.float64]:
         """Current joint angles (6,), radians."""
         ...
@@ -178,7 +184,14 @@ class Belt(Protocol):
 
 @runtime_checkable
 class World(Protocol):
-    """A workcell: what the pipeline is given."""
+    """A workcell: what the pipeline is given.
+
+    ``cell`` is the layout the world was built or measured with (belt, box, ``p_0``, gripper): the
+    pipeline plans against it, so the stages and the world cannot disagree about the cell.
+    """
+
+    @property
+    def cell(self) -> Cell: ...
 
     @property
     def camera(self) -> Camera: ...

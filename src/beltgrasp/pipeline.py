@@ -55,43 +55,21 @@ from beltgrasp.objects.database import ObjectDatabase
 from beltgrasp.perception.clouds import CloudConfig, ObjectCloud, object_clouds
 from beltgrasp.perception.segmentation import Detection, Segmenter, filter_belt_roi, filter_contained
 from beltgrasp.perception.speed import ClutterNotObservedError, SpeedConfig, SpeedEstimate, estimate_speed
-from beltgrasp.perception.tracking import TrackerConfig
+from beltgrasp.perception.tracking import ClutterTracker
 from beltgrasp.robot.camera_poses import diagonal_view, tcp_for_camera
 from beltgrasp.robot.cartesian import UnreachableError, linear_path
 from beltgrasp.robot.kinematics import UR5eKinematics
-from beltgrasp.robot.trajectory import JointLimits, plan_point_to_point
+from beltgrasp.robot.trajectory import plan_point_to_point
 
 log = logging.getLogger(__name__)
 
 
+GraspObserver = Callable[[int, dict[str, Any], str], None]
+"""``(attempt index, attempt record, phase)``: called as each attempt closes, lifts and is placed."""
+
+
 class TaskCycleError(BeltgraspError):
     """A stage of the task cycle could not go on (no detections, no reachable pose...)."""
-
-
-@dataclass(frozen=True)
-class CellGeometry:
-    """What the pipeline knows of the cell (measured once when a real cell is set up).
-
-    Attributes:
-        belt_top_z_m: belt surface height.
-        belt_center_y_m: belt centre line.
-        belt_width_m: belt width.
-        belt_upstream_x_m: upstream end (the region of interest starts here).
-        belt_downstream_x_m: downstream end.
-        box_center_m: centre of the box's opening (x, y) and its floor height.
-        box_rim_z_m: height of the top of the box's walls.
-        drop_height_m: TCP height above the box floor when releasing (raised where a tall object
-            held low would not clear the rim).
-    """
-
-    belt_top_z_m: float = 0.0
-    belt_center_y_m: float = 0.50
-    belt_width_m: float = 0.40
-    belt_upstream_x_m: float = -1.55
-    belt_downstream_x_m: float = 0.85
-    box_center_m: tuple[float, float, float] = (0.0, -0.50, 0.0)
-    box_rim_z_m: float = 0.15
-    drop_height_m: float = 0.30
 
 
 @dataclass(frozen=True)
@@ -121,6 +99,8 @@ class ExecutionConfig:
             before this: cans held at mid-height were swept into the box's outer wall, 10 of the
             first 17 Table 1 episodes lost one so).
         carry_speed_fraction: share of the joint speed limit for the carry to the box.
+        drop_height_m: TCP height above the box floor when releasing (raised where a tall object
+            held low would not clear the rim).
         max_approach_turn_rad: a grasp is usable only if its pregrasp has an IK solution within
             this (max over joints) of the grasp's own: the straight approach stays on one IK branch.
             Near the edge of the reach the pregrasp's nearest solution can be on another branch, and
@@ -133,13 +113,16 @@ class ExecutionConfig:
     carry_speed_fraction: float = 0.8
     max_approach_turn_rad: float = 1.0
     rim_clearance_m: float = 0.03
+    drop_height_m: float = 0.30
 
 
 @dataclass(frozen=True)
 class PipelineConfig:
-    """Every stage's settings; a TOML file overrides any field (tables by stage)."""
+    """Every stage's settings; a TOML file overrides any field (tables by stage).
 
-    cell: CellGeometry = field(default_factory=CellGeometry)
+    The cell's layout is not here: every stage reads it from ``world.cell`` (one source).
+    """
+
     global_eye_m: tuple[float, float, float] = (-0.55, 0.22, 0.62)
     global_target_m: tuple[float, float, float] = (-1.22, 0.50, 0.04)
     latency: LatencyConfig = field(default_factory=LatencyConfig)
@@ -182,10 +165,12 @@ class CycleResult:
         observation: the global observation.
         matches: one match per cloud.
         plan: the static plan (None if planning was impossible).
-        local: the local observation pose.
+        local: the local observation pose used (moved downstream if the clutter was already in view).
         speed: the speed estimate used (and the other one).
         attempts: Algorithm 1's record per targeted object, with the execution phases.
         error: why the cycle stopped early, if it did.
+        static_local: the local observation pose static planning chose.
+        detection_of: each planned object's index into ``observation.detections``.
     """
 
     observation: GlobalObservation | None = None
@@ -196,6 +181,8 @@ class CycleResult:
     speed_other: SpeedEstimate | None = None
     attempts: list[dict[str, Any]] = field(default_factory=list)
     error: str | None = None
+    static_local: LocalObservation | None = None
+    detection_of: dict[str, int] = field(default_factory=dict)
 
 
 # -- the stages ---------------------------------------------------------------------------------------
@@ -213,7 +200,7 @@ def move_camera_to(world: World, T_world_camera: NDArray[np.float64], stage: str
     q = kin.ik_nearest(T_tcp, world.arm.joint_positions())
     if q is None:
         raise TaskCycleError(f"{stage}: the camera pose is out of the arm's reach")
-    world.arm.move(plan_point_to_point(world.arm.joint_positions(), q, JointLimits()), stage)
+    world.arm.move(plan_point_to_point(world.arm.joint_positions(), q, world.arm.limits), stage)
     return q
 
 
@@ -224,9 +211,7 @@ def global_detection(world: World, segmenter: Segmenter, config: PipelineConfig)
     clock = world.clock
     with clock.compute("segmentation"):
         detections = segmenter.segment(frame)
-        c = config.cell
-        lo = (c.belt_upstream_x_m, c.belt_center_y_m - c.belt_width_m / 2.0, c.belt_top_z_m - 0.02)
-        hi = (c.belt_downstream_x_m, c.belt_center_y_m + c.belt_width_m / 2.0, c.belt_top_z_m + 0.5)
+        lo, hi = world.cell.belt_roi()
         detections = filter_contained(filter_belt_roi(frame, detections, lo, hi))
     if config.latency.segmentation_s > 0.0:
         clock.charge_latency("segmentation:model_latency", config.latency.segmentation_s)
@@ -256,6 +241,11 @@ def similarity_matching(
     return results
 
 
+def object_name(cloud: ObjectCloud, index: int) -> str:
+    """The name an observed object goes by in the plan and the records: its category and index."""
+    return f"{cloud.detection.category}{index}"
+
+
 def planning_objects(
     observation: GlobalObservation,
     matches: list[MatchResult],
@@ -277,7 +267,7 @@ def planning_objects(
         model_pts = posed_reference_points(model, match, config.model_surface_points, seed=i)
         out.append(
             PlanningObject(
-                name=f"{cloud.detection.category}{i}",
+                name=object_name(cloud, i),
                 points_world=cloud.points_world,
                 grasps_world=grasps,
                 S_c=float(match.confidence),
@@ -325,21 +315,19 @@ def local_detection(
     the clutter needed to reach the view), the observation pose moves downstream by one view length
     and local detection starts again, up to ``config.local_retries`` times.
     """
-    speed_cfg = SpeedConfig(
-        tracker=TrackerConfig(belt_z_world_m=config.cell.belt_top_z_m),
-        fps_hz=config.speed.fps_hz,
-    )
+    belt_z = world.cell.belt.top_z_m
     for retry in range(config.local_retries + 1):
-        traj = plan_point_to_point(world.arm.joint_positions(), local.q_rad, JointLimits())
+        traj = plan_point_to_point(world.arm.joint_positions(), local.q_rad, world.arm.limits)
         world.arm.move(traj, "motion:to_local_view")
-        stream = _depth_stream(world, config.max_stream_s, speed_cfg.fps_hz)
+        stream = _depth_stream(world, config.max_stream_s, config.speed.fps_hz)
+        tracker = ClutterTracker(config.speed.tracker, belt_z_world_m=belt_z)
         try:
-            eq2, ours = estimate_speed(stream, speed_cfg)
+            eq2, ours = estimate_speed(stream, config.speed, tracker)
             return eq2, ours, local
         except ClutterNotObservedError as exc:
             if exc.reason != "already_in_view" or clouds is None or retry == config.local_retries:
                 raise
-            height = float(local.T_world_camera[2, 3] - config.cell.belt_top_z_m)
+            height = float(local.T_world_camera[2, 3] - belt_z)
             shift = 2.0 * height * math.tan(world.camera.intrinsics.fov_y_rad / 2.0)
             x_new = float(local.T_world_camera[0, 3]) + shift
             log.warning("the clutter was already in the local view; moving the view %.2f m downstream", shift)
@@ -389,7 +377,7 @@ class WorldGraspActions:
         q_pre = self.kin.ik_nearest(T_pre, q_grasp_rad)
         if q_pre is None:
             raise UnreachableError("pregrasp out of reach")
-        traj = plan_point_to_point(self.world.arm.joint_positions(), q_pre, JointLimits())
+        traj = plan_point_to_point(self.world.arm.joint_positions(), q_pre, self.world.arm.limits)
         # The hand pre-shapes to the grasp's opening while the arm moves.
         self.world.gripper.open(self.pre_close_width(width_m), blocking=False)
         self.world.arm.move(traj, "motion:to_pregrasp")
@@ -426,10 +414,10 @@ def lift_and_place(
     kin = kinematics_for(world)
     ex = config.execution
     times: dict[str, float] = {}
-    c = config.cell
+    belt, box = world.cell.belt, world.cell.box
     T = kin.tcp_pose(world.arm.joint_positions())
     # The object hangs below the TCP by the TCP's height above the belt at closing.
-    clear_z = c.box_rim_z_m + (T[2, 3] - c.belt_top_z_m) + ex.rim_clearance_m
+    clear_z = box.rim_z_m + (T[2, 3] - belt.top_z_m) + ex.rim_clearance_m
     T_up = T.copy()
     T_up[2, 3] = max(T[2, 3] + ex.lift_m, clear_z)
     lift_s = ex.lift_s * max(1.0, (T_up[2, 3] - T[2, 3]) / ex.lift_m)
@@ -438,15 +426,15 @@ def lift_and_place(
     except UnreachableError:
         q = world.arm.joint_positions().copy()
         q[1] -= 0.25  # shoulder up: a lift without a straight line
-        world.arm.move(plan_point_to_point(world.arm.joint_positions(), q), "motion:lift")
+        world.arm.move(plan_point_to_point(world.arm.joint_positions(), q, world.arm.limits), "motion:lift")
     times["lifted_s"] = world.clock.now_s()
     if on_lifted is not None:
         on_lifted()
     T_drop = make_transform(
         np.diag([1.0, -1.0, -1.0]),
-        [c.box_center_m[0], c.box_center_m[1], max(c.box_center_m[2] + c.drop_height_m, clear_z)],
+        [box.center_x_m, box.center_y_m, max(box.floor_z_m + ex.drop_height_m, clear_z)],
     )
-    limits = JointLimits().scaled(ex.carry_speed_fraction)
+    limits = world.arm.limits.scaled(ex.carry_speed_fraction)
     # Swing over on the base joint alone, so the arm keeps the lifted pose's shape: a straight
     # joint-space move to the drop pose folds the elbow and the forearm can hit the held object
     # (measured: a 9 cm can knocked out of the grip at the end of the carry).
@@ -509,12 +497,13 @@ def dynamic_grasping(
     motion: ClutterMotion,
     targets: int,
     config: PipelineConfig,
-    on_grasped: Any = None,
+    on_grasped: GraspObserver | None = None,
 ) -> list[dict[str, Any]]:
     """Step 5: Algorithm 1 for the first ``targets`` objects of the sequence, with pick and place.
 
-    ``on_grasped(index, record)`` (optional) is called after each close and after each placement so
-    an observer (the simulator's episode runner) can judge the attempt from ground truth.
+    ``on_grasped(index, record, phase)`` (optional) is called with phase "closed" when an attempt ends
+    (the jaws closed, or no grasp was executed), "lifted" after the lift and "placed" after the
+    release over the box, so an observer (the twin's episode judge) can judge it from ground truth.
     """
     kin = kinematics_for(world)
     actions = WorldGraspActions(world, motion.speed_m_s, config)
@@ -569,29 +558,55 @@ def lead_point_x(clouds: list[ObjectCloud]) -> float:
     return float(max(float(c.points_world[:, 0].max()) for c in clouds))
 
 
-def run_task_cycle(
+def plan_cycle(
     world: World,
     segmenter: Segmenter,
     database: ObjectDatabase,
-    targets: int,
     config: PipelineConfig | None = None,
-    on_grasped: Any = None,
+    result: CycleResult | None = None,
 ) -> CycleResult:
-    """The paper's task cycle on ``world`` (its belt already running): global detection to placement.
+    """The task cycle's front on ``world``: global detection, similarity matching, static planning.
 
-    Stages that fail end the cycle with ``error`` set and everything done so far kept.
+    What ``beltgrasp plan`` shows and what an episode then executes are this one function's output.
+    A stage that fails ends it with ``error`` set and everything done so far kept.
     """
     cfg = config or PipelineConfig()
-    result = CycleResult()
+    result = result if result is not None else CycleResult()
     try:
         result.observation = global_detection(world, segmenter, cfg)
         result.matches = similarity_matching(world, result.observation, database, cfg)
         objects = planning_objects(result.observation, result.matches, database, world, cfg)
         if not objects:
             raise TaskCycleError("no object was matched to a database model")
-        plan, local = static_planning(world, objects, cfg)
-        result.plan, result.local = plan, local
-        eq2, ours, local = local_detection(world, local, cfg, result.observation.clouds)
+        index = {object_name(c, i): i for i, c in enumerate(result.observation.clouds)}
+        result.detection_of = {o.name: index[o.name] for o in objects}
+        result.plan, result.local = static_planning(world, objects, cfg)
+        result.static_local = result.local
+    except (BeltgraspError, InputDataError) as exc:
+        log.warning("task cycle stopped: %s", exc)
+        result.error = f"{type(exc).__name__}: {exc}"
+    return result
+
+
+def run_task_cycle(
+    world: World,
+    segmenter: Segmenter,
+    database: ObjectDatabase,
+    targets: int,
+    config: PipelineConfig | None = None,
+    on_grasped: GraspObserver | None = None,
+) -> CycleResult:
+    """The paper's task cycle on ``world`` (its belt already running): global detection to placement.
+
+    Stages that fail end the cycle with ``error`` set and everything done so far kept.
+    """
+    cfg = config or PipelineConfig()
+    result = plan_cycle(world, segmenter, database, cfg)
+    if result.error is not None or result.plan is None or result.local is None:
+        return result
+    assert result.observation is not None
+    try:
+        eq2, ours, local = local_detection(world, result.local, cfg, result.observation.clouds)
         result.local = local
         chosen, other = (ours, eq2) if cfg.speed_estimator == "least_squares" else (eq2, ours)
         result.speed, result.speed_other = chosen, other
@@ -600,9 +615,9 @@ def run_task_cycle(
             t_2_s=chosen.t_2_s,
             p_2_x_m=float(chosen.p_2_world[0]),
             speed_m_s=chosen.speed_m_s,
-            lead_p0_x_m=lead_obs + float(plan.offset_m[0]),
+            lead_p0_x_m=lead_obs + float(result.plan.offset_m[0]),
         )
-        result.attempts = dynamic_grasping(world, plan, motion, targets, cfg, on_grasped)
+        result.attempts = dynamic_grasping(world, result.plan, motion, targets, cfg, on_grasped)
     except (BeltgraspError, InputDataError) as exc:
         log.warning("task cycle stopped: %s", exc)
         result.error = f"{type(exc).__name__}: {exc}"

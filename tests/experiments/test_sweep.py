@@ -119,7 +119,7 @@ def test_experiment_parser_presets_and_speed_summary(tmp_path: Path, monkeypatch
     assert args.func is commands._cmd_sweep
     assert parser.parse_args(["experiment", "report", "d"]).func is commands._cmd_report
 
-    def fake_study(out_dir: Path, speed_cm_s: float, trials: int = 10) -> dict[str, Any]:
+    def fake_study(out_dir: Path, speed_cm_s: float, trials: int = 10, **_: Any) -> dict[str, Any]:
         out_dir.mkdir(parents=True)
         stats = {"mean_cm_s": speed_cm_s * 1.01, "std_cm_s": 0.1}
         return {"clutter_truth_cm_s": speed_cm_s, "eq2": stats, "ours": stats, "p2_error_m_max": 0.002}

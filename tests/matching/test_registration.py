@@ -28,18 +28,18 @@ def db():  # type: ignore[no-untyped-def]
 
 def test_recovers_known_pose_from_simulated_view(db) -> None:  # type: ignore[no-untyped-def]
     """The mustard bottle (no symmetry) rendered by the simulator's wrist camera in the global view."""
-    from beltgrasp.experiments.scene import ObservationPoses, _move_camera_to
+    from beltgrasp.objects.model import PlacedObject
+    from beltgrasp.pipeline import PipelineConfig, move_camera_to
     from beltgrasp.robot.camera_poses import diagonal_view
-    from beltgrasp.world.builder import PlacedObject
     from beltgrasp.world.config import WorkcellConfig
     from beltgrasp.world.sim import SimWorld
 
     model = db.get("006_mustard_bottle")
     T_place = make_transform(rot_z(0.7), [-1.22, 0.50, 0.002])
-    poses = ObservationPoses()
+    poses = PipelineConfig()
     with SimWorld(WorkcellConfig(), [PlacedObject(model, T_place, "bottle")]) as world:
         world.settle(0.5)
-        _move_camera_to(world, diagonal_view(poses.global_eye_m, poses.global_target_m), "motion")
+        move_camera_to(world, diagonal_view(poses.global_eye_m, poses.global_target_m), "motion")
         frame = world.camera.capture()
         T_true = world.object_pose(0)
     assert frame.instance_ids is not None

@@ -11,9 +11,8 @@ import trimesh
 from beltgrasp.config import from_dict
 from beltgrasp.errors import ConfigError
 from beltgrasp.geometry.se3 import make_transform, translation
-from beltgrasp.objects.model import ObjectModel
+from beltgrasp.objects.model import ObjectModel, PlacedObject
 from beltgrasp.robot.cartesian import linear_path
-from beltgrasp.world.builder import PlacedObject
 from beltgrasp.world.config import WorkcellConfig
 from beltgrasp.world.sim import SimWorld
 
@@ -182,7 +181,9 @@ def test_camera_stream_timestamps_and_dropped_frames() -> None:
 
 
 def test_unknown_config_key_is_an_error_naming_it() -> None:
-    with pytest.raises(ConfigError, match=r"belt\.sped_m_s"):
-        from_dict(WorkcellConfig, {"belt": {"sped_m_s": 0.1}})
+    with pytest.raises(ConfigError, match=r"cell\.belt\.sped_m_s"):
+        from_dict(WorkcellConfig, {"cell": {"belt": {"sped_m_s": 0.1}}})
+    with pytest.raises(ConfigError, match=r"did you mean 'cell\.belt'"):
+        from_dict(WorkcellConfig, {"belt": {"speed_m_s": 0.1}})
     with pytest.raises(ConfigError, match="gripper"):
-        SimWorld(from_dict(WorkcellConfig, {"sim": {"gripper": "robotiq_3f"}}), [])
+        SimWorld(from_dict(WorkcellConfig, {"cell": {"gripper": "robotiq_3f"}}), [])

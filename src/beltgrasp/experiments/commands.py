@@ -11,9 +11,12 @@ import json
 import logging
 import re
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from beltgrasp.errors import ConfigError
+
+if TYPE_CHECKING:
+    from beltgrasp.experiments.settings import Settings
 
 log = logging.getLogger(__name__)
 
@@ -76,13 +79,12 @@ def _overrides(args: argparse.Namespace) -> dict[str, Any]:
     if args.compute_time_scale is not None:
         clock["compute_time_scale"] = args.compute_time_scale
     if clock:
-        data.setdefault("workcell", {}).setdefault("clock", {}).update(clock)
+        data.setdefault("clock", {}).update(clock)
     if data:
         # fail here, in the parent, on an unknown key rather than in every worker
-        from beltgrasp.config import replace_from_dict
-        from beltgrasp.experiments.episode import EpisodeConfig
+        from beltgrasp.experiments.settings import Settings
 
-        replace_from_dict(EpisodeConfig(), data)
+        Settings().with_overrides(data)
     return data
 
 
@@ -132,7 +134,9 @@ def _cmd_report(args: argparse.Namespace) -> int:
     return 0
 
 
-def run_speed_trials(out_dir: Path, speeds_cm_s: list[float], trials: int) -> dict[str, Any]:
+def run_speed_trials(
+    out_dir: Path, speeds_cm_s: list[float], trials: int, settings: Settings | None = None
+) -> dict[str, Any]:
     """``run_speed_study`` per speed into ``out_dir/<speed>/``, plus ``speed_summary.json`` and ``.png``."""
     from beltgrasp.experiments.metrics import speed_label
     from beltgrasp.experiments.speed_study import run_speed_study
@@ -140,7 +144,7 @@ def run_speed_trials(out_dir: Path, speeds_cm_s: list[float], trials: int) -> di
     out_dir.mkdir(parents=True, exist_ok=True)
     summary: dict[str, Any] = {"trials": trials, "speeds": []}
     for s in speeds_cm_s:
-        r = run_speed_study(out_dir / speed_label(s), s, trials)
+        r = run_speed_study(out_dir / speed_label(s), s, trials, settings=settings)
         summary["speeds"].append(
             {
                 "speed_cm_s": s,
@@ -192,7 +196,11 @@ def _plot_speed_summary(summary: dict[str, Any], path: Path) -> None:
 
 
 def _cmd_speed(args: argparse.Namespace) -> int:
-    summary = run_speed_trials(Path(args.out), parse_speeds(args.speeds), args.trials)
+    from beltgrasp.experiments.settings import load_settings
+
+    summary = run_speed_trials(
+        Path(args.out), parse_speeds(args.speeds), args.trials, load_settings(args.config)
+    )
     for r in summary["speeds"]:
         print(
             f"{r['speed_cm_s']:6.2f} cm/s: eq. 2 {r['eq2']['mean_cm_s']:.3f} ± {r['eq2']['std_cm_s']:.3f}, "
@@ -228,7 +236,12 @@ def _add_sweep_args(sp: argparse.ArgumentParser, preset: str) -> None:
     sp.add_argument(
         "--targets", type=int, default=None, help="objects per episode (default 2 at 5.5 cm/s, 1 faster)"
     )
-    sp.add_argument("--config", type=Path, default=None, help="TOML file overriding EpisodeConfig fields")
+    sp.add_argument(
+        "--config",
+        type=Path,
+        default=None,
+        help="TOML settings file (the layout of every command's --config)",
+    )
     sp.add_argument(
         "--time-measure",
         choices=("wall", "process"),
@@ -261,6 +274,7 @@ def add_experiment_parser(
     sp.add_argument("--out", required=True, help="output folder (one sub-folder per speed)")
     sp.add_argument("--speeds", default="5.5,11,20,30", help="belt speeds in cm/s (default 5.5,11,20,30)")
     sp.add_argument("--trials", type=int, default=10, help="trials per speed (default 10)")
+    sp.add_argument("--config", type=Path, default=None, help="TOML settings file")
     sp.set_defaults(func=_cmd_speed)
     sp = sub.add_parser("report", help="re-render tables, plots and report.html from DIR/episodes.jsonl")
     sp.add_argument("dir", help="a sweep folder")

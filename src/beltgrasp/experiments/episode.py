@@ -1,36 +1,44 @@
-"""``beltgrasp run``: one episode of the paper's task cycle in the simulator, judged from ground truth.
+"""``beltgrasp run``: one episode of the paper's task cycle in the twin, judged from ground truth.
 
 The clutter of a scenario is placed at the belt's start and the belt runs from t = 0. The pipeline
-(`beltgrasp.pipeline`) does the rest as it would on the real cell. This module watches the physics and
-classifies each attempt:
+(:mod:`beltgrasp.pipeline`) does the rest as it would on the real cell; :mod:`beltgrasp.experiments.judge`
+watches the physics and classifies each attempt by the paper's definitions.
 
-- performed: the gripper closed with the target between both pads;
-- success: the target ends inside the box, never having left the hand before release;
-- failures: ``no_feasible_grasp_before_belt_end``, ``missed`` (closed on nothing), ``wrong_object``,
-  ``collision`` (the hand hit a neighbour or the target with its palm/finger backs before closing and
-  the grasp failed), ``slipped`` (lost while lifting), ``dropped_in_transit``, ``not_in_box``, and
-  ``cycle_error`` (a stage before grasping failed; the reason is recorded).
+:func:`episode_world` builds the world, its segmenter and the truth the judge needs; the ``plan``
+and ``match`` commands use the same builder, so what they show is what an episode does.
 """
 
 from __future__ import annotations
 
-import dataclasses
+import contextlib
 import json
 import logging
+import math
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+from numpy.typing import NDArray
 
-from beltgrasp.config import replace_from_dict
+from beltgrasp.errors import InputDataError
 from beltgrasp.experiments.images import write_video
+from beltgrasp.experiments.judge import EpisodeJudge, classify
+from beltgrasp.experiments.records import (
+    match_record,
+    plan_record,
+    sequence_record,
+    tcp_offset,
+    timeline_record,
+)
+from beltgrasp.experiments.scenarios import load_scenario
+from beltgrasp.experiments.settings import Settings
 from beltgrasp.objects.database import ObjectDatabase
-from beltgrasp.objects.scenarios import load_scenario
+from beltgrasp.objects.scenarios import Scenario
 from beltgrasp.perception.segmentation import ObjectTruth, SimSegmenter, SimSegmenterConfig
-from beltgrasp.pipeline import CellGeometry, CycleResult, PipelineConfig, run_task_cycle
+from beltgrasp.pipeline import CycleResult, run_task_cycle
 from beltgrasp.world.builder import EPISODE_CAMERA
-from beltgrasp.world.config import WorkcellConfig
 from beltgrasp.world.sim import SimWorld
 
 log = logging.getLogger(__name__)
@@ -39,99 +47,88 @@ DEFAULT_TARGETS = {5.5: 2, 11.0: 1}
 """The paper's targets per episode: two objects at 5.5 cm/s, one at 11 cm/s."""
 
 
-@dataclass(frozen=True)
-class EpisodeConfig:
-    """An episode's settings.
+def default_targets(speed_cm_s: float) -> int:
+    """Objects targeted per episode: the paper's two at 5.5 cm/s (or slower), one at faster speeds."""
+    return 2 if round(float(speed_cm_s), 3) <= 5.5 else 1
+
+
+def check_speed_cm_s(speed_cm_s: float) -> float:
+    """The belt speed, or a clear error when it is not a finite number above 0."""
+    if not isinstance(speed_cm_s, (int, float)) or not math.isfinite(speed_cm_s) or speed_cm_s <= 0.0:
+        raise InputDataError(f"belt speed must be a finite number above 0 cm/s, got {speed_cm_s!r}")
+    return float(speed_cm_s)
+
+
+def check_targets(targets: int | None) -> int | None:
+    """The number of objects to grasp (None: the paper's default), or a clear error below 0."""
+    if targets is not None and targets < 0:
+        raise InputDataError(f"--targets must be 0 or more, got {targets}")
+    return targets
+
+
+@dataclass
+class EpisodeScene:
+    """An episode's world with what the judge needs to know about it.
 
     Attributes:
-        workcell: the simulated cell.
-        pipeline: the task cycle's stages.
-        record_video: write the episode's video.
-        video_name: file name of the video (.mp4 or .gif).
-        settle_after_release_s: time for a released object to land before it is judged.
+        scenario: the scenario placed in the world.
+        world: the simulated cell, belt running.
+        segmenter: the simulator's segmenter (masks from the true objects' poses).
+        database: the database to match against, the scenario's excluded models left out.
+        global_view_poses: the true object poses at the first segmentation (the global view).
     """
 
-    workcell: WorkcellConfig = field(default_factory=WorkcellConfig)
-    pipeline: PipelineConfig = field(default_factory=PipelineConfig)
-    record_video: bool = True
-    video_name: str = "episode.mp4"
-    settle_after_release_s: float = 0.8
+    scenario: Scenario
+    world: SimWorld
+    segmenter: SimSegmenter
+    database: ObjectDatabase
+    global_view_poses: list[NDArray[np.float64]] = field(default_factory=list)
 
 
-def cell_geometry(w: WorkcellConfig) -> CellGeometry:
-    """What the pipeline is told of the simulated cell."""
-    b, x = w.belt, w.box
-    return CellGeometry(
-        belt_top_z_m=b.top_z_m,
-        belt_center_y_m=b.center_y_m,
-        belt_width_m=b.width_m,
-        belt_upstream_x_m=b.upstream_x_m,
-        belt_downstream_x_m=b.downstream_x_m,
-        box_center_m=(x.center_x_m, x.center_y_m, x.floor_z_m),
-        box_rim_z_m=x.floor_z_m + x.inner_size_m[2],
-    )
+@contextlib.contextmanager
+def episode_world(
+    scenario_id: str,
+    speed_cm_s: float,
+    database: ObjectDatabase,
+    settings: Settings,
+    seed: int = 0,
+    record_video: bool = False,
+) -> Iterator[EpisodeScene]:
+    """The twin with the scenario at the belt's start and the belt running at ``speed_cm_s`` from t = 0.
+
+    Raises:
+        InputDataError: an unknown scenario or a bad speed.
+    """
+    check_speed_cm_s(speed_cm_s)
+    workcell = settings.workcell
+    scenario = load_scenario(scenario_id, workcell)
+    if scenario.excluded_model_ids:
+        database = database.without([m for m in scenario.excluded_model_ids if m in database])
+    workcell = settings.with_overrides({"camera": {"seed": seed}}).workcell
+    with SimWorld(workcell, scenario.placed()) as world:
+        scene = EpisodeScene(scenario, world, SimSegmenter(lambda: []), database)
+
+        def current_truth() -> list[ObjectTruth]:
+            truth = [
+                ObjectTruth(p.model.category, p.model.mesh, world.object_pose(i))
+                for i, p in enumerate(world.placed_objects)
+            ]
+            if not scene.global_view_poses:  # the first segmentation is the global view's
+                scene.global_view_poses.extend(t.T_world_object for t in truth)
+            return truth
+
+        scene.segmenter = SimSegmenter(current_truth, SimSegmenterConfig(seed=seed))
+        if record_video:
+            world.start_video(camera=EPISODE_CAMERA)
+        world.belt.set_speed(speed_cm_s / 100.0)
+        yield scene
 
 
-class _Judge:
-    """Watches the physics for contacts and drops, and classifies attempts from ground truth."""
-
-    def __init__(self, world: SimWorld, matches_to_instance: dict[str, int | None]) -> None:
-        self.world = world
-        self.instance_of = matches_to_instance
-        ctl = world.gripper._ctl
-        self._gripper_geoms = np.zeros(world.model.ngeom, dtype=bool)
-        self._gripper_geoms[list(ctl._gripper_geoms)] = True
-        self._pad_geoms = np.zeros(world.model.ngeom, dtype=bool)
-        self._pad_geoms[list(ctl.ids.pad_geom_ids)] = True
-        self._instance = world._geom_to_instance
-        self.touched_before_close: set[int] = set()
-        self.palm_touched_target = False
-        self.target: int | None = None
-        self.holding = False
-        self.lost_at_s: float | None = None
-        self._every = 25
-        self._count = 0
-        world.add_step_hook(self._hook)
-
-    def _hook(self) -> None:
-        self._count += 1
-        if self._count % self._every:
-            return
-        d = self.world.data
-        if self.target is not None and not self.holding:
-            for k in range(d.ncon):
-                c = d.contact[k]
-                g1, g2 = int(c.geom1), int(c.geom2)
-                for a, b in ((g1, g2), (g2, g1)):
-                    if self._gripper_geoms[a] and self._instance[b] >= 0:
-                        inst = int(self._instance[b])
-                        if inst != self.target:
-                            self.touched_before_close.add(inst)
-                        elif not self._pad_geoms[a]:
-                            self.palm_touched_target = True
-        if self.holding and self.lost_at_s is None and not self._target_between_pads():
-            self.lost_at_s = float(d.time)
-
-    def _target_between_pads(self) -> bool:
-        held = self.world.gripper._ctl.touched_bodies()
-        return self.target is not None and int(self.world._object_body_ids[self.target]) in held
-
-    def start(self, target: int | None) -> None:
-        self.target = target
-        self.holding = False
-        self.lost_at_s = None
-        self.touched_before_close = set()
-        self.palm_touched_target = False
-
-    def in_box(self, index: int) -> bool:
-        box = self.world.config.box
-        p = self.world.object_pose(index)[:3, 3]
-        sx, sy, sz = box.inner_size_m
-        return bool(
-            abs(p[0] - box.center_x_m) <= sx / 2
-            and abs(p[1] - box.center_y_m) <= sy / 2
-            and box.floor_z_m - 0.01 <= p[2] <= box.floor_z_m + sz
-        )
+def target_instance(cycle: CycleResult, object_name: str | None) -> int | None:
+    """The world's index of the object a plan entry stands for (simulator truth via the detection)."""
+    if object_name is None or cycle.observation is None or object_name not in cycle.detection_of:
+        return None
+    return cycle.observation.detections[cycle.detection_of[object_name]].instance_index
 
 
 def run_episode(
@@ -141,205 +138,120 @@ def run_episode(
     out_dir: Path | None = None,
     targets: int | None = None,
     seed: int = 0,
-    config: EpisodeConfig | None = None,
+    settings: Settings | None = None,
 ) -> dict[str, Any]:
-    """Run one episode; writes ``episode.json``, the video and ``timeline.png`` when ``out_dir`` is given."""
-    cfg = config or EpisodeConfig()
-    targets = targets if targets is not None else DEFAULT_TARGETS.get(speed_cm_s, 1)
-    scenario = load_scenario(scenario_id)
-    if scenario.excluded_model_ids:
-        database = database.without(scenario.excluded_model_ids)
-    wcfg = replace_from_dict(cfg.workcell, {"camera": {"seed": seed}})
-    pcfg = cfg.pipeline
-    if pcfg.cell == CellGeometry():  # not set by the user: tell the pipeline the simulated cell's geometry
-        pcfg = dataclasses.replace(pcfg, cell=cell_geometry(wcfg))
-    with SimWorld(wcfg, scenario.placed()) as world:
-        poses_at_global_view: list[Any] = []
+    """Run one episode; writes ``episode.json``, the video and ``timeline.png`` when ``out_dir`` is given.
 
-        def current_truth() -> list[ObjectTruth]:
-            truth = [
-                ObjectTruth(p.model.category, p.model.mesh, world.object_pose(i))
-                for i, p in enumerate(world.placed_objects)
-            ]
-            if not poses_at_global_view:  # the first segmentation is the global view's
-                poses_at_global_view.extend(t.T_world_object for t in truth)
-            return truth
-
-        segmenter = SimSegmenter(current_truth, SimSegmenterConfig(seed=seed))
-        if cfg.record_video:
-            world.start_video(camera=EPISODE_CAMERA)
-        world.belt.set_speed(speed_cm_s / 100.0)
-        judge = _Judge(world, {})
+    Raises:
+        InputDataError: an unknown scenario, a speed that is not above 0, targets below 0.
+    """
+    settings = settings or Settings()
+    check_speed_cm_s(speed_cm_s)
+    targets = check_targets(targets)
+    targets = targets if targets is not None else default_targets(speed_cm_s)
+    rec = settings.episode
+    with episode_world(scenario_id, speed_cm_s, database, settings, seed, rec.record_video) as scene:
+        world = scene.world
+        judge = EpisodeJudge(world)
         snapshots: dict[str, Any] = {}
 
         def on_grasped(k: int, record: dict[str, Any], phase: str) -> None:
             if phase == "closed":
-                held = world.gripper._ctl.touched_bodies()
-                inside = [i for i, b in enumerate(world._object_body_ids) if int(b) in held]
-                record["held_instances"] = inside
-                judge.target = inside[0] if inside else None
-                judge.holding = bool(inside)
-                judge.lost_at_s = None
-                record["performed"] = bool(inside) and record.get("grasped", False)
-                record["collided_with"] = sorted(judge.touched_before_close)
-                record["tcp_offset_m"] = _tcp_offset(world)
+                judge.closed(record)
+                record["tcp_offset_m"] = tcp_offset(world)
                 if out_dir is not None and record.get("grasped"):
                     tcp = world.tcp_pose()[:3, 3]
                     snapshots[f"attempt{k}_closed.png"] = world.render_lookat(tcp, 0.45, 135.0, -30.0)
+                if not record.get("grasped"):
+                    judge.next_attempt()
             elif phase == "lifted":
+                judge.lifted(record)
                 if out_dir is not None:
                     tcp = world.tcp_pose()[:3, 3]
                     snapshots[f"attempt{k}_lifted.png"] = world.render_lookat(tcp, 0.45, 135.0, -15.0)
             elif phase == "placed":
-                world.clock.wait(cfg.settle_after_release_s, "settle_after_release")
-                record["in_box"] = judge.target is not None and judge.in_box(judge.target)
-                record["lost_at_s"] = judge.lost_at_s
+                world.clock.wait(rec.settle_after_release_s, "settle_after_release")
+                judge.placed(record)
+                judge.next_attempt()
 
-        cycle: CycleResult = run_task_cycle(world, segmenter, database, targets, pcfg, on_grasped)
+        cycle = run_task_cycle(world, scene.segmenter, scene.database, targets, settings.pipeline, on_grasped)
         world.belt.set_speed(0.0)
-        frames = world.stop_video() if cfg.record_video else []
-        attempts = [_classify(r) for r in cycle.attempts]
-        performed = sum(1 for a in attempts if a["performed"])
-        successes = sum(1 for a in attempts if a["outcome"] == "success")
-        episode: dict[str, Any] = {
-            "scenario": scenario_id,
-            "speed_cm_s": speed_cm_s,
-            "seed": seed,
-            "targets": targets,
-            "performed": performed,
-            "successes": successes,
-            "attempts": attempts,
-            "error": cycle.error,
-            "speed_estimate_cm_s": None if cycle.speed is None else round(cycle.speed.speed_cm_s, 4),
-            "objects": [
-                {"name": o.name, "model": o.model.model_id, "category": o.model.category}
-                for o in scenario.objects
-            ],
-            "matches": [_match_record(m, world, database, poses_at_global_view) for m in cycle.matches],
-            "sequence": [] if cycle.plan is None else [_sequence_record(e) for e in cycle.plan.sequence],
-            "timeline": [
-                {
-                    "stage": e.stage,
-                    "start_s": round(e.start_s, 4),
-                    "duration_s": round(e.duration_s, 5),
-                    "kind": e.kind,
-                }
-                for e in world.clock.timeline
-            ],
-            "stage_totals_s": {k: round(v, 4) for k, v in world.clock.totals_s().items()},
-            "sim_seconds": round(world.clock.now_s(), 3),
-        }
-        if len(attempts) < targets:
-            for _ in range(targets - len(attempts)):
-                attempts.append(
-                    {
-                        "object": None,
-                        "performed": False,
-                        "outcome": "cycle_error" if cycle.error else "no_feasible_grasp_before_belt_end",
-                        "reason": cycle.error,
-                        "t_p": None,
-                        "t_m": None,
-                        "wait": None,
-                    }
-                )
+        frames = world.stop_video() if rec.record_video else []
+        attempts = [classify(r, target_instance(cycle, r.get("object"))) for r in cycle.attempts]
+        for _ in range(targets - len(attempts)):
+            attempts.append(_unattempted(cycle))
+        episode = _episode_json(scenario_id, speed_cm_s, seed, targets, attempts, cycle, scene)
         if out_dir is not None:
-            out_dir = Path(out_dir)
-            out_dir.mkdir(parents=True, exist_ok=True)
-            (out_dir / "episode.json").write_text(json.dumps(episode, indent=2))
-            if frames:
-                write_video(frames, out_dir / cfg.video_name, world.config.sim.video_fps)
-            import imageio.v3 as iio
-
-            for name, image in snapshots.items():
-                iio.imwrite(out_dir / name, image)
-            from beltgrasp.experiments.timeline_plot import plot_timeline
-
-            plot_timeline(
-                world.clock.timeline, out_dir / "timeline.png", title=f"{scenario_id} at {speed_cm_s} cm/s"
-            )
+            _write_outputs(Path(out_dir), episode, frames, snapshots, world, rec.video_name)
     return episode
 
 
-def _posed_centre(mesh: Any, T_world_mesh: Any, scale: float = 1.0) -> Any:
-    """World position of the centre of a mesh's bounding box, the mesh scaled then posed."""
-    centre = np.asarray(mesh.bounds, dtype=float).mean(axis=0) * scale
-    return T_world_mesh[:3, :3] @ centre + T_world_mesh[:3, 3]
-
-
-def _match_record(
-    match: Any, world: SimWorld, database: ObjectDatabase, true_poses: list[Any]
-) -> dict[str, Any]:
-    """A match's JSON with how far its reference landed from the truth at the global view.
-
-    ``centre_error_m``: the registered (scaled) reference's bounding-box centre minus the true
-    object's, world axes; None when the match failed or the instance is unknown.
-    """
-    rec: dict[str, Any] = match.to_json()
-    i = match.instance_index
-    rec["centre_error_m"] = None
-    if match.T_world_model is None or match.reference not in database:
-        return rec
-    if i is None or not 0 <= i < len(true_poses):
-        return rec
-    reference = database.get(match.reference).mesh
-    err = _posed_centre(reference, match.T_world_model, match.scale) - _posed_centre(
-        world.placed_objects[i].model.mesh, true_poses[i]
-    )
-    rec["centre_error_m"] = [round(float(v), 4) for v in err]
-    return rec
-
-
-def _tcp_offset(world: SimWorld) -> dict[str, Any]:
-    """Where the closed hand is relative to the nearest object: the TCP minus the centre of that
-    object's bounding box (world axes, x along the belt), so a miss says by how much and which way."""
-    tcp = world.tcp_pose()[:3, 3]
-    best: tuple[float, int, Any] | None = None
-    for i, placed in enumerate(world.placed_objects):
-        offset = tcp - _posed_centre(placed.model.mesh, world.object_pose(i))
-        d = float(np.linalg.norm(offset))
-        if best is None or d < best[0]:
-            best = (d, i, offset)
-    if best is None:
-        return {}
-    return {"instance": best[1], "xyz": [round(float(v), 4) for v in best[2]]}
-
-
-def _phase(r: dict[str, Any], name: str) -> float:
-    """World time a phase of the attempt ended (inf when it never did)."""
-    return float((r.get("phase_times") or {}).get(name, np.inf))
-
-
-def _sequence_record(e: Any) -> dict[str, Any]:
+def _unattempted(cycle: CycleResult) -> dict[str, Any]:
+    """The record of a target the cycle never reached (it stopped early, or the plan ran out)."""
     return {
-        "object": e.name,
-        "P": round(e.P, 4),
-        "G_p": e.G_p,
-        "G_u": e.G_u,
-        "usable": len(e.grasps),
-        "reason": e.reason,
+        "object": None,
+        "grasped": False,
+        "performed": False,
+        "closed_on_target": False,
+        "outcome": "cycle_error" if cycle.error else "no_feasible_grasp_before_belt_end",
+        "reason": cycle.error,
+        "t_p": None,
+        "t_m": None,
+        "wait": None,
     }
 
 
-def _classify(r: dict[str, Any]) -> dict[str, Any]:
-    """Add ``performed`` and ``outcome`` to an attempt record."""
-    out = dict(r)
-    if not r.get("grasped"):
-        out["performed"] = False
-        out["outcome"] = (
-            "no_feasible_grasp_before_belt_end"
-            if (r.get("reason") or "").startswith("no_feasible")
-            else "unreachable"
-        )
-        return out
-    held = r.get("held_instances", [])
-    performed = bool(r.get("performed"))
-    out["performed"] = performed
-    if not held:
-        out["outcome"] = "collision" if r.get("collided_with") else "missed"
-    elif r.get("lost_at_s") is not None and r["lost_at_s"] < _phase(r, "carried_s"):
-        out["outcome"] = "slipped" if r["lost_at_s"] <= _phase(r, "lifted_s") else "dropped_in_transit"
-    elif r.get("in_box"):
-        out["outcome"] = "success"  # it left the pads only when the gripper opened over the box
-    else:
-        out["outcome"] = "not_in_box"
-    return out
+def _episode_json(
+    scenario_id: str,
+    speed_cm_s: float,
+    seed: int,
+    targets: int,
+    attempts: list[dict[str, Any]],
+    cycle: CycleResult,
+    scene: EpisodeScene,
+) -> dict[str, Any]:
+    world = scene.world
+    return {
+        "scenario": scenario_id,
+        "speed_cm_s": speed_cm_s,
+        "seed": seed,
+        "targets": targets,
+        "performed": sum(1 for a in attempts if a["performed"]),
+        "successes": sum(1 for a in attempts if a["outcome"] == "success"),
+        "closed_on_target": sum(1 for a in attempts if a.get("closed_on_target")),
+        "attempts": attempts,
+        "error": cycle.error,
+        "speed_estimate_cm_s": None if cycle.speed is None else round(cycle.speed.speed_cm_s, 4),
+        "objects": [
+            {"name": o.name, "model": o.model.model_id, "category": o.model.category}
+            for o in scene.scenario.objects
+        ],
+        "matches": [match_record(m, world, scene.database, scene.global_view_poses) for m in cycle.matches],
+        "sequence": [] if cycle.plan is None else [sequence_record(e) for e in cycle.plan.sequence],
+        "plan": None if cycle.plan is None else plan_record(cycle.plan, cycle.static_local),
+        "timeline": timeline_record(world.clock.timeline),
+        "stage_totals_s": {k: round(v, 4) for k, v in world.clock.totals_s().items()},
+        "sim_seconds": round(world.clock.now_s(), 3),
+    }
+
+
+def _write_outputs(
+    out_dir: Path,
+    episode: dict[str, Any],
+    frames: list[Any],
+    snapshots: dict[str, Any],
+    world: SimWorld,
+    video_name: str,
+) -> None:
+    import imageio.v3 as iio
+
+    from beltgrasp.experiments.timeline_plot import plot_timeline
+
+    out_dir.mkdir(parents=True, exist_ok=True)
+    (out_dir / "episode.json").write_text(json.dumps(episode, indent=2))
+    if frames:
+        write_video(frames, out_dir / video_name, world.config.sim.video_fps)
+    for name, image in snapshots.items():
+        iio.imwrite(out_dir / name, image)
+    title = f"{episode['scenario']} at {episode['speed_cm_s']} cm/s"
+    plot_timeline(world.clock.timeline, out_dir / "timeline.png", title=title)

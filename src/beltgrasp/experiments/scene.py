@@ -12,18 +12,18 @@ import json
 import logging
 import math
 import time
-from dataclasses import dataclass
 from pathlib import Path
 
 import imageio.v3 as iio
 import numpy as np
 
+from beltgrasp.cell import BeltConfig
 from beltgrasp.errors import InputDataError
 from beltgrasp.experiments.images import colorize_depth, colorize_ids, write_video
 from beltgrasp.geometry.se3 import make_transform, rot_z
 from beltgrasp.interfaces import RGBDFrame
 from beltgrasp.objects.database import ObjectDatabase
-from beltgrasp.objects.model import ObjectModel
+from beltgrasp.objects.model import ObjectModel, PlacedObject
 from beltgrasp.perception.segmentation import (
     Detection,
     ObjectTruth,
@@ -31,31 +31,17 @@ from beltgrasp.perception.segmentation import (
     filter_belt_roi,
     filter_contained,
 )
-from beltgrasp.robot.camera_poses import diagonal_view, tcp_for_camera, topdown_view
-from beltgrasp.world.builder import PlacedObject
-from beltgrasp.world.config import BeltConfig, WorkcellConfig
+from beltgrasp.pipeline import PipelineConfig, move_camera_to
+from beltgrasp.robot.camera_poses import diagonal_view, topdown_view
+from beltgrasp.world.config import WorkcellConfig
 from beltgrasp.world.sim import SimWorld
 
 log = logging.getLogger(__name__)
 
+TOPDOWN_HEIGHT_M = 0.45
+"""Height of the scene's top-down look above the belt (it shows the belt, not the clutter's top)."""
+
 DEMO_MODELS = ("005_tomato_soup_can", "004_sugar_box", "006_mustard_bottle", "010_potted_meat_can")
-
-
-@dataclass(frozen=True)
-class ObservationPoses:
-    """Camera poses of the two observation stages (optical frames in the world).
-
-    Attributes:
-        global_eye_m: camera centre of the diagonal global view.
-        global_target_m: point the global view looks at (the clutter's start).
-        local_x_m: x of the top-down camera (the local observation pose) before it is adapted.
-        local_height_m: camera height above the belt for the top-down view.
-    """
-
-    global_eye_m: tuple[float, float, float] = (-0.55, 0.22, 0.62)
-    global_target_m: tuple[float, float, float] = (-1.22, 0.50, 0.04)
-    local_x_m: float = -0.45
-    local_height_m: float = 0.45
 
 
 def demo_clutter(models: list[ObjectModel], belt: BeltConfig, rng: np.random.Generator) -> list[PlacedObject]:
@@ -83,13 +69,17 @@ def run_scene(
     seed: int = 0,
     config: WorkcellConfig | None = None,
     placed: list[PlacedObject] | None = None,
-    poses: ObservationPoses | None = None,
+    pipeline: PipelineConfig | None = None,
 ) -> dict:
-    """Run the scene demo and write its files to ``out_dir``; returns the scene.json content."""
+    """Run the scene demo and write its files to ``out_dir``; returns the scene.json content.
+
+    The views are the pipeline's: its global (diagonal) observation pose, and a top-down look from
+    its preferred local observation x, ``TOPDOWN_HEIGHT_M`` above the belt.
+    """
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     config = config or WorkcellConfig()
-    poses = poses or ObservationPoses()
+    pipeline = pipeline or PipelineConfig()
     rng = np.random.default_rng(seed)
     if placed is None:
         missing = [m for m in DEMO_MODELS if m not in database]
@@ -100,8 +90,8 @@ def run_scene(
     with SimWorld(config, placed) as world:
         world.settle(1.0)
         log.info("moving to the global observation pose")
-        T_cam = diagonal_view(poses.global_eye_m, poses.global_target_m)
-        _move_camera_to(world, T_cam, "motion:to_global_view")
+        T_cam = diagonal_view(pipeline.global_eye_m, pipeline.global_target_m)
+        move_camera_to(world, T_cam, "motion:to_global_view")
         frame = world.camera.capture()
         iio.imwrite(out_dir / "global_rgb.png", frame.rgb)
         iio.imwrite(out_dir / "global_depth.png", colorize_depth(frame.depth_m))
@@ -109,10 +99,9 @@ def run_scene(
         iio.imwrite(out_dir / "global_ids.png", colorize_ids(frame.instance_ids))
         visible = sorted({int(i) for i in np.unique(frame.instance_ids) if i >= 0})
         log.info("moving to the top-down observation pose")
-        T_cam = topdown_view(
-            [poses.local_x_m, config.belt.center_y_m, config.belt.top_z_m + poses.local_height_m]
-        )
-        _move_camera_to(world, T_cam, "motion:to_local_view")
+        x = pipeline.observation.preferred_x_m
+        T_cam = topdown_view([x, config.belt.center_y_m, config.belt.top_z_m + TOPDOWN_HEIGHT_M])
+        move_camera_to(world, T_cam, "motion:to_local_view")
         start = world.object_positions()
         t_start = world.clock.now_s()
         log.info("running the belt at %.3f m/s for %.1f s of simulated time", speed_m_s, seconds)
@@ -167,7 +156,7 @@ def run_scene(
 
 
 def observe_global_view(
-    world: SimWorld, poses: ObservationPoses | None = None
+    world: SimWorld, pipeline: PipelineConfig | None = None
 ) -> tuple[RGBDFrame, list[Detection], float]:
     """Settle the cell, take the global (diagonal) view and segment it from the simulator's truth.
 
@@ -177,9 +166,11 @@ def observe_global_view(
     Returns:
         The frame, the detections, and the seconds segmentation and filtering took.
     """
-    poses = poses or ObservationPoses()
+    pipeline = pipeline or PipelineConfig()
     world.settle(1.0)
-    _move_camera_to(world, diagonal_view(poses.global_eye_m, poses.global_target_m), "motion:to_global_view")
+    move_camera_to(
+        world, diagonal_view(pipeline.global_eye_m, pipeline.global_target_m), "motion:to_global_view"
+    )
     frame = world.camera.capture()
     truths = [
         ObjectTruth(p.model.category, p.model.mesh, world.object_pose(i))
@@ -187,18 +178,6 @@ def observe_global_view(
     ]
     t0 = time.perf_counter()
     detections = SimSegmenter(lambda: truths).segment(frame)
-    b = world.config.belt
-    roi_lo = (b.upstream_x_m, b.center_y_m - b.width_m / 2.0, b.top_z_m - 0.02)
-    roi_hi = (b.downstream_x_m, b.center_y_m + b.width_m / 2.0, b.top_z_m + 0.5)
+    roi_lo, roi_hi = world.cell.belt_roi()
     detections = filter_contained(filter_belt_roi(frame, detections, roi_lo, roi_hi))
     return frame, detections, time.perf_counter() - t0
-
-
-def _move_camera_to(world: SimWorld, T_world_camera: np.ndarray, stage: str) -> None:
-    T_tcp = tcp_for_camera(T_world_camera, world.camera.T_flange_camera, world.gripper.spec.T_flange_tcp)
-    q = world.kinematics.ik_nearest(T_tcp, world.arm.joint_positions())
-    if q is None:
-        raise InputDataError(
-            f"the camera pose for {stage} is out of the arm's reach:\n{np.round(T_world_camera, 3)}"
-        )
-    world.arm.move_to(q, stage)

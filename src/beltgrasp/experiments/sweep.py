@@ -189,19 +189,21 @@ _DATABASES: dict[str, Any] = {}
 
 def run_real_episode(task: EpisodeTask) -> dict[str, Any]:
     """The default episode function: :func:`beltgrasp.experiments.episode.run_episode` on the task."""
-    from beltgrasp.config import replace_from_dict
-    from beltgrasp.experiments.episode import EpisodeConfig, run_episode
+    from beltgrasp.experiments.episode import run_episode
+    from beltgrasp.experiments.settings import Settings
     from beltgrasp.objects.database import open_database
 
     if task.database not in _DATABASES:
         _DATABASES[task.database] = open_database(task.database)
     cfg = (
-        replace_from_dict(EpisodeConfig(), task.config_overrides)
-        if task.config_overrides
-        else EpisodeConfig()
-    )
-    cfg = replace_from_dict(
-        cfg, {"pipeline": {"prescreen": {"kind": task.prescreen}}, "record_video": task.record_video}
+        Settings()
+        .with_overrides(task.config_overrides)
+        .with_overrides(
+            {
+                "pipeline": {"prescreen": {"kind": task.prescreen}},
+                "episode": {"record_video": task.record_video},
+            }
+        )
     )
     return run_episode(
         task.scenario,
@@ -357,11 +359,10 @@ def _prepare_database(database: str, config_overrides: dict[str, Any]) -> None:
     if ensure is None:
         log.debug("grasping.commands has no ensure_database_grasps; workers plan grasps on demand")
         return
-    from beltgrasp.config import replace_from_dict
-    from beltgrasp.experiments.episode import EpisodeConfig
+    from beltgrasp.experiments.settings import Settings
     from beltgrasp.objects.database import open_database
 
-    cfg = replace_from_dict(EpisodeConfig(), config_overrides) if config_overrides else EpisodeConfig()
+    cfg = Settings().with_overrides(config_overrides)
     ensure(open_database(database), cfg.pipeline.antipodal)
 
 

@@ -243,7 +243,7 @@ def validate_model(
     db = open_database(database_spec(database, ycb_root))
     model = db.get(model_id)
     cell = WorkcellConfig()
-    hand = gripper_preset(cell.sim.gripper)
+    hand = gripper_preset(cell.cell.gripper)
     grasps = load_or_plan(model, hand, None, Path(cache_root) if cache_root else None).grasps
     result = validate_grasps(model, grasps, n, hand, cell)
     full = result.to_dict()

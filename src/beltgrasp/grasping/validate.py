@@ -24,11 +24,10 @@ from numpy.typing import NDArray
 from beltgrasp.geometry.se3 import make_transform, rot_z
 from beltgrasp.grasping.antipodal import AntipodalConfig
 from beltgrasp.grasping.grasps import GraspSet
-from beltgrasp.objects.model import ObjectModel
+from beltgrasp.objects.model import ObjectModel, PlacedObject
 from beltgrasp.robot.cartesian import UnreachableError, linear_path
 from beltgrasp.robot.gripper import GripperSpec, gripper_preset
 from beltgrasp.robot.kinematics import UR5eKinematics
-from beltgrasp.world.builder import PlacedObject
 from beltgrasp.world.config import WorkcellConfig
 from beltgrasp.world.sim import SimWorld
 
@@ -330,7 +329,7 @@ def validate_grasps(
     if grasps.frame != "object":
         raise ValueError(f"grasps must be in the object frame, got '{grasps.frame}'")
     if gripper is None:
-        gripper = gripper_preset(cell.sim.gripper)
+        gripper = gripper_preset(cell.cell.gripper)
     kin = UR5eKinematics(T_flange_tcp=gripper.T_flange_tcp)
     q_home = np.asarray(cell.arm.home_q_rad, dtype=float)
     trials: list[GraspTrial] = []

@@ -7,6 +7,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import trimesh
+from numpy.typing import NDArray
 
 
 @dataclass(frozen=True, eq=False)
@@ -57,3 +58,18 @@ class ObjectModel:
         h.update(np.ascontiguousarray(self.mesh.vertices, dtype=np.float64).tobytes())
         h.update(np.ascontiguousarray(self.mesh.faces, dtype=np.int64).tobytes())
         return h.hexdigest()[:16]
+
+
+@dataclass(frozen=True)
+class PlacedObject:
+    """An object put in the cell at a pose.
+
+    Attributes:
+        model: the object model.
+        T_world_object: pose (4, 4) of the object's canonical frame in the world.
+        name: unique instance name in the scene (defaults to the model id plus an index).
+    """
+
+    model: ObjectModel
+    T_world_object: NDArray[np.float64]
+    name: str = ""

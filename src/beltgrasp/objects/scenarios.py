@@ -22,9 +22,9 @@ import hashlib
 import json
 import logging
 import math
-import os
 import re
 import sys
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -32,13 +32,13 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from beltgrasp.cell import BeltConfig
 from beltgrasp.errors import InputDataError
 from beltgrasp.geometry.se3 import make_transform, rot_z
 from beltgrasp.objects.arrange import ArrangeConfig, arrange
 from beltgrasp.objects.builtin import BuiltinDatabase, canonicalize
-from beltgrasp.objects.model import ObjectModel
+from beltgrasp.objects.model import ObjectModel, PlacedObject
 from beltgrasp.objects.novel import generate_novel
-from beltgrasp.paths import cache_dir
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -84,21 +84,6 @@ CLUTTER_SETS: dict[str, dict[str, tuple[str, ...]]] = {
 
 
 @dataclass(frozen=True)
-class ScenarioObject:
-    """One object of a scenario.
-
-    Attributes:
-        name: unique instance name in the scene ("obj0", ...).
-        model: the object (novel: not in the database it will be matched against).
-        T_world_object: its pose at rest on the belt (4, 4).
-    """
-
-    name: str
-    model: ObjectModel
-    T_world_object: NDArray[np.float64]
-
-
-@dataclass(frozen=True)
 class Scenario:
     """A clutter on the belt's start.
 
@@ -113,16 +98,14 @@ class Scenario:
     """
 
     scenario_id: str
-    objects: tuple[ScenarioObject, ...]
+    objects: tuple[PlacedObject, ...]
     excluded_model_ids: tuple[str, ...] = ()
     source: str = "paper"
     max_penetration_m: float = float("nan")
 
-    def placed(self) -> list[Any]:
-        """The objects as ``world.builder.PlacedObject`` for building a SimWorld."""
-        from beltgrasp.world.builder import PlacedObject
-
-        return [PlacedObject(o.model, o.T_world_object, o.name) for o in self.objects]
+    def placed(self) -> list[PlacedObject]:
+        """The objects at their poses, for building a world."""
+        return list(self.objects)
 
     def to_json(self) -> dict[str, Any]:
         """``{"scenario", "objects": [{"name", "model", "category", "source", "T_world_object"}]}``."""
@@ -179,33 +162,40 @@ def clutter_set(pattern: str, clutter: str) -> tuple[ObjectModel, ...]:
     )
 
 
-def _belt_defaults() -> tuple[float, float, float, float]:
-    from beltgrasp.world.config import BeltConfig
-
-    b = BeltConfig()
-    return b.clutter_start_x_m, b.center_y_m, b.width_m, b.top_z_m
+SettleFn = Callable[[Scenario], Scenario]
+"""Brings a scenario's objects to rest (the physics lives above this package: ``beltgrasp.world``)."""
 
 
-def load_scenario(spec: str | Path, settle: bool = True) -> Scenario:
-    """A scenario by id ("P1-C1-A1") or scenario file path, arranged and (by default) settled."""
+def load_scenario(
+    spec: str | Path, belt: BeltConfig | None = None, settle: SettleFn | None = None
+) -> Scenario:
+    """A scenario by id ("P1-C1-A1") or scenario file path, arranged on ``belt``'s start.
+
+    Args:
+        spec: a paper scenario id or the path of a scenario file.
+        belt: the belt the clutter is arranged on (its start, centre line, width, surface).
+        settle: brings the arrangement to rest; None returns it as arranged. Paper scenarios are
+            redrawn until the settled clutter is dense.
+    """
+    belt = belt or BeltConfig()
     text = str(spec)
     if text.endswith((".toml", ".json")) or Path(text).is_file():
-        return load_scenario_file(Path(text), settle=settle)
+        return load_scenario_file(Path(text), belt, settle)
     pattern, clutter, _ = parse_scenario_id(text)
     models = list(clutter_set(pattern, clutter))
-    x, y, width, z = _belt_defaults()
+    x, y, width, z = belt.clutter_start_x_m, belt.center_y_m, belt.width_m, belt.top_z_m
     # Settling can roll a ball away or turn a cup on its handle; such draws are redrawn (with seeds that
     # follow from the id, so the result stays deterministic) until the settled clutter is still dense.
     for attempt in range(MAX_ARRANGE_ATTEMPTS):
         rng = np.random.default_rng(_seed(text, "arrangement", str(attempt)))
         poses = arrange(models, (x, y), width, rng, ArrangeConfig(), belt_top_z_m=z)
         objects = tuple(
-            ScenarioObject(f"obj{i}", m, T) for i, (m, T) in enumerate(zip(models, poses, strict=True))
+            PlacedObject(m, T, f"obj{i}") for i, (m, T) in enumerate(zip(models, poses, strict=True))
         )
         scenario = Scenario(text, objects)
-        if not settle:
+        if settle is None:
             return scenario
-        settled = settle_scenario(scenario)
+        settled = settle(scenario)
         if is_dense(settled):
             return settled
         log.debug("%s: arrangement draw %d is not dense after settling; redrawing", text, attempt)
@@ -217,70 +207,14 @@ def is_dense(scenario: Scenario) -> bool:
     return bool(np.all(neighbour_gaps_m(scenario) <= DENSE_GAP_M) and scenario.max_penetration_m <= 0.001)
 
 
-# -- settling -----------------------------------------------------------------------------------------
-
-
-def _cache_key(scenario: Scenario) -> str:
-    h = hashlib.sha256(GENERATOR_VERSION.encode())
-    for o in scenario.objects:
-        h.update(o.model.mesh_hash.encode())
-        h.update(np.round(o.T_world_object, 9).tobytes())
-    h.update(repr(_belt_defaults()).encode())
-    return h.hexdigest()[:20]
-
-
-def settle_scenario(scenario: Scenario, seconds: float = 1.5) -> Scenario:
-    """Let the physics bring the objects to rest on the (stopped) belt; cached on disk."""
-    stem = re.sub(r"[^A-Za-z0-9_-]", "_", scenario.scenario_id)
-    path = cache_dir("scenarios") / f"{stem}-{_cache_key(scenario)}.json"
-    if path.is_file():
-        cached = json.loads(path.read_text())
-        poses = [np.asarray(T, dtype=float) for T in cached["poses"]]
-        penetration = float(cached["max_penetration_m"])
-    else:
-        poses, penetration = _settle_in_physics(scenario, seconds)
-        record = {
-            "scenario": scenario.scenario_id,
-            "poses": [T.tolist() for T in poses],
-            "max_penetration_m": penetration,
-        }
-        tmp = path.with_suffix(f".{os.getpid()}.tmp")
-        tmp.write_text(json.dumps(record))
-        tmp.replace(path)  # atomic: parallel workers settling the same scenario never read half a file
-    objects = tuple(ScenarioObject(o.name, o.model, T) for o, T in zip(scenario.objects, poses, strict=True))
-    return Scenario(
-        scenario.scenario_id,
-        objects,
-        scenario.excluded_model_ids,
-        scenario.source,
-        max_penetration_m=penetration,
-    )
-
-
-def _settle_in_physics(scenario: Scenario, seconds: float) -> tuple[list[NDArray[np.float64]], float]:
-    """Poses at rest and the deepest object-object penetration (m, ≥ 0) seen at the end."""
-    from beltgrasp.config import from_dict
-    from beltgrasp.world.builder import PlacedObject
-    from beltgrasp.world.config import WorkcellConfig
-    from beltgrasp.world.sim import SimWorld
-
-    cfg = from_dict(WorkcellConfig, {"clock": {"compute_time_scale": 0.0}, "sim": {"textures": False}})
-    lifted = [
-        PlacedObject(
-            o.model, make_transform(o.T_world_object[:3, :3], o.T_world_object[:3, 3] + [0, 0, 0.002]), o.name
-        )
-        for o in scenario.objects
-    ]
-    with SimWorld(cfg, lifted) as world:
-        world.settle(seconds)
-        return [world.object_pose(i) for i in range(len(lifted))], world.max_object_penetration_m()
-
-
 # -- scenario files ---------------------------------------------------------------------------------
 
 
-def load_scenario_file(path: Path, settle: bool = True) -> Scenario:
-    """A user scenario from a TOML or JSON file (see the module docstring)."""
+def load_scenario_file(
+    path: Path, belt: BeltConfig | None = None, settle: SettleFn | None = None
+) -> Scenario:
+    """A user scenario from a TOML or JSON file (see the module docstring), arranged on ``belt``."""
+    belt = belt or BeltConfig()
     if not path.is_file():
         raise InputDataError(f"scenario file {path} does not exist")
     try:
@@ -315,16 +249,14 @@ def load_scenario_file(path: Path, settle: bool = True) -> Scenario:
         if ycb_id:
             excluded.append(ycb_id)
         fixed.append(_parse_pose(entry.get("pose", "auto"), where))
-    x, y, width, z = _belt_defaults()
+    x, y, width, z = belt.clutter_start_x_m, belt.center_y_m, belt.width_m, belt.top_z_m
     rng = np.random.default_rng(int(data.get("seed", 0)))
     auto = [m for m, T in zip(models, fixed, strict=True) if T is None]
     auto_poses = iter(arrange(auto, (x, y), width, rng, belt_top_z_m=z) if auto else [])
     poses = [T if T is not None else next(auto_poses) for T in fixed]
-    objects = tuple(
-        ScenarioObject(f"obj{i}", m, T) for i, (m, T) in enumerate(zip(models, poses, strict=True))
-    )
+    objects = tuple(PlacedObject(m, T, f"obj{i}") for i, (m, T) in enumerate(zip(models, poses, strict=True)))
     scenario = Scenario(str(data.get("name", path.stem)), objects, tuple(sorted(set(excluded))), str(path))
-    return settle_scenario(scenario) if settle else scenario
+    return settle(scenario) if settle is not None else scenario
 
 
 def _parse_pose(pose: Any, where: str) -> NDArray[np.float64] | None:

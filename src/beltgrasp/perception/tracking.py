@@ -61,7 +61,6 @@ class TrackerConfig:
         flat_depth_tol_m: the leading row is taken for a horizontal top when its median depth matches
             the next inner row's within this, m (see :func:`_leading_point`).
         min_valid_depth_fraction: a frame with fewer valid depth pixels is reported as "zero_depth".
-        belt_z_world_m: world height of the belt surface, m; None fits a plane to the first frame.
         entry_edge: image edge the clutter enters at: "auto" (from the pose), "top" or "bottom".
         motion_axis_world: direction (3,) of the belt motion in the world frame (unit-normalised).
         plane_fit_stride_px: pixel subsampling when fitting the belt plane.
@@ -74,7 +73,6 @@ class TrackerConfig:
     min_lead_row_px: int = 3
     flat_depth_tol_m: float = 0.0005
     min_valid_depth_fraction: float = 0.01
-    belt_z_world_m: float | None = None
     entry_edge: Literal["auto", "top", "bottom"] = "auto"
     motion_axis_world: tuple[float, float, float] = (1.0, 0.0, 0.0)
     plane_fit_stride_px: int = 4
@@ -303,18 +301,24 @@ class ClutterTracker:
     """Tracks the clutter frame by frame in the top-down local observation view.
 
     Feed frames in time order with :meth:`update`; each returns a :class:`TrackObservation`. The belt
-    background is set from ``background_depth_m`` if given, else from ``config.belt_z_world_m`` and the
+    background is set from ``background_depth_m`` if given, else from ``belt_z_world_m`` and the
     first frame's pose, else by a plane fit to the first frame with usable depth.
 
     Args:
         config: tracker settings.
         background_depth_m: optional belt background depth image (h, w), m (0 = unknown).
+        belt_z_world_m: world height of the belt surface (the cell's), m; with the first frame's pose
+            it gives the background. None fits a plane to the first frame instead.
     """
 
     def __init__(
-        self, config: TrackerConfig | None = None, background_depth_m: ArrayLike | None = None
+        self,
+        config: TrackerConfig | None = None,
+        background_depth_m: ArrayLike | None = None,
+        belt_z_world_m: float | None = None,
     ) -> None:
         self.config = config if config is not None else TrackerConfig()
+        self.belt_z_world_m = belt_z_world_m
         self._background: NDArray[np.float32] | None = (
             None if background_depth_m is None else np.asarray(background_depth_m, dtype=np.float32)
         )
@@ -336,8 +340,8 @@ class ClutterTracker:
         if self._background is not None:
             return True
         cfg = self.config
-        if cfg.belt_z_world_m is not None:
-            self._background = belt_plane_depth(frame.intrinsics, frame.T_world_camera, cfg.belt_z_world_m)
+        if self.belt_z_world_m is not None:
+            self._background = belt_plane_depth(frame.intrinsics, frame.T_world_camera, self.belt_z_world_m)
             return True
         if valid_fraction < cfg.min_valid_depth_fraction:
             return False

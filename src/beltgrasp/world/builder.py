@@ -20,7 +20,7 @@ from numpy.typing import NDArray
 
 from beltgrasp.errors import InputDataError
 from beltgrasp.geometry.se3 import invert, look_at, quat_wxyz_from_matrix
-from beltgrasp.objects.model import ObjectModel
+from beltgrasp.objects.model import ObjectModel, PlacedObject
 from beltgrasp.paths import cache_dir
 from beltgrasp.robot.gripper import GripperSpec, gripper_preset
 from beltgrasp.world import contacts
@@ -37,21 +37,6 @@ EPISODE_CAMERA = "grasp_zone"
 BELT_GEOM = "belt"
 FLOOR_Z_M = -0.75
 """Height of the floor below the belt (objects leaving the belt's end land there)."""
-
-
-@dataclass(frozen=True)
-class PlacedObject:
-    """An object to put in the cell at a pose.
-
-    Attributes:
-        model: the object model.
-        T_world_object: pose (4, 4) of the object's canonical frame in the world.
-        name: unique instance name in the scene (defaults to the model id plus an index).
-    """
-
-    model: ObjectModel
-    T_world_object: NDArray[np.float64]
-    name: str = ""
 
 
 @dataclass
@@ -87,14 +72,15 @@ def _add_scenery(spec: mujoco.MjSpec, cfg: WorkcellConfig) -> None:
     )
     contacts.STATIC.apply(floor)
     b = cfg.belt
-    belt_center = [(b.upstream_x_m + b.downstream_x_m) / 2.0, b.center_y_m, b.top_z_m - b.thickness_m / 2.0]
+    thickness_m = cfg.sim.belt_thickness_m
+    belt_center = [(b.upstream_x_m + b.downstream_x_m) / 2.0, b.center_y_m, b.top_z_m - thickness_m / 2.0]
     belt = wb.add_geom(
         name=BELT_GEOM,
         type=mujoco.mjtGeom.mjGEOM_BOX,
-        size=[b.length_m / 2.0, b.width_m / 2.0, b.thickness_m / 2.0],
+        size=[b.length_m / 2.0, b.width_m / 2.0, thickness_m / 2.0],
         pos=belt_center,
         material="belt_mat",
-        friction=[b.friction, 0.005, 0.0001],
+        friction=[cfg.sim.belt_friction, 0.005, 0.0001],
     )
     contacts.STATIC.apply(belt)
     # Surface velocity must be non-zero at compile time or MuJoCo ignores later changes
@@ -114,7 +100,7 @@ def _add_scenery(spec: mujoco.MjSpec, cfg: WorkcellConfig) -> None:
             frame_rgba,
             contacts.VISUAL,
         )
-    leg_h = (b.top_z_m - b.thickness_m - FLOOR_Z_M) / 2.0
+    leg_h = (b.top_z_m - thickness_m - FLOOR_Z_M) / 2.0
     for x in (b.upstream_x_m + 0.1, b.downstream_x_m - 0.1):
         for y in (b.center_y_m - b.width_m / 2.0 + 0.03, b.center_y_m + b.width_m / 2.0 - 0.03):
             _box_geom(
@@ -419,7 +405,7 @@ def add_object(
 
 def build_cell(cfg: WorkcellConfig, objects: list[PlacedObject]) -> CellSpec:
     """The workcell's model specification with ``objects`` at their poses (not yet compiled)."""
-    gripper = gripper_preset(cfg.sim.gripper)
+    gripper = gripper_preset(cfg.cell.gripper)
     spec = mujoco.MjSpec()
     spec.modelname = "beltgrasp_workcell"
     configure_contact_options(spec, cfg.sim.timestep_s)

@@ -1,72 +1,16 @@
-"""Configuration of the simulated workcell (all lengths in metres, world frame at the UR5e base, z up)."""
+"""Configuration of the simulated workcell (all lengths in metres, world frame at the UR5e base, z up).
+
+The layout (belt, box, ``p_0``, gripper) is the shared :class:`beltgrasp.cell.Cell`; what is here is
+the twin's own: the camera's noise model, the arm's motion settings, physics and the world clock.
+"""
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
 
+from beltgrasp.cell import BeltConfig, BoxConfig, Cell
 from beltgrasp.world.clock import ClockConfig
-
-
-@dataclass(frozen=True)
-class BeltConfig:
-    """The conveyor: a static box whose top surface moves along +x by surface velocity.
-
-    Attributes:
-        upstream_x_m: x of the belt's upstream end (where the clutter is placed), out of the arm's reach.
-        downstream_x_m: x of the belt's downstream end, where objects fall off.
-        center_y_m: y of the belt's centre line (in front of the robot).
-        width_m: belt width along y.
-        top_z_m: height of the belt's top surface (the robot base's height by default).
-        thickness_m: belt thickness.
-        speed_m_s: surface speed along +x once running.
-        ramp_s: time to ramp between speeds (avoids rocking objects at start).
-        friction: sliding friction of the belt surface.
-        clutter_start_x_m: x where the clutter's centre starts (near the upstream end).
-    """
-
-    upstream_x_m: float = -1.55
-    downstream_x_m: float = 0.85
-    center_y_m: float = 0.50
-    width_m: float = 0.40
-    top_z_m: float = 0.0
-    thickness_m: float = 0.04
-    speed_m_s: float = 0.055
-    ramp_s: float = 0.1
-    friction: float = 1.0
-    clutter_start_x_m: float = -1.25
-
-    def __post_init__(self) -> None:
-        if self.downstream_x_m <= self.upstream_x_m:
-            raise ValueError("belt downstream_x_m must exceed upstream_x_m")
-        if self.width_m <= 0 or self.thickness_m <= 0:
-            raise ValueError("belt width_m and thickness_m must be positive")
-        if not self.upstream_x_m < self.clutter_start_x_m < self.downstream_x_m:
-            raise ValueError("clutter_start_x_m must lie on the belt")
-
-    @property
-    def length_m(self) -> float:
-        """Belt length along x."""
-        return self.downstream_x_m - self.upstream_x_m
-
-
-@dataclass(frozen=True)
-class BoxConfig:
-    """The open box beside the robot that objects are placed in.
-
-    Attributes:
-        center_x_m: x of the box centre.
-        center_y_m: y of the box centre.
-        floor_z_m: height of the box's inner floor.
-        inner_size_m: inner size (x, y, z) of the box.
-        wall_m: wall thickness.
-    """
-
-    center_x_m: float = 0.0
-    center_y_m: float = -0.50
-    floor_z_m: float = 0.0
-    inner_size_m: tuple[float, float, float] = (0.36, 0.36, 0.15)
-    wall_m: float = 0.01
 
 
 @dataclass(frozen=True)
@@ -134,7 +78,8 @@ class SimConfig:
 
     Attributes:
         timestep_s: physics step.
-        gripper: gripper preset name ("robotiq_2f140" or "robotiq_2f85").
+        belt_thickness_m: thickness of the belt's box (its top is the cell's belt surface).
+        belt_friction: sliding friction of the belt surface.
         max_hulls_per_object: cap on convex pieces per object (collision cost grows with them).
         video_fps: frame rate of recorded videos (simulated time).
         video_size_px: (width, height) of recorded videos.
@@ -142,20 +87,42 @@ class SimConfig:
     """
 
     timestep_s: float = 0.002
-    gripper: str = "robotiq_2f140"
+    belt_thickness_m: float = 0.04
+    belt_friction: float = 1.0
     max_hulls_per_object: int = 16
     video_fps: float = 10.0
     video_size_px: tuple[int, int] = (480, 360)
     textures: bool = True
 
+    def __post_init__(self) -> None:
+        if self.timestep_s <= 0.0 or self.belt_thickness_m <= 0.0 or self.belt_friction < 0.0:
+            raise ValueError("timestep_s and belt_thickness_m must be positive, belt_friction non-negative")
+
 
 @dataclass(frozen=True)
 class WorkcellConfig:
-    """Everything about the simulated cell; one TOML table per field overrides it."""
+    """Everything about the simulated cell: the shared layout plus the twin's own settings.
 
-    belt: BeltConfig = field(default_factory=BeltConfig)
-    box: BoxConfig = field(default_factory=BoxConfig)
+    Attributes:
+        cell: the layout every stage plans against (belt, box, ``p_0``, gripper).
+        camera: the wrist camera and its depth model.
+        arm: the UR5e's home pose and motion limits.
+        sim: physics settings.
+        clock: the world clock (compute-time coupling).
+    """
+
+    cell: Cell = field(default_factory=Cell)
     camera: CameraConfig = field(default_factory=CameraConfig)
     arm: ArmConfig = field(default_factory=ArmConfig)
     sim: SimConfig = field(default_factory=SimConfig)
     clock: ClockConfig = field(default_factory=ClockConfig)
+
+    @property
+    def belt(self) -> BeltConfig:
+        """The cell's belt."""
+        return self.cell.belt
+
+    @property
+    def box(self) -> BoxConfig:
+        """The cell's box."""
+        return self.cell.box

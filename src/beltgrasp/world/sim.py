@@ -17,10 +17,12 @@ import mujoco
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from beltgrasp.cell import Cell
 from beltgrasp.errors import InputDataError
 from beltgrasp.geometry.camera import PinholeIntrinsics
 from beltgrasp.geometry.se3 import invert, make_transform, translation
 from beltgrasp.interfaces import RGBDFrame
+from beltgrasp.objects.model import PlacedObject
 from beltgrasp.robot.gripper import GripperSpec
 from beltgrasp.robot.kinematics import UR5eKinematics
 from beltgrasp.robot.trajectory import JointLimits, JointTrajectory, plan_point_to_point
@@ -29,7 +31,6 @@ from beltgrasp.world.builder import (
     BELT_GEOM,
     VIEW_CAMERA,
     WRIST_CAMERA,
-    PlacedObject,
     build_cell,
 )
 from beltgrasp.world.clock import WorldClock
@@ -408,6 +409,11 @@ class SimWorld:
                 self._record_video_frame()
         self.arm._before_step()
         mujoco.mj_forward(self.model, self.data)
+
+    @property
+    def cell(self) -> Cell:
+        """The layout this world was built with."""
+        return self.config.cell
 
     def add_step_hook(self, hook: Callable[[], None]) -> None:
         """Call ``hook()`` after every physics step (for monitors such as drop detection)."""

@@ -8,20 +8,19 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from beltgrasp.cell import BeltConfig
+from beltgrasp.config import from_dict
 from beltgrasp.errors import InputDataError
-from beltgrasp.objects.scenarios import (
-    load_scenario,
-    neighbour_gaps_m,
-    parse_scenario_id,
-    scenario_ids,
-)
-from beltgrasp.world.config import BeltConfig
+from beltgrasp.experiments.scenarios import load_scenario
+from beltgrasp.objects.scenarios import neighbour_gaps_m, parse_scenario_id, scenario_ids
+from beltgrasp.world.config import WorkcellConfig
 
 BELT = BeltConfig()
 
 
-def _check_dense_and_on_belt(scenario_id: str) -> None:
-    s = load_scenario(scenario_id)
+def _check_dense_and_on_belt(scenario_id: str, workcell: WorkcellConfig | None = None) -> None:
+    s = load_scenario(scenario_id, workcell)
+    belt = BELT if workcell is None else workcell.belt
     pattern = scenario_id[:2]
     names = [o.model.model_id for o in s.objects]
     if pattern == "P1":
@@ -36,8 +35,9 @@ def _check_dense_and_on_belt(scenario_id: str) -> None:
     assert s.max_penetration_m <= 0.001, f"{scenario_id}: penetration {s.max_penetration_m}"
     for o in s.objects:
         v = o.model.mesh.vertices @ o.T_world_object[:3, :3].T + o.T_world_object[:3, 3]
-        assert np.all(np.abs(v[:, 1] - BELT.center_y_m) <= BELT.width_m / 2), f"{scenario_id}: off the belt"
-        assert v[:, 2].min() > BELT.top_z_m - 0.002, f"{scenario_id}: below the belt surface"
+        assert np.all(np.abs(v[:, 1] - belt.center_y_m) <= belt.width_m / 2), f"{scenario_id}: off the belt"
+        assert v[:, 2].min() > belt.top_z_m - 0.002, f"{scenario_id}: below the belt surface"
+        assert abs(v[:, 0].mean() - belt.clutter_start_x_m) < 0.25, f"{scenario_id}: not at the belt's start"
         assert o.T_world_object[2, 2] > 0.95, f"{scenario_id}: {o.name} tipped over while settling"
 
 
@@ -67,6 +67,21 @@ def test_same_id_same_scene_bit_for_bit() -> None:
 @pytest.mark.parametrize("scenario_id", scenario_ids())
 def test_every_scenario_is_dense_and_settled(scenario_id: str) -> None:
     _check_dense_and_on_belt(scenario_id)
+
+
+def test_scenarios_are_arranged_on_the_configured_belt() -> None:
+    # A belt 5 cm higher, wider, off-centre, with the clutter starting further upstream: the clutter
+    # sits on that belt (it used to be arranged on the default belt whatever the user's).
+    belt = {"top_z_m": 0.05, "width_m": 0.45, "center_y_m": 0.55, "clutter_start_x_m": -1.30}
+    workcell = from_dict(WorkcellConfig, {"cell": {"belt": belt}})
+    _check_dense_and_on_belt("P3-C2-A4", workcell)
+    default = load_scenario("P3-C2-A4")
+    moved = load_scenario("P3-C2-A4", workcell)
+    dz = [
+        b.T_world_object[2, 3] - a.T_world_object[2, 3]
+        for a, b in zip(default.objects, moved.objects, strict=True)
+    ]
+    assert np.allclose(dz, 0.05, atol=0.003)
 
 
 def test_scenario_file_with_ycb_meshes_and_auto_poses(tmp_path: Path, ycb_root: Path) -> None:

@@ -1,0 +1,144 @@
+"""Ground truth the twin knows and a real cell does not: what the hand holds and what the robot touched.
+
+Only the episode judge (``beltgrasp.experiments``) reads this; no stage does. Contacts between any
+robot geom (arm links, fingers, pads, palm) and an object are read from MuJoCo's contact list with
+their normal force (``mj_contactForce``), so a hand landing on a neighbour is recorded with when it
+happened and how hard, the way a real UR5e's force monitor would see it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
+
+import mujoco
+import numpy as np
+
+if TYPE_CHECKING:
+    from beltgrasp.world.sim import SimWorld
+
+RobotPart = str
+"""Which robot geom touched: "pad" (a finger's inner pad), "hand" (fingers' backs, palm, camera) or "arm"."""
+
+
+@dataclass
+class ContactRecord:
+    """Everything one object felt from the robot during a watch.
+
+    Attributes:
+        instance: the object's index in the world.
+        first_s: world time of the first contact.
+        last_s: world time of the last contact seen.
+        peak_force_n: largest normal force of a single contact, N.
+        parts: robot parts that touched it.
+    """
+
+    instance: int
+    first_s: float
+    last_s: float
+    peak_force_n: float
+    parts: set[RobotPart] = field(default_factory=set)
+
+    def to_json(self) -> dict[str, object]:
+        """The record as plain JSON values."""
+        return {
+            "instance": self.instance,
+            "first_s": round(self.first_s, 4),
+            "last_s": round(self.last_s, 4),
+            "peak_force_n": round(self.peak_force_n, 2),
+            "parts": sorted(self.parts),
+        }
+
+
+class RobotContacts:
+    """Classifies the robot's geoms once and reads robot-object contacts from the current state."""
+
+    def __init__(self, world: SimWorld) -> None:
+        m = world.model
+        self._world = world
+        ctl = world.gripper._ctl
+        self._pads = np.zeros(m.ngeom, dtype=bool)
+        self._pads[list(ctl.ids.pad_geom_ids)] = True
+        self._hand = np.zeros(m.ngeom, dtype=bool)
+        self._hand[list(ctl._gripper_geoms)] = True
+        arm_bodies = [b for b in range(m.nbody) if m.body(b).name.startswith("ur5e/")]
+        self._arm = np.isin(m.geom_bodyid, arm_bodies) & ~self._hand
+        self._robot = self._hand | self._arm
+        self._instance = world._geom_to_instance
+        self._force = np.zeros(6)
+
+    def part_of(self, geom: int) -> RobotPart | None:
+        """The robot part a geom belongs to, or None for a geom that is not the robot's."""
+        if self._pads[geom]:
+            return "pad"
+        if self._hand[geom]:
+            return "hand"
+        if self._arm[geom]:
+            return "arm"
+        return None
+
+    def current(self) -> list[tuple[int, RobotPart, float]]:
+        """(object instance, robot part, normal force in N) of every robot-object contact now."""
+        w = self._world
+        d = w.data
+        out = []
+        for k in range(d.ncon):
+            c = d.contact[k]
+            if c.dist > 0.0:  # inside the margin, not touching
+                continue
+            g1, g2 = int(c.geom1), int(c.geom2)
+            for robot_geom, other in ((g1, g2), (g2, g1)):
+                if self._robot[robot_geom] and self._instance[other] >= 0:
+                    mujoco.mj_contactForce(w.model, d, k, self._force)
+                    part = self.part_of(robot_geom)
+                    assert part is not None
+                    out.append((int(self._instance[other]), part, float(abs(self._force[0]))))
+        return out
+
+
+class ContactWatch:
+    """Records robot-object contacts every few physics steps while it is on (``start`` .. ``stop``).
+
+    Args:
+        world: the simulated cell.
+        every_steps: sample every this many physics steps (contacts last many steps; 5 x 2 ms).
+    """
+
+    def __init__(self, world: SimWorld, every_steps: int = 5) -> None:
+        self._world = world
+        self._contacts = RobotContacts(world)
+        self._every = max(1, every_steps)
+        self._count = 0
+        self.on = False
+        self.records: dict[int, ContactRecord] = {}
+        world.add_step_hook(self._hook)
+
+    def start(self) -> None:
+        """Forget what was seen and start watching."""
+        self.records = {}
+        self.on = True
+
+    def stop(self) -> None:
+        """Stop watching (the records are kept)."""
+        self.on = False
+
+    def _hook(self) -> None:
+        if not self.on:
+            return
+        self._count += 1
+        if self._count % self._every:
+            return
+        t = float(self._world.data.time)
+        for inst, part, force in self._contacts.current():
+            rec = self.records.get(inst)
+            if rec is None:
+                rec = self.records[inst] = ContactRecord(inst, t, t, force)
+            rec.last_s = t
+            rec.peak_force_n = max(rec.peak_force_n, force)
+            rec.parts.add(part)
+
+
+def held_instances(world: SimWorld) -> list[int]:
+    """Indices of the objects both pads touch now (held between the jaws)."""
+    held = world.gripper._ctl.touched_bodies()
+    return [i for i, b in enumerate(world._object_body_ids) if int(b) in held]
