@@ -1,4 +1,4 @@
-"""The sweep runner with tiny episode functions in real spawned workers: resume, crashes, outputs."""
+"""The sweep with tiny episode functions in real spawned workers: planning, resume, grasps, outputs."""
 
 from __future__ import annotations
 
@@ -11,58 +11,47 @@ from pathlib import Path
 from typing import Any
 
 import pytest
+from sweep_fakes import (
+    QUIET,
+    SMALL,
+    cache_probe_episode,
+    fake_episode,
+    raising_episode,
+    write_ycb_folder,
+)
 
 from beltgrasp.errors import ConfigError, MissingDependencyError
 from beltgrasp.experiments.commands import parse_selection, parse_speeds
-from beltgrasp.experiments.metrics import episode_key, load_records
+from beltgrasp.experiments.journal import Journal
+from beltgrasp.experiments.metrics import episode_key, latest_records, load_records
+from beltgrasp.experiments.pool import THREAD_ENV_VARS, episode_config
 from beltgrasp.experiments.report import CSV_COLUMNS, render_report
-from beltgrasp.experiments.sweep import (
-    THREAD_ENV_VARS,
-    EpisodeTask,
-    Journal,
-    default_targets,
-    plan_episodes,
-    run_sweep,
-)
+from beltgrasp.experiments.sweep import plan_episodes, prepare_database_grasps, run_sweep
+from beltgrasp.experiments.sweep_config import SweepConfig, default_targets
 
-SMALL = {"speeds": (5.5, 11.0), "patterns": ("P1", "P2"), "clutters": ("C1",), "arrangements": ("A1", "A2")}
-"""8 episodes."""
-
-
-def fake_episode(task: EpisodeTask) -> dict[str, Any]:
-    """A record shaped like run_episode's, decided by the scenario id; reports the worker's env."""
-    ok = task.scenario.endswith("A1")
-    attempts = [{"outcome": "success" if ok else "missed", "performed": ok} for _ in range(task.targets)]
-    return {
-        "scenario": task.scenario,
-        "speed_cm_s": task.speed_cm_s,
-        "seed": task.seed,
-        "targets": task.targets,
-        "performed": sum(a["performed"] for a in attempts),
-        "successes": sum(a["outcome"] == "success" for a in attempts),
-        "attempts": attempts,
-        "error": None,
-        "stage_totals_s": {"match": 1.5, "motion": 4.0},
-        "env": {k: os.environ.get(k) for k in (*THREAD_ENV_VARS, "MUJOCO_GL")},
-    }
-
-
-def raising_episode(task: EpisodeTask) -> dict[str, Any]:
-    """Raises on P2-C1-A2, else as fake_episode."""
-    if task.scenario == "P2-C1-A2":
-        raise RuntimeError(f"planner exploded on {task.scenario}")
-    return fake_episode(task)
-
-
-def dying_episode(task: EpisodeTask) -> dict[str, Any]:
-    """Kills its worker process on P1-C1-A2 at 5.5 cm/s (as a segfault would)."""
-    if task.scenario == "P1-C1-A2" and task.speed_cm_s == 5.5:
-        os._exit(3)
-    return fake_episode(task)
+CONFIG = SweepConfig(**SMALL, workers=2)
+"""8 episodes on two workers."""
 
 
 def keys_in(path: Path) -> list[str]:
     return [r["key"] for r in load_records(path)]
+
+
+def old_record(scenario: str, speed_cm_s: float, **extra: Any) -> dict[str, Any]:
+    """A finished record as an earlier run of the sweep wrote it."""
+    return {
+        "key": episode_key(scenario, speed_cm_s, "offline", 0),
+        "scenario": scenario,
+        "speed_cm_s": speed_cm_s,
+        "seed": 0,
+        "prescreen": "offline",
+        "targets": default_targets(speed_cm_s),
+        "performed": 0,
+        "successes": 0,
+        "attempts": [],
+        "from_before": True,
+        **extra,
+    }
 
 
 # ---------------------------------------------------------------------------------------------- parsing
@@ -84,25 +73,19 @@ def test_parse_selection_ranges_and_lists() -> None:
 
 
 def test_plan_is_speed_major_and_targets_follow_the_paper() -> None:
-    plan = plan_episodes(**SMALL)
-    assert len(plan) == 8
+    plan = plan_episodes(CONFIG)
+    assert len(plan) == 8 == CONFIG.episodes
     assert [s for _, s in plan] == [5.5] * 4 + [11.0] * 4
     assert plan[0] == ("P1-C1-A1", 5.5)
     assert (default_targets(5.5), default_targets(11.0), default_targets(33.0)) == (2, 1, 1)
-    with pytest.raises(ConfigError):
-        plan_episodes((5.5,), ("P1",), ("C1",), ())
-    with pytest.raises(ConfigError):
-        plan_episodes((5.5,), ("Q1",), ("C1",), ("A1",))
+    assert (CONFIG.targets_at(5.5), SweepConfig(targets=3).targets_at(5.5)) == (2, 3)
 
 
-def test_unknown_prescreen_and_mixed_prescreen_folder(tmp_path: Path) -> None:
-    with pytest.raises(ConfigError):
-        run_sweep(tmp_path, prescreen="gpt", episode_fn=fake_episode, **SMALL)
-    j = Journal(tmp_path / "episodes.jsonl")
-    j.append({"scenario": "P1-C1-A1", "speed_cm_s": 5.5, "seed": 0, "prescreen": "offline", "targets": 2})
-    j.close()
+def test_mixed_prescreen_folder_is_refused(tmp_path: Path) -> None:
+    with Journal(tmp_path / "episodes.jsonl") as j:
+        j.append({"scenario": "P1-C1-A1", "speed_cm_s": 5.5, "seed": 0, "prescreen": "offline", "targets": 2})
     with pytest.raises(ConfigError, match="pre-screen"):
-        run_sweep(tmp_path, prescreen="none", episode_fn=fake_episode, render=False, progress=False, **SMALL)
+        run_sweep(tmp_path, SweepConfig(**SMALL, prescreen="none"), episode_fn=fake_episode, **QUIET)
 
 
 def test_experiment_parser_presets_and_speed_summary(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
@@ -132,34 +115,43 @@ def test_experiment_parser_presets_and_speed_summary(tmp_path: Path, monkeypatch
     assert (tmp_path / "speed_summary.png").is_file()
 
 
+def test_command_line_becomes_a_sweep_config() -> None:
+    import argparse
+
+    from beltgrasp.experiments import commands
+
+    parser = argparse.ArgumentParser()
+    commands.add_experiment_parser(parser.add_subparsers(dest="command"))
+    argv = ["experiment", "speed-study", "--out", "x", "--patterns", "P2", "--arrangements", "A1-A3"]
+    argv += ["--seed", "4", "--videos", "0", "--time-measure", "process", "--retry-crashed"]
+    config = commands.sweep_config(parser.parse_args(argv))
+    assert config == SweepConfig(
+        speeds_cm_s=(5.5, 11.0, 16.5, 22.0, 33.0),
+        patterns=("P2",),
+        arrangements=("A1", "A2", "A3"),
+        seed=4,
+        videos=0,
+        config_overrides={"workcell": {"clock": {"time_measure": "process"}}},
+        retry_crashed=True,
+    )
+    ablation = commands.sweep_config(parser.parse_args(["experiment", "ablation", "--out", "x"]))
+    assert (ablation.prescreen, ablation.episodes) == ("none", 300)
+    with pytest.raises(ConfigError, match="workers"):
+        commands.sweep_config(parser.parse_args(["experiment", "table1", "--out", "x", "--workers", "0"]))
+
+
 # ---------------------------------------------------------------------------------------------- running
 
 
 def test_resume_runs_only_the_rest_and_reruns_a_truncated_line(tmp_path: Path) -> None:
     path = tmp_path / "episodes.jsonl"
-    plan = plan_episodes(**SMALL)
+    plan = plan_episodes(CONFIG)
     finished = plan[:3]
-    lines = [
-        json.dumps(
-            {
-                "key": episode_key(s, v, "offline", 0),
-                "scenario": s,
-                "speed_cm_s": v,
-                "seed": 0,
-                "prescreen": "offline",
-                "targets": default_targets(v),
-                "performed": 0,
-                "successes": 0,
-                "attempts": [],
-                "from_before": True,
-            }
-        )
-        for s, v in finished
-    ]
+    lines = [json.dumps(old_record(s, v)) for s, v in finished]
     killed = json.dumps({"key": episode_key(*plan[3], "offline", 0), "scenario": plan[3][0]})[:30]
     path.write_text("\n".join(lines) + "\n" + killed)
 
-    result = run_sweep(tmp_path, workers=2, episode_fn=fake_episode, render=False, progress=False, **SMALL)
+    result = run_sweep(tmp_path, CONFIG, episode_fn=fake_episode, **QUIET)
 
     assert (result.planned, result.skipped, result.finished, result.crashed) == (8, 3, 5, 0)
     records = load_records(path)
@@ -176,18 +168,19 @@ def test_resume_runs_only_the_rest_and_reruns_a_truncated_line(tmp_path: Path) -
         }
         assert r["out_dir"].startswith("episodes/") and r["crashed"] is False
 
-    again = run_sweep(tmp_path, workers=2, episode_fn=fake_episode, render=False, progress=False, **SMALL)
+    again = run_sweep(tmp_path, CONFIG, episode_fn=fake_episode, **QUIET)
     assert (again.skipped, again.finished) == (8, 0)
     assert len(load_records(path)) == 8
     runs = json.loads((tmp_path / "sweep.json").read_text())["runs"]
     assert [r["finished"] for r in runs] == [5, 0]
+    assert runs[0]["workers"] == 2 and runs[0]["speeds_cm_s"] == [5.5, 11.0]
 
 
 def test_a_raising_episode_is_recorded_as_crashed_and_the_sweep_goes_on(tmp_path: Path) -> None:
-    result = run_sweep(
-        tmp_path, workers=2, episode_fn=raising_episode, videos=2, render=False, progress=False, **SMALL
-    )
-    records = load_records(tmp_path / "episodes.jsonl")
+    path = tmp_path / "episodes.jsonl"
+    config = SweepConfig(**SMALL, workers=2, videos=2)
+    result = run_sweep(tmp_path, config, episode_fn=raising_episode, **QUIET)
+    records = load_records(path)
     assert (result.finished, result.crashed, len(records)) == (8, 2, 8)
     bad = [r for r in records if r["crashed"]]
     assert {r["scenario"] for r in bad} == {"P2-C1-A2"}
@@ -199,39 +192,85 @@ def test_a_raising_episode_is_recorded_as_crashed_and_the_sweep_goes_on(tmp_path
     assert by_key[episode_key("P1-C1-A2", 5.5, "offline", 0)]["video"] is True
     assert sum(r["video"] for r in records) == 2
 
-    # a resume keeps crashed records unless asked to retry them
-    assert (
-        run_sweep(tmp_path, episode_fn=raising_episode, render=False, progress=False, **SMALL).finished == 0
-    )
-    retried = run_sweep(
-        tmp_path,
-        workers=2,
-        episode_fn=fake_episode,
-        retry_crashed=True,
-        render=False,
-        progress=False,
-        **SMALL,
-    )
+    # a resume keeps crashed records unless asked to retry them: nothing is appended
+    assert run_sweep(tmp_path, config, episode_fn=fake_episode, **QUIET).finished == 0
+    assert len(load_records(path)) == 8
+    retry = SweepConfig(**SMALL, workers=2, videos=2, retry_crashed=True)
+    retried = run_sweep(tmp_path, retry, episode_fn=fake_episode, **QUIET)
     assert (retried.finished, retried.crashed) == (2, 0)
-
-
-def test_a_dead_worker_is_retried_once_then_recorded_as_crashed(tmp_path: Path) -> None:
-    small = {**SMALL, "patterns": ("P1",)}
-    result = run_sweep(tmp_path, workers=2, episode_fn=dying_episode, render=False, progress=False, **small)
-    records = load_records(tmp_path / "episodes.jsonl")
-    assert (result.finished, len(records)) == (4, 4)
-    assert len({r["key"] for r in records}) == 4
-    (dead,) = [r for r in records if r["crashed"]]
-    assert dead["key"] == episode_key("P1-C1-A2", 5.5, "offline", 0)
-    assert "died" in dead["error"]
+    # the retries are appended once each and win, as the report reads the journal
+    assert len(keys_in(path)) == 10 and len(set(keys_in(path))) == 8
+    latest = latest_records(load_records(path))
+    assert len(latest) == 8 and not any(r["crashed"] for r in latest)
+    # with nothing crashed left, a retrying resume appends nothing
+    assert run_sweep(tmp_path, retry, episode_fn=fake_episode, **QUIET).finished == 0
+    assert len(keys_in(path)) == 10
 
 
 @pytest.mark.skipif(importlib.util.find_spec("ray") is not None, reason="ray is installed")
 def test_ray_address_without_ray_is_a_missing_dependency(tmp_path: Path) -> None:
     with pytest.raises(MissingDependencyError, match=r"beltgrasp\[ray\]"):
-        run_sweep(
-            tmp_path, ray_address="auto", episode_fn=fake_episode, render=False, progress=False, **SMALL
-        )
+        run_sweep(tmp_path, SweepConfig(**SMALL, ray_address="auto"), episode_fn=fake_episode, **QUIET)
+
+
+# ---------------------------------------------------------------------------------------------- grasps
+
+FAST_GRASPS = {
+    "pipeline": {"antipodal": {"n_contact_samples": 200, "max_grasps": 60, "max_sampling_rounds": 1}}
+}
+"""Planner settings that plan a model in well under a second (the cache key includes them)."""
+
+TWO_MODELS = ("005_tomato_soup_can", "036_wood_block")
+
+
+def test_the_workers_find_every_model_s_grasps_in_the_cache(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    cache = tmp_path / "cache"
+    monkeypatch.setenv("BELTGRASP_CACHE_DIR", str(cache))
+    database = write_ycb_folder(tmp_path / "ycb", TWO_MODELS)
+    config = SweepConfig(
+        speeds_cm_s=(11.0,),
+        patterns=("P1",),
+        clutters=("C1",),
+        arrangements=("A1", "A2"),
+        workers=1,
+        database=str(database),
+        config_overrides=FAST_GRASPS,
+    )
+    unprepared = tmp_path / "unprepared"  # the probe's control: without preparation nothing is cached
+    run_sweep(unprepared, config, episode_fn=cache_probe_episode, **QUIET)
+    for r in load_records(unprepared / "episodes.jsonl"):
+        assert r["cached"] == dict.fromkeys(TWO_MODELS, False)
+
+    result = run_sweep(
+        tmp_path / "sweep", config, episode_fn=cache_probe_episode, render=False, progress=False
+    )
+    records = load_records(tmp_path / "sweep" / "episodes.jsonl")
+    assert result.finished == 2 and not any(r["crashed"] for r in records)
+    for r in records:  # looked up in the worker with the episodes' own gripper and planner settings
+        assert r["cache_dir"] == str(cache)
+        assert r["cached"] == dict.fromkeys(TWO_MODELS, True)
+
+
+def test_prepare_plans_each_model_once_then_loads_it(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    from beltgrasp.grasping.cache import cache_path
+    from beltgrasp.objects.database import open_database
+    from beltgrasp.robot.gripper import gripper_preset
+
+    monkeypatch.setenv("BELTGRASP_CACHE_DIR", str(tmp_path / "cache"))
+    database = write_ycb_folder(tmp_path / "ycb", TWO_MODELS)
+    config = SweepConfig(database=str(database), config_overrides=FAST_GRASPS)
+    first = prepare_database_grasps(config, workers=1, progress=False)
+    assert set(first) == set(TWO_MODELS)
+    assert all(r["planned"] and int(str(r["n_grasps"])) > 0 for r in first.values())
+    cfg = episode_config(config.config_overrides, config.prescreen)
+    gripper = gripper_preset(cfg.workcell.sim.gripper)
+    for model in open_database(str(database)):
+        path = cache_path(model, gripper, cfg.pipeline.antipodal)
+        assert path.is_file() and str(path) == first[model.model_id]["path"]
+    second = prepare_database_grasps(config, workers=1, progress=False)
+    assert not any(r["planned"] for r in second.values())
 
 
 # ---------------------------------------------------------------------------------------------- outputs
@@ -240,7 +279,7 @@ def test_ray_address_without_ray_is_a_missing_dependency(tmp_path: Path) -> None
 @pytest.fixture(scope="module")
 def rendered(tmp_path_factory: pytest.TempPathFactory) -> Path:
     out = tmp_path_factory.mktemp("sweep")
-    run_sweep(out, workers=2, episode_fn=raising_episode, render=False, progress=False, **SMALL)
+    run_sweep(out, CONFIG, episode_fn=raising_episode, **QUIET)
     video = out / "episodes" / "P1-C1-A1_5.5" / "episode.mp4"
     video.parent.mkdir(parents=True)
     video.write_bytes(b"\x00\x00\x00\x18ftypmp42" + b"\x00" * 64)  # a stand-in; only embedded
@@ -295,16 +334,10 @@ def test_report_html_is_self_contained(rendered: Path) -> None:
 @pytest.mark.slow
 def test_one_real_episode_through_the_sweep(tmp_path: Path) -> None:
     """A real episode (1-4 min): the default episode function in a spawned worker, then the report."""
-    result = run_sweep(
-        tmp_path,
-        speeds=(11.0,),
-        patterns=("P1",),
-        clutters=("C1",),
-        arrangements=("A1",),
-        workers=1,
-        videos=0,
-        progress=False,
+    config = SweepConfig(
+        speeds_cm_s=(11.0,), patterns=("P1",), clutters=("C1",), arrangements=("A1",), workers=1, videos=0
     )
+    result = run_sweep(tmp_path, config, progress=False)
     (record,) = load_records(tmp_path / "episodes.jsonl")
     assert result.finished == 1
     assert record["crashed"] is False, record.get("error")

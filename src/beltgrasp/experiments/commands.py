@@ -10,12 +10,50 @@ import argparse
 import json
 import logging
 import re
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from beltgrasp.errors import ConfigError
 
+if TYPE_CHECKING:
+    from beltgrasp.experiments.sweep_config import SweepConfig
+
 log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class Preset:
+    """A named sweep.
+
+    Attributes:
+        name: the preset's name (the CLI sub-command).
+        speeds_cm_s: belt speeds in [cm/s].
+        prescreen: pre-screener kind.
+        description: one line for ``--help``.
+    """
+
+    name: str
+    speeds_cm_s: tuple[float, ...]
+    prescreen: str
+    description: str
+
+
+PRESETS: dict[str, Preset] = {
+    "table1": Preset(
+        "table1", (5.5, 11.0), "offline", "the paper's Table 1: P1-P3 x C1-C5 x A1-A10 at 5.5 and 11 cm/s"
+    ),
+    "ablation": Preset(
+        "ablation", (5.5, 11.0), "none", "Table 1 without the similarity pre-screen (the paper's ablation)"
+    ),
+    "speed-study": Preset(
+        "speed-study",
+        (5.5, 11.0, 16.5, 22.0, 33.0),
+        "offline",
+        "beyond the paper: 5.5-33 cm/s (one target above 11 cm/s)",
+    ),
+}
+
 
 _LIMITS = {"P": 3, "C": 5, "A": 10}
 _NAMES = {"P": "pattern", "C": "clutter set", "A": "arrangement"}
@@ -67,6 +105,7 @@ def parse_speeds(text: str) -> list[float]:
 
 
 def _overrides(args: argparse.Namespace) -> dict[str, Any]:
+    """The ``EpisodeConfig`` overrides of ``--config`` and the clock flags (checked by ``SweepConfig``)."""
     from beltgrasp.config import load_toml
 
     data: dict[str, Any] = load_toml(args.config) if args.config else {}
@@ -77,28 +116,19 @@ def _overrides(args: argparse.Namespace) -> dict[str, Any]:
         clock["compute_time_scale"] = args.compute_time_scale
     if clock:
         data.setdefault("workcell", {}).setdefault("clock", {}).update(clock)
-    if data:
-        # fail here, in the parent, on an unknown key rather than in every worker
-        from beltgrasp.config import replace_from_dict
-        from beltgrasp.experiments.episode import EpisodeConfig
-
-        replace_from_dict(EpisodeConfig(), data)
     return data
 
 
-def _cmd_sweep(args: argparse.Namespace) -> int:
-    from beltgrasp.experiments.metrics import latest_records, load_records, table1_rows
-    from beltgrasp.experiments.report import table1_markdown
-    from beltgrasp.experiments.sweep import PRESETS, run_sweep
+def sweep_config(args: argparse.Namespace) -> SweepConfig:
+    """The :class:`~beltgrasp.experiments.sweep_config.SweepConfig` of an ``experiment <preset>`` command."""
+    from beltgrasp.experiments.sweep_config import SweepConfig
 
     preset = PRESETS[args.preset]
-    speeds = parse_speeds(args.speeds) if args.speeds else list(preset.speeds_cm_s)
-    result = run_sweep(
-        Path(args.out),
-        speeds=speeds,
-        patterns=parse_selection(args.patterns, "P"),
-        clutters=parse_selection(args.clutters, "C"),
-        arrangements=parse_selection(args.arrangements, "A"),
+    return SweepConfig(
+        speeds_cm_s=tuple(parse_speeds(args.speeds)) if args.speeds else preset.speeds_cm_s,
+        patterns=tuple(parse_selection(args.patterns, "P")),
+        clutters=tuple(parse_selection(args.clutters, "C")),
+        arrangements=tuple(parse_selection(args.arrangements, "A")),
         prescreen=args.prescreen or preset.prescreen,
         workers=args.workers,
         ray_address=args.ray_address,
@@ -109,7 +139,16 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
         config_overrides=_overrides(args),
         retry_crashed=args.retry_crashed,
     )
-    rows = table1_rows(latest_records(load_records(Path(args.out) / "episodes.jsonl")))
+
+
+def _cmd_sweep(args: argparse.Namespace) -> int:
+    from beltgrasp.experiments.metrics import latest_records, load_records, table1_rows
+    from beltgrasp.experiments.report import EPISODES_FILE, table1_markdown
+    from beltgrasp.experiments.sweep import run_sweep
+
+    out = Path(args.out)
+    result = run_sweep(out, sweep_config(args))
+    rows = table1_rows(latest_records(load_records(out / EPISODES_FILE)))
     print(table1_markdown(rows))
     print(
         f"{result.finished} episodes run ({result.crashed} crashed), {result.skipped} already done, "
@@ -203,8 +242,6 @@ def _cmd_speed(args: argparse.Namespace) -> int:
 
 
 def _add_sweep_args(sp: argparse.ArgumentParser, preset: str) -> None:
-    from beltgrasp.experiments.sweep import PRESETS
-
     p = PRESETS[preset]
     speeds = ",".join(f"{s:g}" for s in p.speeds_cm_s)
     sp.add_argument("--out", required=True, help="sweep folder (episodes.jsonl, tables, plots, report.html)")
@@ -249,8 +286,6 @@ def add_experiment_parser(
     subparsers: argparse._SubParsersAction[argparse.ArgumentParser],
 ) -> argparse.ArgumentParser:
     """Register ``experiment {table1,ablation,speed-study,speed,report}``; each leaf sets ``func``."""
-    from beltgrasp.experiments.sweep import PRESETS
-
     ep = subparsers.add_parser("experiment", help="the paper's experiments: Table 1, ablation, speed studies")
     sub = ep.add_subparsers(dest="experiment_command", required=True)
     for name, preset in PRESETS.items():
