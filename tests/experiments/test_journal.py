@@ -173,17 +173,20 @@ def test_a_complete_last_record_without_its_newline_is_kept(tmp_path: Path) -> N
 
 
 @pytest.mark.parametrize(
-    ("bad", "why"),
+    ("after", "bad", "why"),
     [
-        (b'{"scenario": "P1-C1-A2", "speed_c', "not valid JSON"),
-        (b"[1, 2, 3]", "valid JSON, but not an episode record"),
+        (line(2), b'{"scenario": "P1-C1-A2", "speed_c', "not valid JSON"),
+        (line(2) + b'{"scen', b"\0\0\0", "not valid JSON"),  # a cut last line does not excuse it
+        (line(2), b"[1, 2, 3]", "valid JSON, but not an episode record"),
+        (b"", b'{"scenario": 7, "speed_cm_s": 5.5}', "valid JSON, but not an episode record"),
     ],
+    ids=["cut in the middle", "before a cut last line", "not a record", "last, but whole"],
 )
-def test_a_corrupt_line_before_the_last_is_an_error_naming_file_and_line(
-    tmp_path: Path, bad: bytes, why: str
+def test_a_corrupt_line_that_is_not_a_cut_write_is_an_error_naming_file_and_line(
+    tmp_path: Path, after: bytes, bad: bytes, why: str
 ) -> None:
     path = tmp_path / "episodes.jsonl"
-    path.write_bytes(line(0) + line(1) + bad + b"\n" + line(2))
+    path.write_bytes(line(0) + line(1) + bad + b"\n" + after)
     before = path.read_bytes()
     with pytest.raises(InputDataError, match=f"line 3 is corrupt: {why}") as info:
         Journal(path)

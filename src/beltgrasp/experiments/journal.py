@@ -8,8 +8,9 @@ Guarantees:
 - On opening, a last line cut short by a kill or power cut (it does not parse) is dropped with a
   warning naming the file and the bytes dropped; that episode counts as not run and runs again. A
   complete last record that only lacks its newline is kept and its newline written.
-- A line that does not parse (or is not an episode record) anywhere else cannot be a cut write: it is
-  an :class:`~beltgrasp.errors.InputDataError` naming the file and line, never skipped silently.
+- A line that does not parse anywhere else, or one that parses but is not an episode record, cannot
+  be a cut write: it is an :class:`~beltgrasp.errors.InputDataError` naming the file and line, never
+  skipped silently.
 - No key is written twice: :meth:`Journal.append` refuses a record whose key the journal already
   holds, except a retry of an episode whose latest record is a crash when the journal was opened
   with ``retry_crashed`` (the newer record then wins, as
@@ -57,8 +58,13 @@ def encode_record(record: dict[str, Any]) -> bytes:
 
 
 def is_episode_record(value: object) -> bool:
-    """Whether a parsed line is an episode record (a dict with a scenario and a speed)."""
-    return isinstance(value, dict) and "scenario" in value and "speed_cm_s" in value
+    """Whether a parsed line is an episode record (a dict with a scenario id and a numeric speed)."""
+    return (
+        isinstance(value, dict)
+        and isinstance(value.get("scenario"), str)
+        and isinstance(value.get("speed_cm_s"), int | float)
+        and not isinstance(value.get("speed_cm_s"), bool)
+    )
 
 
 class Journal:
@@ -74,7 +80,8 @@ class Journal:
 
     Raises:
         ConfigError: another process (another sweep) holds the journal open.
-        InputDataError: a line other than the last does not parse or is not an episode record.
+        InputDataError: a line other than the last does not parse, or a line parses but is not an
+            episode record.
     """
 
     def __init__(self, path: Path, retry_crashed: bool = False) -> None:
@@ -114,14 +121,15 @@ class Journal:
             record = _parse(line)
             if record is not None:
                 records.append(record)
-            elif n == last:
+            elif n == last and not _is_json(line):
                 self._drop_tail(start, len(data) - start)  # a write cut short: its episode runs again
                 return records
             elif line.strip():
+                since = "it is complete JSON" if n == last else "it is not the last line"
                 raise InputDataError(
-                    f"{self.path} line {n + 1} is corrupt: {_why(line)}. It is not the last line, so it "
-                    f"is not a write cut short by a kill, and the records around it are intact. Fix or "
-                    f"delete that line (its episode then runs again) and resume, or start a new --out folder."
+                    f"{self.path} line {n + 1} is corrupt: {_why(line)}. As {since}, it is not a write "
+                    f"cut short by a kill, and the records around it are intact. Fix or delete that line "
+                    f"(its episode then runs again) and resume, or start a new --out folder."
                 )
             start += len(line) + 1
         if tail.strip():  # a complete last record, killed between its text and its newline
@@ -204,6 +212,14 @@ def _parse(line: bytes) -> dict[str, Any] | None:
     return value if is_episode_record(value) else None
 
 
+def _is_json(line: bytes) -> bool:
+    try:
+        json.loads(line)
+    except ValueError:
+        return False
+    return True
+
+
 def _why(line: bytes) -> str:
     """Why ``line`` is not a record, for the error message."""
     try:
@@ -212,7 +228,7 @@ def _why(line: bytes) -> str:
         return f"not valid JSON ({exc.msg} at column {exc.colno})"
     except ValueError:
         return "not UTF-8 text"
-    return "valid JSON, but not an episode record (it has no scenario or speed_cm_s)"
+    return "valid JSON, but not an episode record (no scenario id or no numeric speed_cm_s)"
 
 
 def _fsync_dir(folder: Path) -> None:
