@@ -25,6 +25,7 @@ from numpy.typing import NDArray
 from beltgrasp.errors import InputDataError
 from beltgrasp.experiments.images import write_video
 from beltgrasp.experiments.judge import EpisodeJudge, classify
+from beltgrasp.experiments.metrics import default_targets
 from beltgrasp.experiments.records import (
     match_record,
     plan_record,
@@ -42,14 +43,6 @@ from beltgrasp.world.builder import EPISODE_CAMERA
 from beltgrasp.world.sim import SimWorld
 
 log = logging.getLogger(__name__)
-
-DEFAULT_TARGETS = {5.5: 2, 11.0: 1}
-"""The paper's targets per episode: two objects at 5.5 cm/s, one at 11 cm/s."""
-
-
-def default_targets(speed_cm_s: float) -> int:
-    """Objects targeted per episode: the paper's two at 5.5 cm/s (or slower), one at faster speeds."""
-    return 2 if round(float(speed_cm_s), 3) <= 5.5 else 1
 
 
 def check_speed_cm_s(speed_cm_s: float) -> float:

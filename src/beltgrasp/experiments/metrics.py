@@ -68,6 +68,11 @@ def speed_label(speed_cm_s: float) -> str:
     return f"{speed_key(speed_cm_s):g}"
 
 
+def default_targets(speed_cm_s: float) -> int:
+    """Objects targeted per episode: the paper's two at 5.5 cm/s (or slower), one at faster speeds."""
+    return 2 if speed_key(speed_cm_s) <= 5.5 else 1
+
+
 def episode_key(scenario: str, speed_cm_s: float, prescreen: str, seed: int) -> str:
     """The identity of an episode in a sweep (what resume matches on)."""
     return f"{scenario}|{speed_label(speed_cm_s)}|{prescreen}|{int(seed)}"
