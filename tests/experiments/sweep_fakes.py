@@ -23,7 +23,8 @@ QUIET: dict[str, Any] = {"render": False, "progress": False, "prepare_grasps": F
 def fake_episode(task: EpisodeTask) -> dict[str, Any]:
     """A record shaped like run_episode's, decided by the scenario id; reports the worker's env."""
     ok = task.scenario.endswith("A1")
-    attempts = [{"outcome": "success" if ok else "missed", "performed": ok} for _ in range(task.targets)]
+    outcome = "success" if ok else "no_feasible_grasp_before_belt_end"
+    attempts = [{"outcome": outcome, "performed": ok, "closed_on_target": ok} for _ in range(task.targets)]
     return {
         "scenario": task.scenario,
         "speed_cm_s": task.speed_cm_s,
@@ -31,6 +32,7 @@ def fake_episode(task: EpisodeTask) -> dict[str, Any]:
         "targets": task.targets,
         "performed": sum(a["performed"] for a in attempts),
         "successes": sum(a["outcome"] == "success" for a in attempts),
+        "closed_on_target": sum(a["closed_on_target"] for a in attempts),
         "attempts": attempts,
         "error": None,
         "stage_totals_s": {"match": 1.5, "motion": 4.0},

@@ -34,14 +34,8 @@ def rec(
     **extra: Any,
 ) -> dict[str, Any]:
     """An episode record as run_episode writes it, from its attempt outcomes."""
-    performed_outcomes = {
-        "success",
-        "collision",
-        "slipped",
-        "dropped_in_transit",
-        "not_in_box",
-        "wrong_object",
-    }
+    # The paper's definition: every grasp the robot executed (the gripper closed), whatever it held.
+    performed_outcomes = {"success", "missed", "collision", "slipped", "dropped_in_transit", "not_in_box"}
     attempts = [{"outcome": o, "performed": o in performed_outcomes} for o in outcomes]
     r = {
         "scenario": scenario,

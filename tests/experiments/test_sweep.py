@@ -301,15 +301,16 @@ def test_table1_csv_columns_and_rows(rendered: Path) -> None:
         "targeted",
         "performed",
         "successes",
+        "closed_on_target",
         "SR",
         "ER",
     ]
     keyed = {(r[0], r[1], r[2]): r for r in rows}
     assert set(keyed) == {(p, c, s) for p in ("P1", "P2") for c in ("C1", "avg") for s in ("5.5", "11")}
-    # P1 C1 at 5.5: A1 two successes, A2 two misses (not performed): SR 1, ER 0.5
-    assert keyed["P1", "C1", "5.5"][3:] == ["2", "4", "2", "2", "1.0000", "0.5000"]
+    # P1 C1 at 5.5: A1 two successes, A2 two targets with no grasp executed: SR 1, ER 0.5
+    assert keyed["P1", "C1", "5.5"][3:] == ["2", "4", "2", "2", "2", "1.0000", "0.5000"]
     # P2 C1 at 11: A1 one success, A2 crashed (targeted, not performed)
-    assert keyed["P2", "C1", "11"][3:] == ["2", "2", "1", "1", "1.0000", "0.5000"]
+    assert keyed["P2", "C1", "11"][3:] == ["2", "2", "1", "1", "1", "1.0000", "0.5000"]
 
 
 def test_table1_md_and_plots_written(rendered: Path) -> None:

@@ -1,7 +1,10 @@
 """The paper's metrics over episode records: SR, ER (Table 1), failure classes and time per stage.
 
 Definitions (paper, Sec. IV-B): SR = successful grasps / grasps performed, ER = grasps performed /
-objects targeted. Counts are summed over the episodes of one (pattern, clutter set, speed) cell.
+objects targeted, where a grasp is *performed* when the robot executes it (the gripper closes at a
+planned grasp), whatever it then holds. ``closed_on_target`` counts the performed grasps whose jaws
+closed on the planned target, a diagnostic of its own. Counts are summed over the episodes of one
+(pattern, clutter set, speed) cell.
 
 Averages per (pattern, speed) are given two ways:
 
@@ -145,9 +148,12 @@ class Counts:
     Attributes:
         episodes: episode records (crashed ones included).
         targeted: objects targeted.
-        performed: grasps performed (gripper closed with the target between the pads).
+        performed: grasps performed: the gripper closed at a planned grasp, whatever it then held
+            (the paper's definition).
         successes: objects placed in the box without a drop.
         crashed: episodes whose worker raised.
+        closed_on_target: performed grasps whose jaws closed on the planned target (a diagnostic:
+            the rest closed on nothing or on a neighbour).
     """
 
     episodes: int = 0
@@ -155,6 +161,7 @@ class Counts:
     performed: int = 0
     successes: int = 0
     crashed: int = 0
+    closed_on_target: int = 0
 
     def __add__(self, other: Counts) -> Counts:
         return Counts(
@@ -163,6 +170,7 @@ class Counts:
             self.performed + other.performed,
             self.successes + other.successes,
             self.crashed + other.crashed,
+            self.closed_on_target + other.closed_on_target,
         )
 
     @property
@@ -183,7 +191,8 @@ def episode_counts(record: dict[str, Any]) -> Counts:
         return Counts(1, targeted, 0, 0, 1)
     performed = int(record.get("performed") or 0)
     successes = int(record.get("successes") or 0)
-    return Counts(1, targeted, performed, successes, 0)
+    on_target = int(record.get("closed_on_target") or 0)
+    return Counts(1, targeted, performed, successes, 0, on_target)
 
 
 @dataclass(frozen=True)

@@ -47,6 +47,7 @@ CSV_COLUMNS = (
     "targeted",
     "performed",
     "successes",
+    "closed_on_target",
     "SR",
     "ER",
 )
@@ -109,17 +110,19 @@ def table1_markdown(rows: Sequence[CellRow], with_paper: bool = True) -> str:
 
 
 def counts_markdown(rows: Sequence[CellRow]) -> str:
-    """Per cell: episodes, targeted, performed, successes, crashed, and pooled vs mean averages."""
+    """Per cell: episodes, targeted, performed (and of those closed on the target), successes,
+    crashed, and pooled vs mean averages."""
     out = [
-        "| Speed (cm/s) | Pattern | Clutter | Episodes | Targeted | Performed | Successes | Crashed "
-        "| SR | ER | pooled SR | pooled ER |",
-        "|" + "|".join([":-:"] * 12) + "|",
+        "| Speed (cm/s) | Pattern | Clutter | Episodes | Targeted | Performed | Closed on target "
+        "| Successes | Crashed | SR | ER | pooled SR | pooled ER |",
+        "|" + "|".join([":-:"] * 13) + "|",
     ]
     for r in rows:
         c = r.counts
         out.append(
             f"| {speed_label(r.speed_cm_s)} | {r.pattern} | {r.clutter} | {c.episodes} | {c.targeted} | "
-            f"{c.performed} | {c.successes} | {c.crashed} | {format_rate(r.sr)} | {format_rate(r.er)} | "
+            f"{c.performed} | {c.closed_on_target} | {c.successes} | {c.crashed} | "
+            f"{format_rate(r.sr)} | {format_rate(r.er)} | "
             f"{format_rate(r.pooled_sr)} | {format_rate(r.pooled_er)} |"
         )
     return "\n".join(out)
@@ -149,6 +152,7 @@ def write_table1_csv(rows: Sequence[CellRow], path: Path) -> Path:
                     c.targeted,
                     c.performed,
                     c.successes,
+                    c.closed_on_target,
                     rate(r.sr),
                     rate(r.er),
                 ]
@@ -317,7 +321,9 @@ def _header_lines(records: Sequence[dict[str, Any]], sweep: dict[str, Any]) -> l
 
 
 AVERAGE_NOTE = (
-    "Cells read ours (paper). SR = successes / performed, ER = performed / targeted. "
+    "Cells read ours (paper). SR = successes / performed, ER = performed / targeted, by the paper's "
+    "definitions: a grasp is performed when the gripper closes at a planned grasp, whatever it then "
+    "holds; 'closed on target' (counts table) is how many of those closed on the planned object. "
     "Average = mean of the per-clutter-set rates over the sets run (the paper's convention, over C1-C5; "
     "the pooled rates of the summed counts are in the counts table). "
     "A crashed episode counts as targeted, nothing performed. "
