@@ -8,6 +8,7 @@ performed, whatever it held.
 
 from __future__ import annotations
 
+import contextlib
 from collections.abc import Iterator
 from typing import Any
 
@@ -30,6 +31,7 @@ def can() -> ObjectModel:
     return open_database("builtin").get("005_tomato_soup_can")
 
 
+@contextlib.contextmanager
 def _world(objects: list[tuple[ObjectModel, tuple[float, float]]]) -> Iterator[SimWorld]:
     placed = [
         PlacedObject(m, make_transform(translation=[x, y, 0.001]), f"o{i}")
@@ -68,7 +70,7 @@ def _place(world: SimWorld, judge: EpisodeJudge, record: dict[str, Any], on_lift
 
 
 def test_a_grasp_carried_into_the_box_is_a_performed_success(can: ObjectModel) -> None:
-    for world in _world([(can, CAN_XY)]):
+    with _world([(can, CAN_XY)]) as world:
         judge = EpisodeJudge(world)
         h = float(can.extents_m[2])
         record = _close_at(world, judge, _top_grasp(*CAN_XY, 0.6 * h), float(can.extents_m[0]))
@@ -81,7 +83,7 @@ def test_a_grasp_carried_into_the_box_is_a_performed_success(can: ObjectModel) -
 
 
 def test_closing_beside_the_object_is_a_performed_miss(can: ObjectModel) -> None:
-    for world in _world([(can, CAN_XY)]):
+    with _world([(can, CAN_XY)]) as world:
         judge = EpisodeJudge(world)
         # 12 cm beside the can, across the belt: the jaws close on air.
         record = _close_at(world, judge, _top_grasp(CAN_XY[0], CAN_XY[1] - 0.12, 0.06), 0.07)
@@ -93,7 +95,7 @@ def test_closing_beside_the_object_is_a_performed_miss(can: ObjectModel) -> None
 
 
 def test_a_hand_landing_on_the_object_is_a_collision_with_its_force(can: ObjectModel) -> None:
-    for world in _world([(can, CAN_XY)]):
+    with _world([(can, CAN_XY)]) as world:
         judge = EpisodeJudge(world)
         # 5 cm beside the can's axis, 4 cm above the belt: one finger comes down on the lid.
         record = _close_at(world, judge, _top_grasp(CAN_XY[0], CAN_XY[1] + 0.05, 0.04), 0.07)
@@ -106,7 +108,7 @@ def test_a_hand_landing_on_the_object_is_a_collision_with_its_force(can: ObjectM
 
 
 def test_the_jaws_opening_during_the_lift_is_a_slip(can: ObjectModel) -> None:
-    for world in _world([(can, CAN_XY)]):
+    with _world([(can, CAN_XY)]) as world:
         judge = EpisodeJudge(world)
         h = float(can.extents_m[2])
         record = _close_at(world, judge, _top_grasp(*CAN_XY, 0.6 * h), float(can.extents_m[0]))
@@ -118,7 +120,7 @@ def test_the_jaws_opening_during_the_lift_is_a_slip(can: ObjectModel) -> None:
 
 
 def test_the_jaws_opening_on_the_way_to_the_box_is_a_drop_in_transit(can: ObjectModel) -> None:
-    for world in _world([(can, CAN_XY)]):
+    with _world([(can, CAN_XY)]) as world:
         judge = EpisodeJudge(world)
         h = float(can.extents_m[2])
         record = _close_at(world, judge, _top_grasp(*CAN_XY, 0.6 * h), float(can.extents_m[0]))
@@ -130,7 +132,7 @@ def test_the_jaws_opening_on_the_way_to_the_box_is_a_drop_in_transit(can: Object
 
 
 def test_an_object_released_outside_the_box_is_not_in_the_box(can: ObjectModel) -> None:
-    for world in _world([(can, CAN_XY)]):
+    with _world([(can, CAN_XY)]) as world:
         judge = EpisodeJudge(world)
         h = float(can.extents_m[2])
         record = _close_at(world, judge, _top_grasp(*CAN_XY, 0.6 * h), float(can.extents_m[0]))
@@ -145,7 +147,7 @@ def test_an_object_released_outside_the_box_is_not_in_the_box(can: ObjectModel) 
 def test_a_neighbour_grasped_and_placed_is_a_success_not_on_target(can: ObjectModel) -> None:
     box = open_database("builtin").get("004_sugar_box")
     other_xy = (CAN_XY[0] + 0.20, CAN_XY[1])
-    for world in _world([(can, CAN_XY), (box, other_xy)]):
+    with _world([(can, CAN_XY), (box, other_xy)]) as world:
         judge = EpisodeJudge(world)
         h = float(box.extents_m[2])
         # The planned target is the can (instance 0); the hand closes on the box beside it.
