@@ -29,3 +29,17 @@ class MissingDependencyError(BeltgraspError, ImportError):
 
 class ServiceUnavailableError(BeltgraspError, ConnectionError):
     """A service (an LLM endpoint, a robot controller) did not answer or answered nonsense."""
+
+
+class ArmStoppedError(BeltgraspError, RuntimeError):
+    """The arm stopped on its own: a protective stop (a contact force above the safety limit) or a fault.
+
+    The arm holds still and refuses motions until :meth:`clear_fault` is called on it (on a UR,
+    unlocking the protective stop). ``details`` says what happened: the force, the robot part, the
+    world time.
+    """
+
+    def __init__(self, message: str, reason: str = "protective_stop", details: dict[str, object] | None = None):
+        super().__init__(message)
+        self.reason = reason
+        self.details = dict(details or {})

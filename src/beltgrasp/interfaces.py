@@ -143,7 +143,19 @@ class Arm(Protocol):
         ...
 
     def move(self, trajectory: JointTrajectory, stage: str = "motion") -> None:
-        """Execute ``trajectory`` and return when it is done (world time advances by its duration)."""
+        """Execute ``trajectory`` and return when it is done (world time advances by its duration).
+
+        Raises:
+            ArmStoppedError: the arm stopped on its own (a protective stop) before or during it.
+        """
+        ...
+
+    def stop(self) -> None:
+        """Stop any motion now and hold still."""
+        ...
+
+    def clear_fault(self) -> None:
+        """Unlock a protective stop so the arm accepts motions again."""
         ...
 
 

@@ -52,6 +52,9 @@ class ArmConfig:
         home_q_rad: configuration at start, radians.
         speed_fraction: share of the joint speed limit (180°/s) used by point-to-point motions.
         accel_rad_s2: joint acceleration used by point-to-point motions.
+        protective_stop_force_n: a contact force between the robot and an object above this stops
+            the arm, as the UR5e's protective stop does at its safety force limit (150 N by default
+            in its normal safety mode); 0 disables it (the twin then pushes through what it meets).
     """
 
     home_q_rad: tuple[float, ...] = (
@@ -64,8 +67,11 @@ class ArmConfig:
     )
     speed_fraction: float = 1.0
     accel_rad_s2: float = 8.0
+    protective_stop_force_n: float = 150.0
 
     def __post_init__(self) -> None:
+        if self.protective_stop_force_n < 0.0:
+            raise ValueError("protective_stop_force_n must be 0 (off) or positive")
         if len(self.home_q_rad) != 6:
             raise ValueError("home_q_rad needs 6 joint angles")
         if not 0.0 < self.speed_fraction <= 1.0:

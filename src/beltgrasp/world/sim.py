@@ -18,7 +18,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from beltgrasp.cell import Cell
-from beltgrasp.errors import InputDataError
+from beltgrasp.errors import ArmStoppedError, InputDataError
 from beltgrasp.geometry.camera import PinholeIntrinsics
 from beltgrasp.geometry.se3 import invert, make_transform, translation
 from beltgrasp.interfaces import RGBDFrame
@@ -37,6 +37,7 @@ from beltgrasp.world.clock import WorldClock
 from beltgrasp.world.config import WorkcellConfig
 from beltgrasp.world.gripper_model import GripperController
 from beltgrasp.world.rendering import render_rgbd_ids
+from beltgrasp.world.truth import RobotContacts
 
 log = logging.getLogger(__name__)
 
@@ -98,12 +99,19 @@ class SimBelt:
         self._w.model.geom_surfacevel[self._w.belt_geom_id, 0] = self._current
 
 
+FORCE_CHECK_EVERY_STEPS = 2
+"""Physics steps between checks of the protective stop's contact forces (4 ms at the 2 ms step)."""
+
+
 class SimArm:
     """The UR5e, following joint trajectories in world time."""
 
-    def __init__(self, world: SimWorld, limits: JointLimits) -> None:
+    def __init__(self, world: SimWorld, limits: JointLimits, protective_stop_force_n: float = 0.0) -> None:
         self._w = world
         self.limits = limits
+        self.protective_stop_force_n = protective_stop_force_n
+        self.fault: ArmStoppedError | None = None
+        self._contacts: RobotContacts | None = None
         m = world.model
         self._qadr = np.array([m.jnt_qposadr[m.joint(ARM_PREFIX + j).id] for j in ARM_JOINTS])
         self._dadr = np.array([m.jnt_dofadr[m.joint(ARM_PREFIX + j).id] for j in ARM_JOINTS])
@@ -130,7 +138,13 @@ class SimArm:
         mujoco.mj_forward(self._w.model, self._w.data)
 
     def start(self, trajectory: JointTrajectory) -> float:
-        """Begin ``trajectory`` now; returns its end time. It must start at the current configuration."""
+        """Begin ``trajectory`` now; returns its end time. It must start at the current configuration.
+
+        Raises:
+            ArmStoppedError: the arm is in a protective stop (clear it with :meth:`clear_fault`).
+        """
+        if self.fault is not None:
+            raise self.fault
         q = self.joint_positions()
         if np.max(np.abs(trajectory.start - q)) > 1e-3:
             raise ValueError(
@@ -146,9 +160,47 @@ class SimArm:
         return self._traj is not None and self._w.data.time < self._t0 + self._traj.duration_s
 
     def move(self, trajectory: JointTrajectory, stage: str = "motion") -> None:
-        """Execute ``trajectory`` to its end (world time advances by its duration)."""
+        """Execute ``trajectory`` to its end (world time advances by its duration).
+
+        Raises:
+            ArmStoppedError: a protective stop before or during the motion (the arm holds where it
+                stopped; world time still advanced by the motion's duration).
+        """
         end = self.start(trajectory)
         self._w.clock.advance(end - self._w.data.time, stage, "motion")
+        if self.fault is not None:
+            raise self.fault
+
+    def stop(self) -> None:
+        """Stop now and hold the current configuration (a real arm decelerates within its limits)."""
+        self._traj = None
+        self._hold = self.joint_positions()
+
+    def clear_fault(self) -> None:
+        """Unlock a protective stop: the arm accepts motions again."""
+        self.fault = None
+
+    def _check_forces(self) -> None:
+        """The protective stop: a robot-object contact force above the limit stops the arm.
+
+        The pads' contacts do not count while the jaws squeeze what they hold: that force is the
+        grip, internal to the hand, not an external push the arm's force sensing would feel.
+        """
+        if self._contacts is None or self.fault is not None or self.protective_stop_force_n <= 0.0:
+            return
+        include_pads = not self._w.gripper.is_squeezing()
+        worst = max(self._contacts.current(include_pads), key=lambda c: c[2], default=None)
+        if worst is None or worst[2] <= self.protective_stop_force_n:
+            return
+        instance, part, force = worst
+        t = float(self._w.data.time)
+        self.stop()
+        self.fault = ArmStoppedError(
+            f"protective stop at t = {t:.2f} s: {force:.0f} N on the {part} "
+            f"(limit {self.protective_stop_force_n:.0f} N)",
+            "protective_stop",
+            {"time_s": round(t, 4), "force_n": round(force, 1), "part": part, "instance": instance},
+        )
 
     def move_to(self, q_goal_rad: ArrayLike, stage: str = "motion") -> JointTrajectory:
         """Point-to-point motion to ``q_goal_rad`` under the arm's limits; returns the trajectory."""
@@ -235,6 +287,10 @@ class SimGripper:
     def is_grasping(self) -> bool:
         """Whether both pads touch something that is not the gripper."""
         return bool(self._ctl.is_grasping())
+
+    def is_squeezing(self) -> bool:
+        """Whether the jaws are closing past where they are, or hold something between them."""
+        return self._ctl.target_width_m < self.width_m() - 1e-3 or self.is_grasping()
 
     def _before_step(self, dt: float) -> None:
         self._ctl.step_ramp(dt)
@@ -377,7 +433,7 @@ class SimWorld:
         limits = JointLimits().scaled(self.config.arm.speed_fraction)
         limits = JointLimits(limits.max_speed_rad_s, tuple([self.config.arm.accel_rad_s2] * 6))
         self.belt = SimBelt(self, self.config.belt.ramp_s)
-        self.arm = SimArm(self, limits)
+        self.arm = SimArm(self, limits, self.config.arm.protective_stop_force_n)
         assert cell.gripper_handles is not None
         controller = GripperController(self.model, self.data, cell.gripper_handles, cell.gripper)
         self.gripper = SimGripper(self, controller, cell.gripper)
@@ -385,10 +441,12 @@ class SimWorld:
         self.arm.set_joint_positions(self.config.arm.home_q_rad)
         self.gripper.set_width(cell.gripper.stroke_m)
         self.camera = SimCamera(self)
+        self.arm._contacts = RobotContacts(self)
         self._video: VideoRecorder | None = None
         self._video_camera = VIEW_CAMERA
         self._video_renderer: mujoco.Renderer | None = None
         self._step_hooks: list[Callable[[], None]] = []
+        self._steps = 0
         mujoco.mj_forward(self.model, self.data)
 
     # -- time ---------------------------------------------------------------------------------
@@ -403,6 +461,9 @@ class SimWorld:
             self.arm._before_step()
             self.gripper._before_step(dt)
             mujoco.mj_step(self.model, self.data)
+            self._steps += 1
+            if self._steps % FORCE_CHECK_EVERY_STEPS == 0:
+                self.arm._check_forces()
             for hook in self._step_hooks:
                 hook()
             if self._video is not None and self.data.time >= self._video.next_time_s:

@@ -77,22 +77,34 @@ class RobotContacts:
             return "arm"
         return None
 
-    def current(self) -> list[tuple[int, RobotPart, float]]:
-        """(object instance, robot part, normal force in N) of every robot-object contact now."""
+    def current(self, include_pads: bool = True) -> list[tuple[int, RobotPart, float]]:
+        """(object instance, robot part, normal force in N) of every robot-object contact now.
+
+        Args:
+            include_pads: also report the pads' contacts (off while the jaws squeeze what they hold:
+                that force is the grip, internal to the hand, not a push on the arm).
+        """
         w = self._world
         d = w.data
+        ncon = d.ncon
+        if ncon == 0:
+            return []
+        geoms = d.contact.geom[:ncon]
+        touching = d.contact.dist[:ncon] <= 0.0  # inside the margin is not touching
+        robot = self._robot if include_pads else self._robot & ~self._pads
+        hits = np.flatnonzero(
+            touching
+            & ((robot[geoms[:, 0]] & (self._instance[geoms[:, 1]] >= 0))
+               | (robot[geoms[:, 1]] & (self._instance[geoms[:, 0]] >= 0)))
+        )
         out = []
-        for k in range(d.ncon):
-            c = d.contact[k]
-            if c.dist > 0.0:  # inside the margin, not touching
-                continue
-            g1, g2 = int(c.geom1), int(c.geom2)
-            for robot_geom, other in ((g1, g2), (g2, g1)):
-                if self._robot[robot_geom] and self._instance[other] >= 0:
-                    mujoco.mj_contactForce(w.model, d, k, self._force)
-                    part = self.part_of(robot_geom)
-                    assert part is not None
-                    out.append((int(self._instance[other]), part, float(abs(self._force[0]))))
+        for k in hits:
+            g1, g2 = int(geoms[k, 0]), int(geoms[k, 1])
+            robot_geom, other = (g1, g2) if robot[g1] else (g2, g1)
+            mujoco.mj_contactForce(w.model, d, int(k), self._force)
+            part = self.part_of(robot_geom)
+            assert part is not None
+            out.append((int(self._instance[other]), part, float(abs(self._force[0]))))
         return out
 
 
