@@ -34,18 +34,16 @@ import trimesh
 
 from beltgrasp.geometry.se3 import make_transform, rot_z
 from beltgrasp.grasping.antipodal import plan_antipodal_grasps
-from beltgrasp.grasping.static_planner import (
-    PlanningObject,
-    StaticPlannerConfig,
-    _check,
-    _geometric_reasons,
-    _hand_boxes,
-    _scene_for,
-    clutter_offset,
+from beltgrasp.grasping.feasibility import (
+    check_prepared,
+    geometric_reasons,
+    hand_boxes,
     lift_off_belt,
-    plan_static,
-    solve_ik,
+    scene_for,
 )
+from beltgrasp.grasping.reachability import solve_ik
+from beltgrasp.grasping.static_planner import clutter_offset, plan_static
+from beltgrasp.grasping.static_types import PlanningObject, StaticPlannerConfig
 from beltgrasp.matching.matcher import transfer_grasps
 from beltgrasp.objects.database import open_database
 from beltgrasp.robot.gripper import ROBOTIQ_2F140
@@ -92,9 +90,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     offset = clutter_offset(objects, cfg.p0_x_m)
     at_p0 = [o.translated(offset) for o in objects]
     at_p0 = [replace(o, grasps_world=lift_off_belt(o.grasps_world, ROBOTIQ_2F140, cfg)) for o in at_p0]
-    hand = _hand_boxes(ROBOTIQ_2F140)
+    hand = hand_boxes(ROBOTIQ_2F140)
     T_offset = make_transform(None, offset)
-    scenes = [_scene_for(o, [p for p in at_p0 if p is not o], cfg) for o in at_p0]
+    scenes = [scene_for(o, [p for p in at_p0 if p is not o], cfg) for o in at_p0]
     geo_cfg = replace(cfg)
 
     per = {"check": [], "ik_only": [], "geometry_only": [], "check_worst_case": []}
@@ -105,7 +103,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             n = len(g_obj)
             t0 = time.perf_counter()
             g = transfer_grasps(g_obj, T_offset @ T)
-            chk = _check(g, scenes[k], hand, ROBOTIQ_2F140, kin, q_ref, cfg)
+            chk = check_prepared(g, scenes[k], hand, ROBOTIQ_2F140, kin, q_ref, cfg)
             per["check"].append((time.perf_counter() - t0) / n)
             n_feasible.append(int(chk.feasible.sum()))
             poses = o.grasps_world.T_frame_grasp
@@ -114,12 +112,12 @@ def main(argv: Sequence[str] | None = None) -> int:
                 kin.ik_all(poses[i])
             per["ik_only"].append((time.perf_counter() - t0) / n)
             t0 = time.perf_counter()
-            _geometric_reasons(o.grasps_world, scenes[k], hand, ROBOTIQ_2F140, geo_cfg)
+            geometric_reasons(o.grasps_world, scenes[k], hand, ROBOTIQ_2F140, geo_cfg)
             per["geometry_only"].append((time.perf_counter() - t0) / n)
             # Worst case: every grasp through every test and the IK (as if all passed geometry).
             t0 = time.perf_counter()
             g = transfer_grasps(g_obj, T_offset @ T)
-            _geometric_reasons(g, scenes[k], hand, ROBOTIQ_2F140, geo_cfg)
+            geometric_reasons(g, scenes[k], hand, ROBOTIQ_2F140, geo_cfg)
             solve_ik(g.T_frame_grasp, kin, q_ref, cfg)
             per["check_worst_case"].append((time.perf_counter() - t0) / n)
     plan_s = []

@@ -33,15 +33,10 @@ from beltgrasp.grasping.dynamic_planner import (
     FeasibleGrasps,
     grasp_moving_object,
 )
+from beltgrasp.grasping.feasibility import check_grasps_at
 from beltgrasp.grasping.observation import LocalObservation, ObservationConfig, local_observation_pose
-from beltgrasp.grasping.static_planner import (
-    PlannedObject,
-    PlanningObject,
-    StaticPlan,
-    StaticPlannerConfig,
-    check_grasps_at,
-    plan_static,
-)
+from beltgrasp.grasping.static_planner import plan_static
+from beltgrasp.grasping.static_types import PlannedObject, PlanningObject, StaticPlan, StaticPlannerConfig
 from beltgrasp.interfaces import RGBDFrame, World
 from beltgrasp.matching.matcher import (
     MatchConfig,

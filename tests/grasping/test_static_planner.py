@@ -7,17 +7,12 @@ import math
 import numpy as np
 import pytest
 
+from beltgrasp.grasping.feasibility import check_grasps_at, settle_into_object
 from beltgrasp.grasping.grasps import GraspSet
-from beltgrasp.grasping.static_planner import (
-    REJECTION_REASONS,
-    PlanningObject,
-    StaticPlannerConfig,
-    check_grasps_at,
-    classify_stability,
-    contact_angles,
-    link_points,
-    plan_static,
-)
+from beltgrasp.grasping.reachability import link_points
+from beltgrasp.grasping.stability import classify_stability, contact_angles
+from beltgrasp.grasping.static_planner import plan_static
+from beltgrasp.grasping.static_types import REJECTION_REASONS, PlanningObject, StaticPlannerConfig
 from beltgrasp.robot.gripper import ROBOTIQ_2F140
 from beltgrasp.robot.kinematics import UR5eKinematics
 
@@ -316,8 +311,6 @@ def test_objects_without_usable_grasps_come_last_and_stay_obstacles() -> None:
 
 
 def test_grasps_from_above_settle_to_the_targets_mid_height() -> None:
-    from beltgrasp.grasping.static_planner import settle_into_object
-
     T = np.tile(np.eye(4), (3, 1, 1))
     T[0, :3, :3] = np.diag([1.0, -1.0, -1.0])  # from above, TCP at 0.08: moves down to 0.05
     T[0, 2, 3] = 0.08

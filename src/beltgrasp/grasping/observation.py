@@ -18,7 +18,8 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from beltgrasp.errors import InputDataError
-from beltgrasp.grasping.static_planner import HOME_Q_RAD, StaticPlannerConfig, solve_ik
+from beltgrasp.grasping.reachability import solve_ik
+from beltgrasp.grasping.static_types import HOME_Q_RAD, StaticPlannerConfig
 from beltgrasp.robot.camera_poses import tcp_for_camera, topdown_view
 from beltgrasp.robot.kinematics import UR5eKinematics
 

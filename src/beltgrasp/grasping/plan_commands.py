@@ -24,7 +24,8 @@ from beltgrasp.errors import InputDataError
 from beltgrasp.grasping.antipodal import AntipodalConfig
 from beltgrasp.grasping.grasps import GraspSet
 from beltgrasp.grasping.observation import ObservationConfig, local_observation_pose
-from beltgrasp.grasping.static_planner import PlanningObject, StaticPlannerConfig, plan_static
+from beltgrasp.grasping.static_planner import plan_static
+from beltgrasp.grasping.static_types import PlanningObject, StaticPlannerConfig
 from beltgrasp.objects.database import ObjectDatabase
 
 log = logging.getLogger(__name__)

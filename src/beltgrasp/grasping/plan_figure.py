@@ -15,7 +15,7 @@ from typing import Any
 import numpy as np
 
 from beltgrasp.geometry.areas import AABB
-from beltgrasp.grasping.static_planner import StaticPlan
+from beltgrasp.grasping.static_types import StaticPlan
 
 _OBJECT_COLOURS = ("#4c72b0", "#dd8452", "#55a868", "#c44e52", "#8172b3", "#937860", "#da8bc3")
 
