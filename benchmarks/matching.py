@@ -60,7 +60,9 @@ def grasps_of(model: ObjectModel) -> GraspSet:
 
 def valid_share(grasps_world: GraspSet, novel: ObjectModel, T_world_true: np.ndarray) -> float:
     """Share of grasps valid on the novel object's true mesh (see the module docstring)."""
-    from beltgrasp.grasping.antipodal import AntipodalConfig, GripperMeshChecker, MeshRayCaster
+    from beltgrasp.grasping.antipodal_types import AntipodalConfig
+    from beltgrasp.grasping.gripper_mesh import GripperMeshChecker
+    from beltgrasp.grasping.ray_casting import MeshRayCaster
 
     n = len(grasps_world)
     if n == 0:

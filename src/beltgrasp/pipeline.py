@@ -24,7 +24,7 @@ from numpy.typing import NDArray
 
 from beltgrasp.errors import BeltgraspError, InputDataError
 from beltgrasp.geometry.se3 import make_transform
-from beltgrasp.grasping.antipodal import AntipodalConfig
+from beltgrasp.grasping.antipodal_types import AntipodalConfig
 from beltgrasp.grasping.cache import load_or_plan
 from beltgrasp.grasping.dynamic_planner import (
     ClutterMotion,

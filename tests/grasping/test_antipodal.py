@@ -10,16 +10,11 @@ import trimesh
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from beltgrasp.grasping.antipodal import (
-    REJECTION_REASONS,
-    AntipodalConfig,
-    GripperMeshChecker,
-    MeshRayCaster,
-    PlanResult,
-    plan_antipodal_grasps,
-    segment_facets,
-    triangles_overlap_box,
-)
+from beltgrasp.grasping.antipodal import plan_antipodal_grasps
+from beltgrasp.grasping.antipodal_types import REJECTION_REASONS, AntipodalConfig, PlanResult
+from beltgrasp.grasping.facets import segment_facets
+from beltgrasp.grasping.gripper_mesh import GripperMeshChecker, triangles_overlap_box
+from beltgrasp.grasping.ray_casting import MeshRayCaster
 from beltgrasp.objects.database import open_database
 from beltgrasp.robot.gripper import ROBOTIQ_2F140
 

@@ -10,7 +10,7 @@ import pytest
 import trimesh
 
 from beltgrasp.grasping import cache as cache_mod
-from beltgrasp.grasping.antipodal import AntipodalConfig
+from beltgrasp.grasping.antipodal_types import AntipodalConfig
 from beltgrasp.grasping.cache import cache_key, cache_root, load_cached, load_or_plan
 from beltgrasp.objects.model import ObjectModel
 from beltgrasp.robot.gripper import ROBOTIQ_2F85, ROBOTIQ_2F140

@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from beltgrasp.grasping.antipodal import AntipodalConfig
+from beltgrasp.grasping.antipodal_types import AntipodalConfig
 from beltgrasp.grasping.cache import load_or_plan
 from beltgrasp.grasping.validate import ValidationConfig, _lowest_box_point_z, validate_grasps
 from beltgrasp.objects.database import open_database

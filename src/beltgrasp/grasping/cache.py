@@ -3,7 +3,7 @@
 A model's grasps live in ``<root>/grasps/<key>.npz`` with ``<root>`` = ``$BELTGRASP_CACHE_DIR`` or
 ``~/.cache/beltgrasp``. The key hashes the mesh's content hash, every field of the
 :class:`~beltgrasp.robot.gripper.GripperSpec` and of the
-:class:`~beltgrasp.grasping.antipodal.AntipodalConfig`, and :data:`PLANNER_VERSION`; so a changed
+:class:`~beltgrasp.grasping.antipodal_types.AntipodalConfig`, and :data:`PLANNER_VERSION`; so a changed
 mesh, hand or setting plans afresh, and stale files are simply never read again.
 """
 
@@ -21,7 +21,8 @@ from pathlib import Path
 import numpy as np
 
 from beltgrasp.errors import InputDataError
-from beltgrasp.grasping.antipodal import AntipodalConfig, PlanReport, plan_antipodal_grasps
+from beltgrasp.grasping.antipodal import plan_antipodal_grasps
+from beltgrasp.grasping.antipodal_types import AntipodalConfig, PlanReport
 from beltgrasp.grasping.grasps import GraspSet
 from beltgrasp.objects.model import ObjectModel
 from beltgrasp.robot.gripper import ROBOTIQ_2F140, GripperSpec

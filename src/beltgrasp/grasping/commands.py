@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from beltgrasp.errors import InputDataError
-from beltgrasp.grasping.antipodal import AntipodalConfig
+from beltgrasp.grasping.antipodal_types import AntipodalConfig
 from beltgrasp.grasping.cache import load_or_plan
 from beltgrasp.objects.database import ObjectDatabase, open_database
 from beltgrasp.parallel import environment, one_thread_env

@@ -21,7 +21,7 @@ from typing import Any
 import numpy as np
 
 from beltgrasp.errors import InputDataError
-from beltgrasp.grasping.antipodal import AntipodalConfig
+from beltgrasp.grasping.antipodal_types import AntipodalConfig
 from beltgrasp.grasping.grasps import GraspSet
 from beltgrasp.grasping.observation import ObservationConfig, local_observation_pose
 from beltgrasp.grasping.static_planner import plan_static

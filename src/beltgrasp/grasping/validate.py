@@ -22,7 +22,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from beltgrasp.geometry.se3 import make_transform, rot_z
-from beltgrasp.grasping.antipodal import AntipodalConfig
+from beltgrasp.grasping.antipodal_types import AntipodalConfig
 from beltgrasp.grasping.grasps import GraspSet
 from beltgrasp.objects.model import ObjectModel
 from beltgrasp.robot.cartesian import UnreachableError, linear_path
