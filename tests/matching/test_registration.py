@@ -6,13 +6,10 @@ import numpy as np
 import pytest
 
 from beltgrasp.geometry.se3 import make_transform, rot_x, rot_z, rotation_angle
-from beltgrasp.matching.registration import (
-    RegistrationConfig,
-    canonicalize_symmetry,
-    model_features,
-    prepare_observation,
-    register,
-)
+from beltgrasp.matching.features import model_features
+from beltgrasp.matching.registration import prepare_observation, register
+from beltgrasp.matching.registration_types import RegistrationConfig
+from beltgrasp.matching.scoring import canonicalize_symmetry
 from beltgrasp.objects.database import open_database
 from beltgrasp.perception.clouds import object_cloud
 from beltgrasp.perception.segmentation import Detection
@@ -86,14 +83,14 @@ def test_cylinder_and_sphere_canonicalisation(db) -> None:  # type: ignore[no-un
 
 
 def test_model_features_disk_cache(db, isolated_cache) -> None:  # type: ignore[no-untyped-def]
-    from beltgrasp.matching import registration
+    from beltgrasp.matching import features
 
     cfg = RegistrationConfig(voxel_m=0.0061)  # a voxel size no other test uses
     model = db.get("009_gelatin_box")
     a = model_features(model, cfg)
     assert a.fpfh.shape == (33, len(a.points))
     assert list(isolated_cache.rglob("*.npz"))
-    registration._MEMORY_FEATURES.clear()
+    features._MEMORY_FEATURES.clear()
     b = model_features(model, cfg)
     assert np.array_equal(a.fpfh, b.fpfh)
 

@@ -26,13 +26,8 @@ from beltgrasp.geometry.se3 import transform_points
 from beltgrasp.grasping.grasps import GraspSet
 from beltgrasp.interfaces import RGBDFrame
 from beltgrasp.matching.prescreen import OfflineConfig, PreScreener, size_fit
-from beltgrasp.matching.registration import (
-    Observation,
-    Registration,
-    RegistrationConfig,
-    prepare_observation,
-    register,
-)
+from beltgrasp.matching.registration import prepare_observation, register
+from beltgrasp.matching.registration_types import Observation, Registration, RegistrationConfig
 from beltgrasp.objects.database import ObjectDatabase
 from beltgrasp.objects.model import ObjectModel
 from beltgrasp.perception.clouds import CloudConfig, ObjectCloud, object_cloud

@@ -1,344 +1,44 @@
-"""Registration of a database model to an object's observed cloud: FPFH + RANSAC, then ICP, scored.
+"""Registration of a database model to an object's observed cloud (similarity matching, step 2).
 
 Pipeline per (object, candidate model):
 
 1. The observed cloud's FPFH features are computed once per object (:func:`prepare_observation`);
-   each model's cloud (sampled evenly from its mesh in the canonical frame), normals and FPFH
-   features are computed once per mesh and cached in memory and on disk (:func:`model_features`).
+   each model's features once per mesh (:func:`beltgrasp.matching.features.model_features`).
 2. RANSAC on FPFH correspondences (capped at ``ransac_max_iterations``: DESIGN.md measured 10k as
    good as 100k and 4x faster), then point-to-plane ICP, coarse then fine. With the belt prior on,
    a few upright hypotheses (the model standing on the belt, yawed to align its footprint's main axis
    with the observed one) are refined by ICP too, and compete with the RANSAC result on the score.
-3. Scoring. ``fitness`` is the paper's ``S_f``: the share of observed points within ``tau`` of the
-   model. It is one-sided (a partial view fits inside any larger model), so hypotheses and candidates
-   are ranked by ``score``, a two-sided F-score: the candidate is ray-cast at its pose into the same
-   camera; precision is the share of observed points within ``tau`` of the model surface with normals
-   within ``normal_max_deg``; recall is the share of model pixels that should have been seen (hit by a
-   camera ray, not hidden behind something nearer) whose observed depth agrees within ``tau`` and
-   that belong to the object's mask. With the belt prior on, the score is multiplied by
-   ``exp(-(gap / belt_tolerance_m)^2)`` for the part of the model bottom's distance to the belt plane
-   beyond the tolerance.
-4. Symmetry: for a "cylinder" model, the rotation about its z axis is set by convention (its x axis
-   as close as possible to the world x axis); for a "sphere", the rotation is the identity about the
-   sphere's centre. So an unobservable angle never carries RANSAC's random choice.
-
-5. Scale. A similar model of another size (a tall can for a short one) may still be the right
+3. Scoring (:mod:`beltgrasp.matching.scoring`): hypotheses and candidates are ranked by a two-sided
+   ray-cast score; ``fitness`` is the paper's ``S_f``. Symmetric models get their unobservable
+   rotation fixed by convention.
+4. Scale. A similar model of another size (a tall can for a short one) may still be the right
    reference. :func:`register` takes a uniform ``scale`` of the model: the observation is shrunk
    by it about a point on the belt (cloud, camera and depth image together, so the ray-cast score
    stays exact), the model is registered to it at its own size, and the result is expressed as
    ``T_world_model`` applied to the model scaled by ``scale`` about its canonical origin. The
    matcher (:mod:`beltgrasp.matching.matcher`) decides which scales to try.
+
+The value types (settings, the prepared observation, the result) are in
+:mod:`beltgrasp.matching.registration_types`.
 """
 
 from __future__ import annotations
 
-import logging
-import os
 import time
-from dataclasses import dataclass, field, replace
+from dataclasses import replace
 
 import numpy as np
 import open3d as o3d
-import trimesh
 from numpy.typing import NDArray
-from scipy.spatial import cKDTree
 
 from beltgrasp.errors import InputDataError
-from beltgrasp.geometry.camera import PinholeIntrinsics
-from beltgrasp.geometry.se3 import invert, make_transform, rot_z, transform_points
+from beltgrasp.geometry.se3 import invert, make_transform, rot_z
 from beltgrasp.interfaces import RGBDFrame
+from beltgrasp.matching.features import ModelFeatures, compute_fpfh, main_axis_yaw, model_features
+from beltgrasp.matching.registration_types import Observation, Registration, RegistrationConfig
+from beltgrasp.matching.scoring import PoseScore, canonicalize_symmetry, score_pose
 from beltgrasp.objects.model import ObjectModel
-from beltgrasp.paths import cache_dir
-from beltgrasp.perception.clouds import ObjectCloud, projected_window
-
-logger = logging.getLogger(__name__)
-
-_FEATURE_CACHE_VERSION = "fpfh-v1"
-
-
-@dataclass(frozen=True)
-class RegistrationConfig:
-    """Settings of registration and scoring.
-
-    Attributes:
-        voxel_m: voxel size of both clouds.
-        fpfh_radius_factor: FPFH radius as a multiple of ``voxel_m``.
-        normal_radius_factor: model normal-estimation radius (for the features) × ``voxel_m``.
-        ransac_max_iterations: RANSAC iteration cap (at the coarse voxel, with the upright starts
-            tried first, 3k chose the same references as 10k on 25 P3 objects at 15% less time).
-        ransac_confidence: RANSAC's early-stop confidence.
-        ransac_distance_factor: RANSAC inlier distance × ``voxel_m``.
-        icp_coarse_factor: first ICP stage's correspondence distance × ``voxel_m``.
-        icp_fine_factor: second ICP stage's correspondence distance × ``voxel_m``.
-        icp_coarse_iterations: iterations of the coarse ICP stage (run on every hypothesis).
-        icp_max_iterations: iterations of the fine ICP stage (run on the best ``refine_top``).
-        refine_top: how many hypotheses, best first after the coarse stage, are refined (1: on P3
-            scenarios 2 cost 30% more matching time and changed no quality figure measurably).
-        tau_m: distance threshold of the fitness and the two-sided score.
-        normal_max_deg: largest angle between observed and model normals for a precise point.
-        window_margin_px: margin around the object's box and the model's projection scored.
-        use_belt_prior: objects rest on the belt: add upright hypotheses and penalise floating poses.
-        belt_z_m: height of the belt's top surface in the world frame.
-        belt_tolerance_m: bottom-to-belt distance tolerated without penalty.
-        model_points_per_m2: surface sampling density of model clouds before voxelisation.
-        min_points: fewer observed points than this is an input error.
-        disk_cache: keep model features in the on-disk cache.
-        seed: seed of RANSAC's random sampling (Open3D's global generator).
-        coarse_voxel_m: voxel size of FPFH and RANSAC (clouds downsampled to it; both ICP stages and
-            the score use ``voxel_m``: coarse ICP at 8 mm lost two of 15 YCB leave-one-out objects).
-            None: one voxel size for everything (the behaviour before December 2026).
-        ransac_skip_score: with the belt prior on, the upright hypotheses are tried first and RANSAC
-            is skipped when one of them scores at least this after its coarse ICP (above 1: never
-            skipped). Measured on P3 scenarios: an upright start won 20 of 24 objects.
-        coarse_score_stride_px: pixel stride of the recall in the coarse stage's scores (they only
-            rank hypotheses; the final score uses every pixel). 1: every pixel.
-    """
-
-    voxel_m: float = 0.005
-    fpfh_radius_factor: float = 5.0
-    normal_radius_factor: float = 2.5
-    ransac_max_iterations: int = 3_000
-    ransac_confidence: float = 0.999
-    ransac_distance_factor: float = 1.5
-    icp_coarse_factor: float = 3.0
-    icp_fine_factor: float = 1.2
-    icp_coarse_iterations: int = 15
-    icp_max_iterations: int = 30
-    refine_top: int = 1
-    tau_m: float = 0.008
-    normal_max_deg: float = 45.0
-    window_margin_px: int = 12
-    use_belt_prior: bool = True
-    belt_z_m: float = 0.0
-    belt_tolerance_m: float = 0.01
-    model_points_per_m2: float = 200_000.0
-    min_points: int = 30
-    disk_cache: bool = True
-    seed: int = 0
-    coarse_voxel_m: float | None = 0.008
-    ransac_skip_score: float = 0.85
-    coarse_score_stride_px: int = 2
-
-    def __post_init__(self) -> None:
-        if self.voxel_m <= 0 or self.tau_m <= 0:
-            raise ValueError("voxel_m and tau_m must be positive")
-        if self.coarse_voxel_m is not None and self.coarse_voxel_m < self.voxel_m:
-            raise ValueError("coarse_voxel_m must be None or at least voxel_m")
-        if self.ransac_max_iterations < 1:
-            raise ValueError("ransac_max_iterations must be >= 1")
-
-
-@dataclass(frozen=True)
-class Registration:
-    """One candidate model registered to one object.
-
-    Attributes:
-        model_id: the candidate.
-        T_world_model: estimated pose (4, 4) of the model's canonical frame in the world.
-        fitness: the paper's ``S_f``: share of observed points within ``tau_m`` of the model.
-        inlier_rmse_m: RMS distance of those inliers.
-        score: the two-sided F-score (times the belt prior), in [0, 1]; rank by this.
-        precision: share of observed points on the model surface (normals agreeing).
-        recall: share of the model's expected visible pixels actually seen on the object.
-        bottom_gap_m: distance of the posed model's lowest point from the belt plane.
-        hypothesis: which hypothesis won ("ransac" or "upright<k>").
-        seconds: time per step ("features", "ransac", "icp", "score").
-        scale: uniform scale of the model about its canonical origin before ``T_world_model``
-            (a world point is ``T_world_model @ (scale * p_model)``); 1 for the model as it is.
-    """
-
-    model_id: str
-    T_world_model: NDArray[np.float64]
-    fitness: float
-    inlier_rmse_m: float
-    score: float
-    precision: float
-    recall: float
-    bottom_gap_m: float
-    hypothesis: str
-    seconds: dict[str, float] = field(default_factory=dict)
-    scale: float = 1.0
-
-
-@dataclass(frozen=True, eq=False)
-class ModelFeatures:
-    """A model's registration data in its canonical frame.
-
-    Attributes:
-        points: surface points (n, 3), voxel-downsampled.
-        normals: outward unit normals (n, 3).
-        fpfh: FPFH descriptors (33, n).
-        main_axis_yaw_rad: yaw of the main axis of the points' x-y footprint.
-    """
-
-    points: NDArray[np.float64]
-    normals: NDArray[np.float64]
-    fpfh: NDArray[np.float64]
-    main_axis_yaw_rad: float
-    _tree: cKDTree | None = field(default=None, init=False, repr=False)
-    _pcd: o3d.geometry.PointCloud | None = field(default=None, init=False, repr=False)
-
-    @property
-    def tree(self) -> cKDTree:
-        """KD-tree of :attr:`points` (built on first use)."""
-        tree = self._tree
-        if tree is None:
-            tree = cKDTree(self.points)
-            object.__setattr__(self, "_tree", tree)
-        return tree
-
-    @property
-    def pcd(self) -> o3d.geometry.PointCloud:
-        """Open3D cloud with normals (built on first use)."""
-        pcd = self._pcd
-        if pcd is None:
-            pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(self.points))
-            pcd.normals = o3d.utility.Vector3dVector(self.normals)
-            object.__setattr__(self, "_pcd", pcd)
-        return pcd
-
-    def feature(self) -> o3d.pipelines.registration.Feature:
-        """The FPFH descriptors as an Open3D feature."""
-        f = o3d.pipelines.registration.Feature()
-        f.data = self.fpfh
-        return f
-
-
-_MEMORY_FEATURES: dict[tuple[str, float], ModelFeatures] = {}
-_MEMORY_SCENES: dict[str, o3d.t.geometry.RaycastingScene] = {}
-
-
-def _fpfh(pcd: o3d.geometry.PointCloud, voxel_m: float, radius_factor: float) -> NDArray[np.float64]:
-    param = o3d.geometry.KDTreeSearchParamHybrid(radius=voxel_m * radius_factor, max_nn=100)
-    feature = o3d.pipelines.registration.compute_fpfh_feature(pcd, param)  # type: ignore[call-arg]
-    return np.array(feature.data, dtype=np.float64)
-
-
-def _main_axis_yaw(points_xy: NDArray[np.float64]) -> float:
-    centred = points_xy - points_xy.mean(axis=0)
-    cov = centred.T @ centred / max(len(centred), 1)
-    w, v = np.linalg.eigh(cov)
-    axis = v[:, int(np.argmax(w))]
-    return float(np.arctan2(axis[1], axis[0]))
-
-
-def sample_surface(
-    mesh: trimesh.Trimesh, n: int, rng: np.random.Generator
-) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """Points (n, 3) sampled uniformly by area on a mesh, and their face normals (n, 3)."""
-    areas = np.asarray(mesh.area_faces, dtype=float)
-    faces = rng.choice(len(areas), size=n, p=areas / areas.sum())
-    r1, r2 = rng.random(n), rng.random(n)
-    s = np.sqrt(r1)
-    bary = np.column_stack([1.0 - s, s * (1.0 - r2), s * r2])
-    tri = np.asarray(mesh.triangles, dtype=float)[faces]
-    points = np.einsum("ni,nij->nj", bary, tri)
-    return points, np.asarray(mesh.face_normals, dtype=float)[faces]
-
-
-def model_features(model: ObjectModel, config: RegistrationConfig | None = None) -> ModelFeatures:
-    """The model's cloud and FPFH features (cached per mesh hash and voxel size, in memory and on disk)."""
-    config = config or RegistrationConfig()
-    key = (model.mesh_hash, round(config.voxel_m, 6))
-    cached = _MEMORY_FEATURES.get(key)
-    if cached is not None:
-        return cached
-    path = None
-    if config.disk_cache:
-        voxel_mm = config.voxel_m * 1000.0
-        name = f"{model.mesh_hash}_{voxel_mm:.2f}mm_{config.fpfh_radius_factor:g}_{_FEATURE_CACHE_VERSION}"
-        path = cache_dir("matching_features") / f"{name}.npz"
-        if path.is_file():
-            try:
-                with np.load(path) as data:
-                    feats = ModelFeatures(
-                        data["points"], data["normals"], data["fpfh"], float(data["main_axis_yaw_rad"])
-                    )
-                _MEMORY_FEATURES[key] = feats
-                return feats
-            except (OSError, KeyError, ValueError) as exc:
-                logger.warning("ignoring unreadable feature cache %s: %s", path, exc)
-    rng = np.random.default_rng(0)
-    n = int(np.clip(model.mesh.area * config.model_points_per_m2, 2000, 200_000))
-    points, normals = sample_surface(model.mesh, n, rng)
-    pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(points))
-    pcd.normals = o3d.utility.Vector3dVector(normals)
-    pcd = pcd.voxel_down_sample(config.voxel_m)
-    normals_ds = np.asarray(pcd.normals, dtype=float)
-    normals_ds /= np.maximum(np.linalg.norm(normals_ds, axis=1, keepdims=True), 1e-12)
-    pcd.normals = o3d.utility.Vector3dVector(normals_ds)
-    fpfh = _fpfh(pcd, config.voxel_m, config.fpfh_radius_factor)
-    pts = np.asarray(pcd.points, dtype=float).copy()
-    feats = ModelFeatures(pts, normals_ds.copy(), fpfh, _main_axis_yaw(pts[:, :2]))
-    if path is not None:
-        try:
-            tmp = path.with_suffix(f".{os.getpid()}.tmp.npz")
-            np.savez(
-                tmp,
-                points=feats.points,
-                normals=feats.normals,
-                fpfh=feats.fpfh,
-                main_axis_yaw_rad=feats.main_axis_yaw_rad,
-            )
-            tmp.replace(path)
-        except OSError as exc:
-            logger.warning("cannot write feature cache %s: %s", path, exc)
-    _MEMORY_FEATURES[key] = feats
-    return feats
-
-
-def _scene_of(model: ObjectModel) -> o3d.t.geometry.RaycastingScene:
-    scene = _MEMORY_SCENES.get(model.mesh_hash)
-    if scene is None:
-        scene = o3d.t.geometry.RaycastingScene()
-        scene.add_triangles(
-            o3d.core.Tensor.from_numpy(np.asarray(model.mesh.vertices, dtype=np.float32)),
-            o3d.core.Tensor.from_numpy(np.asarray(model.mesh.faces, dtype=np.uint32)),
-        )
-        _MEMORY_SCENES[model.mesh_hash] = scene
-    return scene
-
-
-@dataclass(frozen=True, eq=False)
-class Observation:
-    """One object's observed data, prepared once for registering any number of candidates.
-
-    Attributes:
-        cloud: the object's cloud.
-        pcd: the same points with normals as an Open3D cloud.
-        fpfh: FPFH descriptors (33, m) of :attr:`global_pcd`.
-        mask: the detection mask (h, w).
-        depth_m: the frame's depth image (h, w).
-        intrinsics: camera intrinsics.
-        T_world_camera: camera pose (4, 4) at capture.
-        main_axis_yaw_rad: yaw of the main axis of the observed footprint (x-y).
-        seconds: time to compute the features.
-        global_pcd: the cloud of the global stage (RANSAC, coarse ICP): :attr:`pcd` downsampled to
-            ``coarse_voxel_m``, or :attr:`pcd` itself.
-        mask_box: the mask's pixel box (u0, v0, u1, v1), u1 and v1 exclusive.
-        global_points_world: the points (m, 3) of :attr:`global_pcd`.
-        global_normals_world: their unit normals (m, 3).
-    """
-
-    cloud: ObjectCloud
-    pcd: o3d.geometry.PointCloud
-    fpfh: NDArray[np.float64]
-    mask: NDArray[np.bool_]
-    depth_m: NDArray[np.float32]
-    intrinsics: PinholeIntrinsics
-    T_world_camera: NDArray[np.float64]
-    main_axis_yaw_rad: float
-    seconds: float
-    global_pcd: o3d.geometry.PointCloud
-    mask_box: tuple[int, int, int, int]
-    global_points_world: NDArray[np.float64]
-    global_normals_world: NDArray[np.float64]
-
-    def feature(self) -> o3d.pipelines.registration.Feature:
-        """The FPFH descriptors as an Open3D feature."""
-        f = o3d.pipelines.registration.Feature()
-        f.data = self.fpfh
-        return f
+from beltgrasp.perception.clouds import ObjectCloud
 
 
 def _downsample(pcd: o3d.geometry.PointCloud, voxel_m: float) -> o3d.geometry.PointCloud:
@@ -379,7 +79,7 @@ def prepare_observation(
     if len(global_pcd.points) < config.min_points:
         global_pcd = pcd  # a small object keeps its fine cloud for RANSAC
         gcfg = config
-    fpfh = _fpfh(global_pcd, gcfg.voxel_m, config.fpfh_radius_factor)
+    fpfh = compute_fpfh(global_pcd, gcfg.voxel_m, config.fpfh_radius_factor)
     mask = cloud.detection.mask
     rows = np.flatnonzero(mask.any(axis=1))
     cols = np.flatnonzero(mask.any(axis=0))
@@ -394,7 +94,7 @@ def prepare_observation(
         depth_m=frame.depth_m,
         intrinsics=frame.intrinsics,
         T_world_camera=np.asarray(frame.T_world_camera, dtype=float),
-        main_axis_yaw_rad=_main_axis_yaw(cloud.points_world[:, :2]),
+        main_axis_yaw_rad=main_axis_yaw(cloud.points_world[:, :2]),
         seconds=time.perf_counter() - t0,
         global_pcd=global_pcd,
         mask_box=mask_box,
@@ -440,7 +140,7 @@ def scaled_observation(
         observation,
         cloud=cloud,
         pcd=pcd,
-        fpfh=_fpfh(global_pcd, voxel, config.fpfh_radius_factor),
+        fpfh=compute_fpfh(global_pcd, voxel, config.fpfh_radius_factor),
         depth_m=(observation.depth_m / scale).astype(np.float32),
         T_world_camera=T_world_camera,
         seconds=time.perf_counter() - t0,
@@ -464,122 +164,6 @@ def _unshrink_pose(
     """
     T = np.asarray(T_shrunk_model, dtype=float).copy()
     T[:3, 3] = scale * T[:3, 3] + (1.0 - scale) * pivot
-    return T
-
-
-# --- scoring ----------------------------------------------------------------------------------------
-
-
-@dataclass(frozen=True)
-class _Score:
-    score: float
-    precision: float
-    recall: float
-    fitness: float
-    inlier_rmse_m: float
-    bottom_gap_m: float
-
-
-def score_pose(
-    observation: Observation,
-    model: ObjectModel,
-    features: ModelFeatures,
-    T_world_model: NDArray[np.float64],
-    config: RegistrationConfig,
-    coarse: bool = False,
-) -> _Score:
-    """Two-sided score, fitness and belt gap of a model at a pose (see the module docstring).
-
-    Args:
-        observation: the object's prepared data.
-        model: the candidate.
-        features: the candidate's features at ``config.voxel_m``.
-        T_world_model: the candidate's pose (4, 4).
-        config: settings.
-        coarse: the cheaper estimate used to rank hypotheses before refinement: recall from every
-            ``coarse_score_stride_px``-th pixel.
-    """
-    T_model_world = invert(T_world_model)
-    # The coarse voxel's cloud would be cheaper for the precision, but it changed which yaw won
-    # on YCB leave-one-out objects (a sugar box for the mustard bottle): the fine cloud is kept.
-    points_world, normals_world = observation.cloud.points_world, observation.cloud.normals_world
-    stride = config.coarse_score_stride_px if coarse else 1
-    obs_model = transform_points(T_model_world, points_world)
-    dist, idx = features.tree.query(obs_model, distance_upper_bound=max(config.tau_m * 4.0, 0.05))
-    near = dist < config.tau_m
-    fitness = float(near.mean())
-    rmse = float(np.sqrt(np.mean(dist[near] ** 2))) if near.any() else 0.0
-    normals_model = normals_world @ T_world_model[:3, :3]  # rotate into the model frame
-    cos_ok = np.cos(np.radians(config.normal_max_deg))
-    agree = np.zeros(len(near), dtype=bool)
-    agree[near] = np.einsum("ij,ij->i", normals_model[near], features.normals[idx[near]]) > cos_ok
-    precision = float(agree.mean())
-
-    # Recall: ray-cast the posed model into the camera over the object's box and the model's projection.
-    recall = 0.0
-    K = observation.intrinsics
-    corners = transform_points(T_world_model, trimesh.bounds.corners(model.mesh.bounds))
-    window_model = projected_window(corners, K, observation.T_world_camera, 0)
-    if window_model is not None:
-        mu0, mv0, mu1, mv1 = observation.mask_box
-        m = config.window_margin_px
-        u0 = max(0, min(window_model[0], mu0) - m)
-        v0 = max(0, min(window_model[1], mv0) - m)
-        u1 = min(K.width_px, max(window_model[2], mu1) + m)
-        v1 = min(K.height_px, max(window_model[3], mv1) + m)
-        T_model_camera = T_model_world @ observation.T_world_camera
-        us = np.arange(u0, u1, stride)
-        vs = np.arange(v0, v1, stride)
-        uu, vv = np.meshgrid(us.astype(float), vs.astype(float))
-        dirs_cam = np.stack([(uu - K.cx_px) / K.fx_px, (vv - K.cy_px) / K.fy_px, np.ones_like(uu)], axis=-1)
-        dirs_model = dirs_cam @ T_model_camera[:3, :3].T
-        origin = np.broadcast_to(T_model_camera[:3, 3], dirs_model.shape)
-        rays = np.concatenate([origin, dirs_model], axis=-1).astype(np.float32)
-        ans = _scene_of(model).cast_rays(o3d.core.Tensor.from_numpy(rays))
-        t_hit = ans["t_hit"].numpy().astype(float)
-        expected = np.where(np.isfinite(t_hit), t_hit, 0.0)  # unit-z directions: t is the depth
-        observed = np.asarray(observation.depth_m[v0:v1:stride, u0:u1:stride], dtype=float)
-        mask = observation.mask[v0:v1:stride, u0:u1:stride]
-        hit = expected > 0.0
-        valid = observed > 0.0
-        occluded = valid & ~mask & (observed < expected - config.tau_m)
-        should_see = hit & valid & ~occluded
-        seen = should_see & mask & (np.abs(observed - expected) < config.tau_m)
-        n_should = int(should_see.sum())
-        recall = float(seen.sum() / n_should) if n_should else 0.0
-    f_score = 2.0 * precision * recall / (precision + recall) if precision + recall > 0 else 0.0
-    # The lowest point of a posed mesh is a vertex of its convex hull (trimesh caches the hull).
-    verts_world = transform_points(T_world_model, model.mesh.convex_hull.vertices)
-    gap = float(abs(verts_world[:, 2].min() - config.belt_z_m))
-    score = f_score
-    if config.use_belt_prior:
-        excess = max(0.0, gap - config.belt_tolerance_m)
-        score *= float(np.exp(-((excess / config.belt_tolerance_m) ** 2)))
-    return _Score(score, precision, recall, fitness, rmse, gap)
-
-
-# --- symmetry ---------------------------------------------------------------------------------------
-
-
-def canonicalize_symmetry(model: ObjectModel, T_world_model: NDArray[np.float64]) -> NDArray[np.float64]:
-    """Fix the unobservable rotation of a symmetric model by convention (geometry unchanged).
-
-    "cylinder": rotate about the model's z axis so its x axis is closest to world x (world y when the
-    axis is nearly parallel to world x). "sphere": identity rotation about the sphere's centre
-    (taken as the centre of the mesh's bounding box). Other models are returned as they are.
-    """
-    T = np.asarray(T_world_model, dtype=float)
-    if model.symmetry == "cylinder":
-        R = T[:3, :3]
-        axis = R[:, 2]
-        ref = np.array([1.0, 0.0, 0.0]) if abs(axis[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
-        ref_model = R.T @ ref  # reference direction in the model frame
-        theta = float(np.arctan2(ref_model[1], ref_model[0]))
-        return T @ make_transform(rot_z(theta))
-    if model.symmetry == "sphere":
-        centre = np.asarray(model.mesh.bounds, dtype=float).mean(axis=0)
-        centre_world = transform_points(T, centre)[0]
-        return make_transform(np.eye(3), centre_world - centre)
     return T
 
 
@@ -713,7 +297,7 @@ def register(
         seconds["ransac"] = time.perf_counter() - t0
         coarse_stage("ransac", np.asarray(result.transformation))
     coarse.sort(key=lambda c: -c[0])
-    best: tuple[_Score, str, NDArray[np.float64]] | None = None
+    best: tuple[PoseScore, str, NDArray[np.float64]] | None = None
     for _, name, T_model_world_coarse in coarse[: config.refine_top]:
         t0 = time.perf_counter()
         T_model_world = _icp(observation.pcd, feats.pcd, T_model_world_coarse, config, fine=True)
