@@ -3,7 +3,9 @@
 Rays are cast with MuJoCo's exact ray-mesh intersection (``mujoco.mj_ray`` on a model holding only
 the mesh), which is ~100x faster here than trimesh's pure-Python intersector. The pairing of
 contacts (:mod:`beltgrasp.grasping.facets`) and the inside test of the gripper check
-(:mod:`beltgrasp.grasping.gripper_mesh`) use it.
+(:mod:`beltgrasp.grasping.gripper_mesh`) use it. The system's vectorised single-precision caster
+(:mod:`beltgrasp.perception.raycast`) would be faster, but it changes the planned grasps of two
+built-in models (the measurement is recorded there), so pre-planning keeps this one.
 """
 
 from __future__ import annotations

@@ -20,7 +20,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-import open3d as o3d
 import trimesh
 from numpy.typing import NDArray
 
@@ -29,19 +28,16 @@ from beltgrasp.matching.features import ModelFeatures
 from beltgrasp.matching.registration_types import Observation, RegistrationConfig
 from beltgrasp.objects.model import ObjectModel
 from beltgrasp.perception.clouds import projected_window
+from beltgrasp.perception.raycast import MeshRayScene, pixel_directions
 
-_MEMORY_SCENES: dict[str, o3d.t.geometry.RaycastingScene] = {}
+_MEMORY_SCENES: dict[str, MeshRayScene] = {}
 
 
-def _scene_of(model: ObjectModel) -> o3d.t.geometry.RaycastingScene:
+def _scene_of(model: ObjectModel) -> MeshRayScene:
     """The model's ray-casting scene in its canonical frame (built once per mesh)."""
     scene = _MEMORY_SCENES.get(model.mesh_hash)
     if scene is None:
-        scene = o3d.t.geometry.RaycastingScene()
-        scene.add_triangles(
-            o3d.core.Tensor.from_numpy(np.asarray(model.mesh.vertices, dtype=np.float32)),
-            o3d.core.Tensor.from_numpy(np.asarray(model.mesh.faces, dtype=np.uint32)),
-        )
+        scene = MeshRayScene.of_mesh(model.mesh)
         _MEMORY_SCENES[model.mesh_hash] = scene
     return scene
 
@@ -115,16 +111,9 @@ def score_pose(
         u1 = min(K.width_px, max(window_model[2], mu1) + m)
         v1 = min(K.height_px, max(window_model[3], mv1) + m)
         T_model_camera = T_model_world @ observation.T_world_camera
-        us = np.arange(u0, u1, stride)
-        vs = np.arange(v0, v1, stride)
-        uu, vv = np.meshgrid(us.astype(float), vs.astype(float))
-        dirs_cam = np.stack([(uu - K.cx_px) / K.fx_px, (vv - K.cy_px) / K.fy_px, np.ones_like(uu)], axis=-1)
-        dirs_model = dirs_cam @ T_model_camera[:3, :3].T
-        origin = np.broadcast_to(T_model_camera[:3, 3], dirs_model.shape)
-        rays = np.concatenate([origin, dirs_model], axis=-1).astype(np.float32)
-        ans = _scene_of(model).cast_rays(o3d.core.Tensor.from_numpy(rays))
-        t_hit = ans["t_hit"].numpy().astype(float)
-        expected = np.where(np.isfinite(t_hit), t_hit, 0.0)  # unit-z directions: t is the depth
+        dirs_model = pixel_directions(K, (u0, v0, u1, v1), stride) @ T_model_camera[:3, :3].T
+        hits = _scene_of(model).cast(T_model_camera[:3, 3], dirs_model)
+        expected = np.where(hits.hit, hits.t_hit, 0.0)  # unit-z directions: t is the depth
         observed = np.asarray(observation.depth_m[v0:v1:stride, u0:u1:stride], dtype=float)
         mask = observation.mask[v0:v1:stride, u0:u1:stride]
         hit = expected > 0.0

@@ -5,9 +5,9 @@ or two (pixels on an object's border mix foreground and background depth), holes
 skipped, the points are back-projected and moved to the world frame, voxel-downsampled, cleaned of
 statistical outliers, and given normals oriented toward the camera.
 
-:func:`raycast_depth` renders the expected depth of a posed mesh into a camera with Open3D's
-``RaycastingScene``; the simulator segmenter uses it for full silhouettes and registration for its
-two-sided score.
+:func:`raycast_depth` renders the expected depth of a posed mesh into a camera with the shared
+caster (:mod:`beltgrasp.perception.raycast`); the simulator segmenter uses it for full silhouettes,
+and registration's two-sided score casts through the same caster.
 """
 
 from __future__ import annotations
@@ -26,6 +26,7 @@ from beltgrasp.errors import InputDataError
 from beltgrasp.geometry.camera import PinholeIntrinsics
 from beltgrasp.geometry.se3 import invert, transform_points
 from beltgrasp.interfaces import RGBDFrame
+from beltgrasp.perception.raycast import MeshRayScene, pixel_directions
 
 if TYPE_CHECKING:  # segmentation imports the ray caster from here
     from beltgrasp.perception.segmentation import Detection
@@ -235,24 +236,8 @@ def raycast_depth(
         if window is None:
             return None
     u0, v0, u1, v1 = window
-    scene = o3d.t.geometry.RaycastingScene()
-    scene.add_triangles(
-        o3d.core.Tensor.from_numpy(vertices_camera.astype(np.float32)),
-        o3d.core.Tensor.from_numpy(np.asarray(mesh.faces, dtype=np.uint32)),
-    )
-    uu, vv = np.meshgrid(np.arange(u0, u1, dtype=float), np.arange(v0, v1, dtype=float))
-    dirs = np.stack(
-        [
-            (uu - intrinsics.cx_px) / intrinsics.fx_px,
-            (vv - intrinsics.cy_px) / intrinsics.fy_px,
-            np.ones_like(uu),
-        ],
-        axis=-1,
-    )
-    rays = np.concatenate([np.zeros_like(dirs), dirs], axis=-1).astype(np.float32)
-    ans = scene.cast_rays(o3d.core.Tensor.from_numpy(rays))
-    t_hit = ans["t_hit"].numpy().astype(float)
+    dirs = pixel_directions(intrinsics, (u0, v0, u1, v1))
+    hits = MeshRayScene(vertices_camera, mesh.faces).cast(np.zeros(3), dirs)
     # The ray direction has unit z, so the ray parameter is the depth along the optical axis.
-    depth = np.where(np.isfinite(t_hit), t_hit, 0.0)
-    normals = ans["primitive_normals"].numpy().astype(float)
-    return DepthRender(window=(u0, v0, u1, v1), depth_m=depth, normals_camera=normals)
+    depth = np.where(hits.hit, hits.t_hit, 0.0)
+    return DepthRender(window=(u0, v0, u1, v1), depth_m=depth, normals_camera=hits.normals)
