@@ -35,9 +35,9 @@ import open3d as o3d
 
 from beltgrasp.geometry.se3 import invert, make_transform, rot_z
 from beltgrasp.grasping.grasps import GraspSet
+from beltgrasp.matching.features import model_features
 from beltgrasp.matching.matcher import MatchConfig, match_objects, transfer_grasps
 from beltgrasp.matching.prescreen import NoPreScreener, OfflinePreScreener, model_view_extents
-from beltgrasp.matching.registration import model_features
 from beltgrasp.objects.model import ObjectModel
 from beltgrasp.objects.novel import leave_one_out
 from beltgrasp.objects.ycb import YcbDatabase
@@ -60,7 +60,9 @@ def grasps_of(model: ObjectModel) -> GraspSet:
 
 def valid_share(grasps_world: GraspSet, novel: ObjectModel, T_world_true: np.ndarray) -> float:
     """Share of grasps valid on the novel object's true mesh (see the module docstring)."""
-    from beltgrasp.grasping.antipodal import AntipodalConfig, GripperMeshChecker, MeshRayCaster
+    from beltgrasp.grasping.antipodal_types import AntipodalConfig
+    from beltgrasp.grasping.gripper_mesh import GripperMeshChecker
+    from beltgrasp.grasping.ray_casting import MeshRayCaster
 
     n = len(grasps_world)
     if n == 0:

@@ -39,7 +39,9 @@ class ArmStoppedError(BeltgraspError, RuntimeError):
     world time.
     """
 
-    def __init__(self, message: str, reason: str = "protective_stop", details: dict[str, object] | None = None):
+    def __init__(
+        self, message: str, reason: str = "protective_stop", details: dict[str, object] | None = None
+    ):
         super().__init__(message)
         self.reason = reason
         self.details = dict(details or {})

@@ -22,9 +22,9 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from beltgrasp.errors import BeltgraspError, InputDataError
+from beltgrasp.errors import ArmStoppedError, BeltgraspError, InputDataError
 from beltgrasp.geometry.se3 import make_transform
-from beltgrasp.grasping.antipodal import AntipodalConfig
+from beltgrasp.grasping.antipodal_types import AntipodalConfig
 from beltgrasp.grasping.cache import load_or_plan
 from beltgrasp.grasping.dynamic_planner import (
     ClutterMotion,
@@ -33,15 +33,10 @@ from beltgrasp.grasping.dynamic_planner import (
     FeasibleGrasps,
     grasp_moving_object,
 )
+from beltgrasp.grasping.feasibility import check_grasps_at
 from beltgrasp.grasping.observation import LocalObservation, ObservationConfig, local_observation_pose
-from beltgrasp.grasping.static_planner import (
-    PlannedObject,
-    PlanningObject,
-    StaticPlan,
-    StaticPlannerConfig,
-    check_grasps_at,
-    plan_static,
-)
+from beltgrasp.grasping.static_planner import plan_static
+from beltgrasp.grasping.static_types import PlannedObject, PlanningObject, StaticPlan, StaticPlannerConfig
 from beltgrasp.interfaces import RGBDFrame, World
 from beltgrasp.matching.matcher import (
     MatchConfig,
@@ -94,6 +89,7 @@ class ExecutionConfig:
         lift_m: straight lift after closing (at least; higher when the held object must clear the
             box's rim on the way over).
         lift_s: duration of a lift of ``lift_m`` (longer lifts take proportionally longer).
+        retreat_m: after a protective stop the hand backs straight up this far before going on.
         rim_clearance_m: the held object's bottom passes this far above the box's rim. It hangs
             as far below the TCP as the TCP was above the belt when the jaws closed (measured
             before this: cans held at mid-height were swept into the box's outer wall, 10 of the
@@ -114,6 +110,7 @@ class ExecutionConfig:
     max_approach_turn_rad: float = 1.0
     rim_clearance_m: float = 0.03
     drop_height_m: float = 0.30
+    retreat_m: float = 0.10
 
 
 @dataclass(frozen=True)
@@ -463,6 +460,31 @@ def lift_and_place(
     return times
 
 
+def recover_from_stop(world: World, config: PipelineConfig) -> None:
+    """After a protective stop: unlock the arm, back straight up out of the clutter, open the hand.
+
+    Backing away comes first: the hand rests on what it hit, and opening the jaws there would push
+    into it again.
+
+    Raises:
+        TaskCycleError: the arm cannot be moved clear (the cycle cannot go on safely).
+    """
+    world.arm.clear_fault()
+    kin = kinematics_for(world)
+    q = world.arm.joint_positions()
+    T_up = kin.tcp_pose(q)
+    T_up[2, 3] += config.execution.retreat_m
+    try:
+        world.arm.move(linear_path(kin, q, T_up, config.execution.lift_s), "motion:retreat")
+    except UnreachableError:
+        q_up = q.copy()
+        q_up[1] -= 0.25  # shoulder up: clear of the belt without a straight line
+        world.arm.move(plan_point_to_point(q, q_up, world.arm.limits), "motion:retreat")
+    except ArmStoppedError as exc:
+        raise TaskCycleError(f"the arm stopped again while backing away from a collision: {exc}") from exc
+    world.gripper.open()
+
+
 def attempt_record(attempt: DynamicAttempt) -> dict[str, Any]:
     """The JSON record of one Algorithm 1 run."""
     return {
@@ -488,6 +510,7 @@ def attempt_record(attempt: DynamicAttempt) -> dict[str, Any]:
             for s in attempt.tries
         ],
         "reason": attempt.reason,
+        "protective_stop": attempt.protective_stop,
     }
 
 
@@ -538,6 +561,8 @@ def dynamic_grasping(
             attempt = grasp_moving_object(entry.name, m, check_at, actions, world.clock, config.dynamic)
         except UnreachableError as exc:
             attempt = DynamicAttempt(object=entry.name, t_2_s=m.t_2_s, reason=f"unreachable: {exc}")
+        if attempt.protective_stop is not None:
+            recover_from_stop(world, config)
         record = attempt_record(attempt)
         record["sequence_rank"] = k
         record["closed_width_m"] = round(world.gripper.width_m(), 5)

@@ -15,11 +15,18 @@ from typing import Any
 import numpy as np
 import pytest
 
+from beltgrasp.errors import ArmStoppedError
 from beltgrasp.experiments.judge import EpisodeJudge, classify
 from beltgrasp.geometry.se3 import make_transform, rot_x
 from beltgrasp.objects.database import open_database
 from beltgrasp.objects.model import ObjectModel, PlacedObject
-from beltgrasp.pipeline import PipelineConfig, WorldGraspActions, kinematics_for, lift_and_place
+from beltgrasp.pipeline import (
+    PipelineConfig,
+    WorldGraspActions,
+    kinematics_for,
+    lift_and_place,
+    recover_from_stop,
+)
 from beltgrasp.world.sim import SimWorld
 
 CONFIG = PipelineConfig()
@@ -94,17 +101,31 @@ def test_closing_beside_the_object_is_a_performed_miss(can: ObjectModel) -> None
         assert verdict["performed"] and not verdict["closed_on_target"]
 
 
-def test_a_hand_landing_on_the_object_is_a_collision_with_its_force(can: ObjectModel) -> None:
+def test_a_hand_landing_on_the_object_is_a_protective_stop_and_a_collision(can: ObjectModel) -> None:
     with _world([(can, CAN_XY)]) as world:
         judge = EpisodeJudge(world)
         # 5 cm beside the can's axis, 4 cm above the belt: one finger comes down on the lid.
-        record = _close_at(world, judge, _top_grasp(CAN_XY[0], CAN_XY[1] + 0.05, 0.04), 0.07)
+        with pytest.raises(ArmStoppedError, match="protective stop") as stop:
+            _close_at(world, judge, _top_grasp(CAN_XY[0], CAN_XY[1] + 0.05, 0.04), 0.07)
+        limit = world.config.arm.protective_stop_force_n
+        assert stop.value.details["force_n"] > limit and stop.value.details["part"] in ("hand", "pad")
+        # The arm holds where it stopped and refuses motions until the fault is cleared.
+        q = world.arm.joint_positions()
+        world.clock.wait(0.2)
+        assert np.allclose(world.arm.joint_positions(), q, atol=1e-6)
+        with pytest.raises(ArmStoppedError):
+            world.arm.move_to(q)
+        record: dict[str, Any] = {"object": "can0", "grasped": False, "protective_stop": stop.value.details}
+        judge.closed(record)
+        recover_from_stop(world, CONFIG)  # unlocks, opens, backs away up
+        assert world.tcp_pose()[2, 3] > 0.04 + CONFIG.execution.retreat_m - 0.01
         verdict = classify(record, target=0)
-        assert verdict["outcome"] == "collision"
-        assert verdict["performed"] and verdict["collided_with"] == [0]
+        assert verdict["outcome"] == "collision" and verdict["performed"]
+        assert verdict["collided_with"] == [0]
         (contact,) = record["contacts_before_close"]
-        assert contact["instance"] == 0 and contact["peak_force_n"] > 1.0
-        assert set(contact["parts"]) - {"pad"}  # fingers or palm, not only the pads
+        assert contact["instance"] == 0 and contact["peak_force_n"] > limit
+        # The can was stopped against, not driven through the belt (the kinematic arm used to).
+        assert world.object_pose(0)[2, 3] > -0.01
 
 
 def test_the_jaws_opening_during_the_lift_is_a_slip(can: ObjectModel) -> None:

@@ -12,8 +12,9 @@ Outcomes of an attempt:
 - not performed: ``no_feasible_grasp_before_belt_end``, ``unreachable``, ``cycle_error`` (a stage
   before grasping failed; the reason is kept);
 - performed: ``success`` (the object held at closing ends inside the box, never having left the pads
-  before the gripper opened over it), ``missed`` (closed on nothing), ``collision`` (closed on nothing
-  after the robot hit an object on the way in), ``slipped`` (lost while lifting),
+  before the gripper opened over it), ``missed`` (closed on nothing), ``collision`` (a protective
+  stop ended the grasp, or it closed on nothing after the robot hit an object on the way in),
+  ``slipped`` (lost while lifting),
   ``dropped_in_transit`` (lost while carrying) and ``not_in_box`` (released but outside the box).
 """
 
@@ -117,6 +118,12 @@ def classify(record: dict[str, Any], target: int | None) -> dict[str, Any]:
     out = dict(record)
     held = list(record.get("held_instances") or [])
     out["collided_with"] = collided_with(record, target)
+    if record.get("protective_stop"):
+        # The robot was executing the grasp when it hit something hard enough to stop.
+        out["performed"] = True
+        out["closed_on_target"] = False
+        out["outcome"] = "collision"
+        return out
     if not record.get("grasped"):
         out["performed"] = False
         out["closed_on_target"] = False

@@ -210,6 +210,11 @@ def _crash_in_parent(task: EpisodeTask, error: str) -> dict[str, Any]:
     return with_sweep_fields(task, crashed_record(task, error))
 
 
+def _broke(fut: Future[dict[str, Any]]) -> bool:
+    """Whether a finished future failed because its worker process died."""
+    return isinstance(fut.exception(), BrokenProcessPool)
+
+
 def run_local(
     tasks: Sequence[EpisodeTask], workers: int, episode_fn: EpisodeFn | None, on_record: OnRecord
 ) -> None:
@@ -223,6 +228,9 @@ def run_local(
     """
     pending = deque(tasks)
     deaths: Counter[str] = Counter()
+    # A dead worker breaks the whole pool, failing every episode in flight. Only an episode that was
+    # alone in flight is surely to blame; the others are re-run alone (suspects) until they are.
+    suspects: set[str] = set()
     ctx = multiprocessing.get_context("spawn")
     # Spawned workers import numpy before the initializer runs, so they must inherit the pinned env.
     with environment(worker_env()):
@@ -230,9 +238,13 @@ def run_local(
             pool = ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=init_worker)
             inflight: dict[Future[dict[str, Any]], EpisodeTask] = {}
             broken = False
+            at_break: int | None = None
             try:
                 while (pending and not broken) or inflight:
                     while pending and not broken and len(inflight) < workers:
+                        solo = pending[0].key in suspects
+                        if inflight and (solo or any(t.key in suspects for t in inflight.values())):
+                            break  # a suspect runs alone
                         t = pending.popleft()
                         try:
                             inflight[pool.submit(run_task, t, episode_fn)] = t
@@ -242,13 +254,19 @@ def run_local(
                     if not inflight:
                         break
                     done, _ = wait(list(inflight), return_when=FIRST_COMPLETED)
+                    if at_break is None and any(_broke(f) for f in done):
+                        at_break = len(inflight)  # every episode in flight now dies with the pool
+                    alone = at_break == 1
                     for fut in done:
                         t = inflight.pop(fut)
                         try:
                             record = fut.result()
                         except BrokenProcessPool:
                             broken = True
-                            deaths[t.key] += 1
+                            if alone or t.key in suspects:
+                                deaths[t.key] += 1
+                            else:
+                                suspects.add(t.key)
                             if deaths[t.key] > WORKER_DEATHS_ALLOWED:
                                 died = "the worker process died twice running this episode"
                                 on_record(_crash_in_parent(t, died))
@@ -260,6 +278,7 @@ def run_local(
                             continue
                         except Exception:
                             record = _crash_in_parent(t, traceback.format_exc())
+                        suspects.discard(t.key)
                         on_record(record)
             except BaseException:
                 # Ctrl-C or a kill: stop the workers now instead of waiting minutes for their episodes.

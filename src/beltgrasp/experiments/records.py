@@ -12,7 +12,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from beltgrasp.grasping.observation import LocalObservation
-from beltgrasp.grasping.static_planner import PlannedObject, StaticPlan
+from beltgrasp.grasping.static_types import PlannedObject, StaticPlan
 from beltgrasp.interfaces import TimelineEntry
 from beltgrasp.matching.matcher import MatchResult
 from beltgrasp.objects.database import ObjectDatabase

@@ -21,11 +21,12 @@ from __future__ import annotations
 import logging
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Protocol
+from typing import Any, Protocol
 
 import numpy as np
 from numpy.typing import NDArray
 
+from beltgrasp.errors import ArmStoppedError
 from beltgrasp.grasping.grasps import GraspSet
 from beltgrasp.interfaces import Clock
 
@@ -160,6 +161,8 @@ class DynamicAttempt:
         grasp_index: index of the chosen grasp in the object's static grasps.
         T_world_grasp: the executed grasp pose (4, 4).
         reason: why it did not grasp, when it did not.
+        protective_stop: what stopped the arm ("time_s", "force_n", "part"), when a protective
+            stop ended the attempt on the way to or into the grasp.
     """
 
     object: str
@@ -175,6 +178,7 @@ class DynamicAttempt:
     T_world_grasp: NDArray[np.float64] | None = None
     width_m: float | None = None
     reason: str | None = None
+    protective_stop: dict[str, Any] | None = None
 
 
 def choose_grasp(
@@ -219,6 +223,25 @@ def grasp_moving_object(
     """
     cfg = config or DynamicPlannerConfig()
     attempt = DynamicAttempt(object=name, t_2_s=motion.t_2_s)
+    try:
+        return _algorithm_1(attempt, motion, check_at, robot, clock, cfg)
+    except ArmStoppedError as exc:
+        # The arm hit something hard enough to stop (on the way to a pregrasp or into the grasp):
+        # the attempt ends here, the caller recovers the arm.
+        log.warning("%s: %s", name, exc)
+        attempt.reason = f"protective_stop: {exc}"
+        attempt.protective_stop = dict(exc.details)
+        return attempt
+
+
+def _algorithm_1(
+    attempt: DynamicAttempt,
+    motion: ClutterMotion,
+    check_at: Callable[[NDArray[np.float64], NDArray[np.float64]], FeasibleGrasps],
+    robot: GraspActions,
+    clock: Clock,
+    cfg: DynamicPlannerConfig,
+) -> DynamicAttempt:
     n = cfg.first_n
     while (n - 2) * cfg.dt_s <= cfg.max_lookahead_s:
         t_n = motion.t_2_s + (n - 2) * cfg.dt_s
@@ -257,5 +280,5 @@ def grasp_moving_object(
             return attempt
         n += 1
     attempt.reason = "no_feasible_grasp_before_belt_end"
-    log.info("%s: no future state within %.0f s met the time condition", name, cfg.max_lookahead_s)
+    log.info("%s: no future state within %.0f s met the time condition", attempt.object, cfg.max_lookahead_s)
     return attempt

@@ -103,6 +103,10 @@ FORCE_CHECK_EVERY_STEPS = 2
 """Physics steps between checks of the protective stop's contact forces (4 ms at the 2 ms step)."""
 
 
+RECOVERY_GRACE_S = 0.5
+"""Seconds after a protective stop is unlocked during which contact forces do not stop the arm again."""
+
+
 class SimArm:
     """The UR5e, following joint trajectories in world time."""
 
@@ -112,6 +116,7 @@ class SimArm:
         self.protective_stop_force_n = protective_stop_force_n
         self.fault: ArmStoppedError | None = None
         self._contacts: RobotContacts | None = None
+        self._grace_until_s = -1.0
         m = world.model
         self._qadr = np.array([m.jnt_qposadr[m.joint(ARM_PREFIX + j).id] for j in ARM_JOINTS])
         self._dadr = np.array([m.jnt_dofadr[m.joint(ARM_PREFIX + j).id] for j in ARM_JOINTS])
@@ -177,8 +182,13 @@ class SimArm:
         self._hold = self.joint_positions()
 
     def clear_fault(self) -> None:
-        """Unlock a protective stop: the arm accepts motions again."""
+        """Unlock a protective stop: the arm accepts motions again.
+
+        The force check then rests for ``RECOVERY_GRACE_S``: the arm stopped in contact, and the
+        move that backs it away starts against what it hit.
+        """
         self.fault = None
+        self._grace_until_s = float(self._w.data.time) + RECOVERY_GRACE_S
 
     def _check_forces(self) -> None:
         """The protective stop: a robot-object contact force above the limit stops the arm.
@@ -187,6 +197,8 @@ class SimArm:
         grip, internal to the hand, not an external push the arm's force sensing would feel.
         """
         if self._contacts is None or self.fault is not None or self.protective_stop_force_n <= 0.0:
+            return
+        if self._w.data.time < self._grace_until_s:
             return
         include_pads = not self._w.gripper.is_squeezing()
         worst = max(self._contacts.current(include_pads), key=lambda c: c[2], default=None)

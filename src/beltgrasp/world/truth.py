@@ -94,8 +94,10 @@ class RobotContacts:
         robot = self._robot if include_pads else self._robot & ~self._pads
         hits = np.flatnonzero(
             touching
-            & ((robot[geoms[:, 0]] & (self._instance[geoms[:, 1]] >= 0))
-               | (robot[geoms[:, 1]] & (self._instance[geoms[:, 0]] >= 0)))
+            & (
+                (robot[geoms[:, 0]] & (self._instance[geoms[:, 1]] >= 0))
+                | (robot[geoms[:, 1]] & (self._instance[geoms[:, 0]] >= 0))
+            )
         )
         out = []
         for k in hits:
