@@ -47,11 +47,13 @@ import numpy as np
 
 from beltgrasp.experiments.episode import cell_geometry
 from beltgrasp.grasping.cache import load_or_plan
+from beltgrasp.grasping.transfer import transfer_grasps
 from beltgrasp.matching.features import model_features
-from beltgrasp.matching.matcher import MatchConfig, MatchResult, transfer_grasps
+from beltgrasp.matching.matcher import MatchConfig, MatchResult
 from beltgrasp.matching.prescreen import model_view_extents
 from beltgrasp.matching.registration_types import RegistrationConfig
-from beltgrasp.objects.database import ObjectDatabase, open_database
+from beltgrasp.objects import open_database
+from beltgrasp.objects.database import ObjectDatabase
 from beltgrasp.objects.model import ObjectModel
 from beltgrasp.objects.scenarios import load_scenario, scenario_ids
 from beltgrasp.perception.segmentation import ObjectTruth, SimSegmenter, SimSegmenterConfig

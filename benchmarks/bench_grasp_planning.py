@@ -28,7 +28,7 @@ import numpy as np
 from beltgrasp.grasping.antipodal import plan_antipodal_grasps
 from beltgrasp.grasping.antipodal_types import AntipodalConfig
 from beltgrasp.grasping.facets import segment_facets
-from beltgrasp.objects.database import open_database
+from beltgrasp.objects import open_database
 from beltgrasp.objects.model import ObjectModel
 from beltgrasp.objects.ycb import find_ycb_root
 

@@ -44,8 +44,8 @@ from beltgrasp.grasping.feasibility import (
 from beltgrasp.grasping.reachability import solve_ik
 from beltgrasp.grasping.static_planner import clutter_offset, plan_static
 from beltgrasp.grasping.static_types import PlanningObject, StaticPlannerConfig
-from beltgrasp.matching.matcher import transfer_grasps
-from beltgrasp.objects.database import open_database
+from beltgrasp.grasping.transfer import transfer_grasps
+from beltgrasp.objects import open_database
 from beltgrasp.robot.gripper import ROBOTIQ_2F140
 from beltgrasp.robot.kinematics import UR5eKinematics
 

@@ -22,7 +22,8 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 import numpy as np
 
 from beltgrasp.experiments.scene import demo_clutter
-from beltgrasp.objects.database import ObjectDatabase, open_database
+from beltgrasp.objects import open_database
+from beltgrasp.objects.database import ObjectDatabase
 from beltgrasp.objects.ycb import find_ycb_root
 from beltgrasp.pipeline import PipelineConfig, move_camera_to
 from beltgrasp.robot.camera_poses import diagonal_view

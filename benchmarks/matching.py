@@ -35,8 +35,9 @@ import open3d as o3d
 
 from beltgrasp.geometry.se3 import invert, make_transform, rot_z
 from beltgrasp.grasping.grasps import GraspSet
+from beltgrasp.grasping.transfer import transfer_grasps
 from beltgrasp.matching.features import model_features
-from beltgrasp.matching.matcher import MatchConfig, match_objects, transfer_grasps
+from beltgrasp.matching.matcher import MatchConfig, match_objects
 from beltgrasp.matching.prescreen import NoPreScreener, OfflinePreScreener, model_view_extents
 from beltgrasp.objects.model import ObjectModel
 from beltgrasp.objects.novel import leave_one_out

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from beltgrasp.geometry.se3 import make_transform, rot_x, rot_z
-from beltgrasp.objects.database import open_database
+from beltgrasp.objects import open_database
 from beltgrasp.objects.model import PlacedObject
 from beltgrasp.pipeline import PipelineConfig, WorldGraspActions, kinematics_for, lift_and_place
 from beltgrasp.world.config import WorkcellConfig

@@ -37,13 +37,13 @@ from beltgrasp.grasping.feasibility import check_grasps_at
 from beltgrasp.grasping.observation import LocalObservation, ObservationConfig, local_observation_pose
 from beltgrasp.grasping.static_planner import plan_static
 from beltgrasp.grasping.static_types import PlannedObject, PlanningObject, StaticPlan, StaticPlannerConfig
+from beltgrasp.grasping.transfer import transfer_match_grasps
 from beltgrasp.interfaces import RGBDFrame, World
 from beltgrasp.matching.matcher import (
     MatchConfig,
     MatchResult,
     match_objects,
     posed_reference_points,
-    transfer_match_grasps,
 )
 from beltgrasp.matching.prescreen import PrescreenConfig, make_prescreener
 from beltgrasp.objects.database import ObjectDatabase

@@ -69,7 +69,7 @@ def cache_probe_episode(task: EpisodeTask) -> dict[str, Any]:
     it plans anything.
     """
     from beltgrasp.grasping.cache import load_cached
-    from beltgrasp.objects.database import open_database
+    from beltgrasp.objects import open_database
     from beltgrasp.robot.gripper import gripper_preset
 
     cfg = episode_config(task.config_overrides, task.prescreen)

@@ -17,7 +17,8 @@ from beltgrasp.errors import InputDataError
 from beltgrasp.experiments.episode import run_episode
 from beltgrasp.experiments.inspect import run_plan
 from beltgrasp.experiments.settings import Settings
-from beltgrasp.objects.database import ObjectDatabase, open_database
+from beltgrasp.objects import open_database
+from beltgrasp.objects.database import ObjectDatabase
 
 FROZEN = Settings().with_overrides({"clock": {"compute_time_scale": 0.0}})
 SCENARIO, SPEED = "P1-C1-A3", 11.0  # three cans at 11 cm/s: one target, about 6 s here

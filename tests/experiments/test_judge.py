@@ -18,7 +18,7 @@ import pytest
 from beltgrasp.errors import ArmStoppedError
 from beltgrasp.experiments.judge import EpisodeJudge, classify
 from beltgrasp.geometry.se3 import make_transform, rot_x
-from beltgrasp.objects.database import open_database
+from beltgrasp.objects import open_database
 from beltgrasp.objects.model import ObjectModel, PlacedObject
 from beltgrasp.pipeline import (
     PipelineConfig,

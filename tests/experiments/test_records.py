@@ -10,7 +10,7 @@ import pytest
 from beltgrasp.experiments.records import match_record
 from beltgrasp.geometry.se3 import make_transform, rot_z
 from beltgrasp.matching.matcher import MatchResult
-from beltgrasp.objects.database import open_database
+from beltgrasp.objects import open_database
 
 
 def _match(reference: str | None, T: np.ndarray | None, scale: float, instance: int | None) -> MatchResult:

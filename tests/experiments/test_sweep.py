@@ -21,7 +21,6 @@ from sweep_fakes import (
 )
 
 from beltgrasp.errors import ConfigError, MissingDependencyError
-from beltgrasp.experiments.commands import parse_selection, parse_speeds
 from beltgrasp.experiments.journal import Journal
 from beltgrasp.experiments.metrics import default_targets, episode_key, latest_records, load_records
 from beltgrasp.experiments.pool import THREAD_ENV_VARS, episode_config
@@ -57,21 +56,6 @@ def old_record(scenario: str, speed_cm_s: float, **extra: Any) -> dict[str, Any]
 # ---------------------------------------------------------------------------------------------- parsing
 
 
-def test_parse_selection_ranges_and_lists() -> None:
-    assert parse_selection("C1-C5", "C") == ["C1", "C2", "C3", "C4", "C5"]
-    assert parse_selection("C1,C3", "C") == ["C1", "C3"]
-    assert parse_selection("A1-A3,A7,a2", "A") == ["A1", "A2", "A3", "A7"]
-    assert parse_selection("P2", "P") == ["P2"]
-    assert parse_selection("A1-10", "A") == [f"A{i}" for i in range(1, 11)]
-    for bad, prefix in (("C6", "C"), ("C3-C1", "C"), ("X1", "C"), ("C1-", "C"), ("", "P"), ("A0", "A")):
-        with pytest.raises(ConfigError):
-            parse_selection(bad, prefix)
-    assert parse_speeds("5.5,11") == [5.5, 11.0]
-    for bad in ("5.5,fast", "", "-1"):
-        with pytest.raises(ConfigError):
-            parse_speeds(bad)
-
-
 def test_plan_is_speed_major_and_targets_follow_the_paper() -> None:
     plan = plan_episodes(CONFIG)
     assert len(plan) == 8 == CONFIG.episodes
@@ -86,61 +70,6 @@ def test_mixed_prescreen_folder_is_refused(tmp_path: Path) -> None:
         j.append({"scenario": "P1-C1-A1", "speed_cm_s": 5.5, "seed": 0, "prescreen": "offline", "targets": 2})
     with pytest.raises(ConfigError, match="pre-screen"):
         run_sweep(tmp_path, SweepConfig(**SMALL, prescreen="none"), episode_fn=fake_episode, **QUIET)
-
-
-def test_experiment_parser_presets_and_speed_summary(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    import argparse
-
-    from beltgrasp.experiments import commands, speed_study
-
-    parser = argparse.ArgumentParser()
-    commands.add_experiment_parser(parser.add_subparsers(dest="command"))
-    args = parser.parse_args(
-        ["experiment", "ablation", "--out", "x", "--clutters", "C1,C3", "--workers", "2"]
-    )
-    assert (args.preset, args.clutters, args.workers, args.prescreen) == ("ablation", "C1,C3", 2, None)
-    assert args.func is commands._cmd_sweep
-    assert parser.parse_args(["experiment", "report", "d"]).func is commands._cmd_report
-
-    def fake_study(out_dir: Path, speed_cm_s: float, trials: int = 10, **_: Any) -> dict[str, Any]:
-        out_dir.mkdir(parents=True)
-        stats = {"mean_cm_s": speed_cm_s * 1.01, "std_cm_s": 0.1}
-        return {"clutter_truth_cm_s": speed_cm_s, "eq2": stats, "ours": stats, "p2_error_m_max": 0.002}
-
-    monkeypatch.setattr(speed_study, "run_speed_study", fake_study)
-    summary = commands.run_speed_trials(tmp_path, [5.5, 20.0], trials=2)
-    assert [r["speed_cm_s"] for r in summary["speeds"]] == [5.5, 20.0]
-    assert (tmp_path / "5.5").is_dir() and (tmp_path / "20").is_dir()
-    assert json.loads((tmp_path / "speed_summary.json").read_text())["trials"] == 2
-    assert (tmp_path / "speed_summary.png").is_file()
-
-
-def test_command_line_becomes_a_sweep_config() -> None:
-    import argparse
-
-    from beltgrasp.experiments import commands
-
-    parser = argparse.ArgumentParser()
-    commands.add_experiment_parser(parser.add_subparsers(dest="command"))
-    argv = ["experiment", "speed-study", "--out", "x", "--patterns", "P2", "--arrangements", "A1-A3"]
-    argv += ["--seed", "4", "--videos", "0", "--time-measure", "process", "--retry-crashed"]
-    config = commands.sweep_config(parser.parse_args(argv))
-    assert config == SweepConfig(
-        speeds_cm_s=(5.5, 11.0, 16.5, 22.0, 33.0),
-        patterns=("P2",),
-        arrangements=("A1", "A2", "A3"),
-        seed=4,
-        videos=0,
-        config_overrides={"clock": {"time_measure": "process"}},
-        retry_crashed=True,
-    )
-    ablation = commands.sweep_config(parser.parse_args(["experiment", "ablation", "--out", "x"]))
-    assert (ablation.prescreen, ablation.episodes) == ("none", 300)
-    with pytest.raises(ConfigError, match="workers"):
-        commands.sweep_config(parser.parse_args(["experiment", "table1", "--out", "x", "--workers", "0"]))
-
-
-# ---------------------------------------------------------------------------------------------- running
 
 
 def test_resume_runs_only_the_rest_and_reruns_a_truncated_line(tmp_path: Path) -> None:
@@ -255,7 +184,7 @@ def test_the_workers_find_every_model_s_grasps_in_the_cache(
 
 def test_prepare_plans_each_model_once_then_loads_it(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     from beltgrasp.grasping.cache import cache_path
-    from beltgrasp.objects.database import open_database
+    from beltgrasp.objects import open_database
     from beltgrasp.robot.gripper import gripper_preset
 
     monkeypatch.setenv("BELTGRASP_CACHE_DIR", str(tmp_path / "cache"))

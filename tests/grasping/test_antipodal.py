@@ -15,7 +15,7 @@ from beltgrasp.grasping.antipodal_types import REJECTION_REASONS, AntipodalConfi
 from beltgrasp.grasping.facets import segment_facets
 from beltgrasp.grasping.gripper_mesh import GripperMeshChecker, triangles_overlap_box
 from beltgrasp.grasping.ray_casting import MeshRayCaster
-from beltgrasp.objects.database import open_database
+from beltgrasp.objects import open_database
 from beltgrasp.robot.gripper import ROBOTIQ_2F140
 
 SURFACE_TOL_M = 1e-3

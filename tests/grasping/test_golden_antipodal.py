@@ -17,7 +17,7 @@ from golden_compare import check_golden
 
 from beltgrasp.grasping.antipodal import plan_antipodal_grasps
 from beltgrasp.grasping.grasps import GraspSet
-from beltgrasp.objects.database import open_database
+from beltgrasp.objects import open_database
 
 HASH_DECIMALS = 7
 FIRST_GRASPS = 3

@@ -28,7 +28,7 @@ from golden_compare import check_golden
 
 from beltgrasp.experiments.scenarios import load_scenario
 from beltgrasp.experiments.settings import Settings
-from beltgrasp.objects.database import open_database
+from beltgrasp.objects import open_database
 from beltgrasp.perception.segmentation import ObjectTruth, SimSegmenter, SimSegmenterConfig
 from beltgrasp.pipeline import global_detection, planning_objects, similarity_matching, static_planning
 from beltgrasp.world.sim import SimWorld

@@ -9,7 +9,7 @@ from numpy.typing import NDArray
 
 from beltgrasp.geometry.camera import D435_COLOR_640x480
 from beltgrasp.interfaces import RGBDFrame
-from beltgrasp.perception.clouds import raycast_depth
+from beltgrasp.perception.raycast import raycast_depth
 from beltgrasp.robot.camera_poses import diagonal_view
 
 GLOBAL_EYE_M = (-0.55, 0.22, 0.62)

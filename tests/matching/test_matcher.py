@@ -7,9 +7,10 @@ import pytest
 
 from beltgrasp.geometry.se3 import make_transform, rot_z
 from beltgrasp.grasping.grasps import GraspSet
-from beltgrasp.matching.matcher import MatchConfig, match_objects, transfer_grasps
+from beltgrasp.grasping.transfer import transfer_grasps
+from beltgrasp.matching.matcher import MatchConfig, match_objects
 from beltgrasp.matching.prescreen import NoPreScreener
-from beltgrasp.objects.database import open_database
+from beltgrasp.objects import open_database
 from beltgrasp.perception.segmentation import Detection
 
 
@@ -97,7 +98,7 @@ def test_larger_object_matched_to_a_smaller_model_scaled(db, render_frame) -> No
     """A soup can 1.35 times its size is matched to the soup can at about that scale, beating a
     taller model at its own size; its transferred grasps open wider and stay inside the stroke."""
     from beltgrasp.grasping.cache import load_or_plan
-    from beltgrasp.matching.matcher import transfer_match_grasps
+    from beltgrasp.grasping.transfer import transfer_match_grasps
     from beltgrasp.robot.gripper import ROBOTIQ_2F140
 
     can = db.get("005_tomato_soup_can")

@@ -25,7 +25,8 @@ from beltgrasp.matching.prescreen import (
     normalize_category,
     size_fit,
 )
-from beltgrasp.objects.database import ObjectDatabase, open_database
+from beltgrasp.objects import open_database
+from beltgrasp.objects.database import ObjectDatabase
 from beltgrasp.perception.clouds import ObjectCloud
 from beltgrasp.perception.segmentation import Detection
 

@@ -10,7 +10,7 @@ from beltgrasp.matching.features import model_features
 from beltgrasp.matching.registration import prepare_observation, register
 from beltgrasp.matching.registration_types import RegistrationConfig
 from beltgrasp.matching.scoring import canonicalize_symmetry
-from beltgrasp.objects.database import open_database
+from beltgrasp.objects import open_database
 from beltgrasp.perception.clouds import object_cloud
 from beltgrasp.perception.segmentation import Detection
 

@@ -8,8 +8,9 @@ import pytest
 from object_checks import write_ycb_item
 
 from beltgrasp.errors import InputDataError
+from beltgrasp.objects import open_database
 from beltgrasp.objects.builtin import BuiltinDatabase, build_builtin
-from beltgrasp.objects.database import ObjectDatabase, open_database
+from beltgrasp.objects.database import ObjectDatabase
 from beltgrasp.objects.ycb import YcbDatabase
 
 

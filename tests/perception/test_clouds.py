@@ -12,7 +12,8 @@ from beltgrasp.errors import InputDataError
 from beltgrasp.geometry.camera import PinholeIntrinsics
 from beltgrasp.geometry.se3 import look_at, make_transform
 from beltgrasp.interfaces import RGBDFrame
-from beltgrasp.perception.clouds import CloudConfig, erode_mask, object_cloud, raycast_depth
+from beltgrasp.perception.clouds import CloudConfig, erode_mask, object_cloud
+from beltgrasp.perception.raycast import raycast_depth
 from beltgrasp.perception.segmentation import Detection
 
 K = PinholeIntrinsics.from_fov(320, 240, math.radians(69.0), math.radians(42.0))

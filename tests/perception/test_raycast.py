@@ -7,7 +7,7 @@ import trimesh
 
 from beltgrasp.geometry.camera import D435_COLOR_640x480
 from beltgrasp.grasping.ray_casting import MeshRayCaster
-from beltgrasp.objects.database import open_database
+from beltgrasp.objects import open_database
 from beltgrasp.perception.raycast import MeshRayScene, pixel_directions
 
 # Single precision: an ulp at 0.5 m is 6e-8 m.

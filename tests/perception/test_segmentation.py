@@ -12,7 +12,7 @@ from beltgrasp.errors import InputDataError
 from beltgrasp.geometry.camera import PinholeIntrinsics
 from beltgrasp.geometry.se3 import look_at, make_transform
 from beltgrasp.interfaces import RGBDFrame
-from beltgrasp.perception.clouds import raycast_depth
+from beltgrasp.perception.raycast import raycast_depth
 from beltgrasp.perception.segmentation import (
     Detection,
     ModelSegmenter,

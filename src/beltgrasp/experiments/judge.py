@@ -23,7 +23,7 @@ from __future__ import annotations
 from typing import Any
 
 from beltgrasp.world.sim import SimWorld
-from beltgrasp.world.truth import ContactWatch, held_instances
+from beltgrasp.world.truth import ContactWatch
 
 NOT_PERFORMED = ("no_feasible_grasp_before_belt_end", "unreachable", "cycle_error")
 PERFORMED = ("success", "missed", "collision", "slipped", "dropped_in_transit", "not_in_box")
@@ -57,13 +57,13 @@ class EpisodeJudge:
         self._count += 1
         if self.held is None or self.lost_at_s is not None or self._count % self._every:
             return
-        if self.held not in held_instances(self.world):
+        if self.held not in self.world.held_instances():
             self.lost_at_s = float(self.world.data.time)
 
     def closed(self, record: dict[str, Any]) -> None:
         """The jaws closed (or the attempt ended): what they hold and what the robot touched on the way."""
         self.watch.stop()
-        held = held_instances(self.world)
+        held = self.world.held_instances()
         record["held_instances"] = held
         record["contacts_before_close"] = [c.to_json() for c in self.watch.records.values()]
         self.held = held[0] if held and record.get("grasped") else None

@@ -10,7 +10,7 @@ from numpy.typing import NDArray
 from beltgrasp.interfaces import RGBDFrame
 from beltgrasp.matching.matcher import MatchResult
 from beltgrasp.objects.database import ObjectDatabase
-from beltgrasp.perception.clouds import raycast_depth
+from beltgrasp.perception.raycast import raycast_depth
 from beltgrasp.perception.segmentation import Detection
 
 _COLOURS = np.array(

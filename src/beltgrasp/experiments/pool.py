@@ -130,7 +130,7 @@ _DATABASES: dict[str, ObjectDatabase] = {}
 def run_real_episode(task: EpisodeTask) -> dict[str, Any]:
     """The default episode function: :func:`beltgrasp.experiments.episode.run_episode` on the task."""
     from beltgrasp.experiments.episode import run_episode
-    from beltgrasp.objects.database import open_database
+    from beltgrasp.objects import open_database
 
     if task.database not in _DATABASES:
         _DATABASES[task.database] = open_database(task.database)

@@ -26,11 +26,13 @@ from tqdm import tqdm
 from beltgrasp.cell import Cell
 from beltgrasp.errors import BeltgraspError, InputDataError
 from beltgrasp.experiments.episode import episode_world
+from beltgrasp.experiments.metrics import speed_label
 from beltgrasp.experiments.settings import Settings
 from beltgrasp.geometry.camera import PinholeIntrinsics
 from beltgrasp.geometry.se3 import transform_points
 from beltgrasp.interfaces import RGBDFrame
-from beltgrasp.objects.database import ObjectDatabase, open_database
+from beltgrasp.objects import open_database
+from beltgrasp.objects.database import ObjectDatabase
 from beltgrasp.perception.speed_plot import plot_speed_trials
 from beltgrasp.pipeline import local_detection, plan_cycle
 from beltgrasp.world.sim import SimWorld
@@ -200,3 +202,61 @@ def run_speed_study(
         title=f"Belt speed estimates at {speed_cm_s} cm/s ({trials} trials)",
     )
     return result
+
+
+def run_speed_trials(
+    out_dir: Path, speeds_cm_s: list[float], trials: int, settings: Settings | None = None
+) -> dict[str, Any]:
+    """``run_speed_study`` per speed into ``out_dir/<speed>/``, plus ``speed_summary.json`` and ``.png``."""
+    out_dir.mkdir(parents=True, exist_ok=True)
+    summary: dict[str, Any] = {"trials": trials, "speeds": []}
+    for s in speeds_cm_s:
+        r = run_speed_study(out_dir / speed_label(s), s, trials, settings=settings)
+        summary["speeds"].append(
+            {
+                "speed_cm_s": s,
+                "clutter_truth_cm_s": r["clutter_truth_cm_s"],
+                "eq2": {k: v for k, v in r["eq2"].items()},
+                "ours": {k: v for k, v in r["ours"].items()},
+                "p2_error_m_max": r["p2_error_m_max"],
+                "paper": r.get("paper"),
+            }
+        )
+    (out_dir / "speed_summary.json").write_text(json.dumps(summary, indent=2))
+    _plot_speed_summary(summary, out_dir / "speed_summary.png")
+    return summary
+
+
+def _plot_speed_summary(summary: dict[str, Any], path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    rows = summary["speeds"]
+    truth = [r["speed_cm_s"] for r in rows]
+    fig, ax = plt.subplots(figsize=(6.0, 4.0))
+    for key, label, dx in (("eq2", "eq. 2", -0.15), ("ours", "least squares", 0.15)):
+        err = [r[key]["mean_cm_s"] - r["speed_cm_s"] for r in rows]
+        std = [r[key]["std_cm_s"] for r in rows]
+        ax.errorbar([t + dx for t in truth], err, yerr=std, fmt="o", capsize=3, label=label)
+    paper = [(r["speed_cm_s"], r["paper"]) for r in rows if r.get("paper")]
+    if paper:
+        ax.errorbar(
+            [t for t, _ in paper],
+            [p["mean_cm_s"] - t for t, p in paper],
+            yerr=[p["std_cm_s"] for _, p in paper],
+            fmt="s",
+            color="grey",
+            capsize=3,
+            label="paper (real)",
+        )
+    ax.axhline(0.0, color="k", lw=0.8)
+    ax.set_xlabel("belt speed (cm/s)")
+    ax.set_ylabel("estimate − belt speed (cm/s), mean ± std")
+    ax.set_title(f"Speed estimation ({summary['trials']} trials per speed)")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)

@@ -128,9 +128,9 @@ def prepare_database_grasps(
         progress: show a progress bar.
 
     Returns:
-        Per model id, :func:`beltgrasp.grasping.commands.plan_database`'s summary.
+        Per model id, :func:`beltgrasp.grasping.database_grasps.plan_database`'s summary.
     """
-    from beltgrasp.grasping.commands import plan_database
+    from beltgrasp.grasping.database_grasps import plan_database
 
     cfg = episode_config(config.config_overrides, config.prescreen)
     gripper = cfg.cell.gripper

@@ -39,7 +39,8 @@ from beltgrasp.geometry.se3 import look_at
 from beltgrasp.objects.database import ObjectDatabase
 from beltgrasp.objects.model import ObjectModel
 from beltgrasp.paths import cache_dir
-from beltgrasp.perception.clouds import ObjectCloud, raycast_depth
+from beltgrasp.perception.clouds import ObjectCloud
+from beltgrasp.perception.raycast import raycast_depth
 
 logger = logging.getLogger(__name__)
 

@@ -27,8 +27,7 @@ from beltgrasp.geometry.se3 import invert, make_transform, rot_z, transform_poin
 from beltgrasp.matching.features import ModelFeatures
 from beltgrasp.matching.registration_types import Observation, RegistrationConfig
 from beltgrasp.objects.model import ObjectModel
-from beltgrasp.perception.clouds import projected_window
-from beltgrasp.perception.raycast import MeshRayScene, pixel_directions
+from beltgrasp.perception.raycast import MeshRayScene, pixel_directions, projected_window
 
 _MEMORY_SCENES: dict[str, MeshRayScene] = {}
 

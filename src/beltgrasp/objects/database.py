@@ -14,7 +14,6 @@ import abc
 import difflib
 import logging
 from collections.abc import Iterable, Iterator
-from pathlib import Path
 
 from beltgrasp.errors import InputDataError
 from beltgrasp.objects.model import ObjectModel
@@ -143,38 +142,3 @@ class _ExcludingDatabase(ObjectDatabase):
 
     def __repr__(self) -> str:
         return f"{self.base!r}.without({sorted(self.excluded)!r})"
-
-
-def open_database(spec: str | Path) -> ObjectDatabase:
-    """Open the database named on a command line.
-
-    Args:
-        spec: ``"builtin"`` (the parametric database inside the package), ``"ycb"`` (the YCB folder
-            found by :func:`beltgrasp.objects.ycb.find_ycb_root`), or the path of a folder in the
-            YCB layout ``<root>/<name>/google_16k/textured.obj``.
-
-    Raises:
-        InputDataError: the spec is neither a known name nor an existing folder.
-    """
-    text = str(spec)
-    if text == BUILTIN_SPEC:
-        from beltgrasp.objects.builtin import BuiltinDatabase
-
-        return BuiltinDatabase()
-    from beltgrasp.objects.ycb import YcbDatabase, find_ycb_root
-
-    if text == YCB_AUTO_SPEC and not Path(text).is_dir():
-        root = find_ycb_root()
-        if root is None:
-            raise InputDataError(
-                "database 'ycb': no YCB folder found (looked for shared/ycb beside the checkout and "
-                "the environment variable BELTGRASP_YCB_ROOT). Pass the folder's path instead."
-            )
-        return YcbDatabase(root)
-    path = Path(text).expanduser()
-    if not path.is_dir():
-        raise InputDataError(
-            f"database '{text}' is neither 'builtin' nor an existing folder. Pass --database builtin "
-            "or the path of a YCB folder (<root>/<name>/google_16k/textured.obj)."
-        )
-    return YcbDatabase(path)

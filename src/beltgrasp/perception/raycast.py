@@ -1,7 +1,7 @@
 """Vectorised ray casting into a triangle mesh: the expected view of a model (Open3D, single precision).
 
 One caster, :class:`MeshRayScene`, serves every camera-ray query of the system: the expected depth of
-a posed mesh in a camera (:func:`beltgrasp.perception.clouds.raycast_depth`: the simulator
+a posed mesh in a camera (:func:`raycast_depth`: the simulator
 segmenter's full silhouettes, the pre-screen's views, test frames) and the recall of registration's
 two-sided score (:mod:`beltgrasp.matching.scoring`, which keeps one scene per model). It wraps
 Open3D's ``RaycastingScene``: the mesh and the rays in single precision, all rays in one call.
@@ -27,6 +27,7 @@ import trimesh
 from numpy.typing import ArrayLike, NDArray
 
 from beltgrasp.geometry.camera import PinholeIntrinsics
+from beltgrasp.geometry.se3 import invert, transform_points
 
 FloatArray = NDArray[np.float64]
 
@@ -113,3 +114,87 @@ def pixel_directions(
         ],
         axis=-1,
     )
+
+
+# --- depth renders of posed meshes ---------------------------------------------------------------------
+
+
+@dataclass(frozen=True, eq=False)
+class DepthRender:
+    """Expected depth of a mesh seen by a camera, inside a pixel window.
+
+    Attributes:
+        window: (u0, v0, u1, v1) pixel window rendered (u1, v1 exclusive).
+        depth_m: depth along the optical axis (v1 - v0, u1 - u0), 0 where the ray misses.
+        normals_camera: surface normals (v1 - v0, u1 - u0, 3) in the camera frame at the hits.
+    """
+
+    window: tuple[int, int, int, int]
+    depth_m: NDArray[np.float64]
+    normals_camera: NDArray[np.float64]
+
+    @property
+    def hit(self) -> NDArray[np.bool_]:
+        """Pixels (window-sized) whose ray met the mesh."""
+        return self.depth_m > 0.0
+
+    def full_image(self, shape: tuple[int, int]) -> NDArray[np.float64]:
+        """The depth pasted into a zero image of ``shape`` (h, w)."""
+        out = np.zeros(shape)
+        u0, v0, u1, v1 = self.window
+        out[v0:v1, u0:u1] = self.depth_m
+        return out
+
+
+def projected_window(
+    vertices_world: NDArray[np.float64],
+    intrinsics: PinholeIntrinsics,
+    T_world_camera: NDArray[np.float64],
+    margin_px: int = 2,
+) -> tuple[int, int, int, int] | None:
+    """Pixel window (u0, v0, u1, v1) covering points (n, 3) in front of the camera, or None if none is."""
+    p = transform_points(invert(T_world_camera), vertices_world)
+    p = p[p[:, 2] > 1e-3]
+    if len(p) == 0:
+        return None
+    uv = intrinsics.project(p)
+    u0 = int(np.clip(np.floor(uv[:, 0].min()) - margin_px, 0, intrinsics.width_px))
+    v0 = int(np.clip(np.floor(uv[:, 1].min()) - margin_px, 0, intrinsics.height_px))
+    u1 = int(np.clip(np.ceil(uv[:, 0].max()) + margin_px + 1, 0, intrinsics.width_px))
+    v1 = int(np.clip(np.ceil(uv[:, 1].max()) + margin_px + 1, 0, intrinsics.height_px))
+    if u1 <= u0 or v1 <= v0:
+        return None
+    return (u0, v0, u1, v1)
+
+
+def raycast_depth(
+    mesh: trimesh.Trimesh,
+    T_world_mesh: NDArray[np.float64],
+    intrinsics: PinholeIntrinsics,
+    T_world_camera: NDArray[np.float64],
+    window: tuple[int, int, int, int] | None = None,
+) -> DepthRender | None:
+    """Render a posed mesh's depth into a pinhole camera by casting one ray per pixel.
+
+    Args:
+        mesh: triangle mesh in its own frame.
+        T_world_mesh: pose (4, 4) of the mesh frame in the world.
+        intrinsics: camera intrinsics.
+        T_world_camera: optical frame pose (4, 4) (x right, y down, z forward).
+        window: pixel window to render; default: the mesh's projected bounding box.
+
+    Returns:
+        The depth render, or None when the mesh is entirely behind the camera or outside the image.
+    """
+    T_camera_mesh = invert(T_world_camera) @ np.asarray(T_world_mesh, dtype=float)
+    vertices_camera = transform_points(T_camera_mesh, mesh.vertices)
+    if window is None:
+        window = projected_window(vertices_camera, intrinsics, np.eye(4))
+        if window is None:
+            return None
+    u0, v0, u1, v1 = window
+    dirs = pixel_directions(intrinsics, (u0, v0, u1, v1))
+    hits = MeshRayScene(vertices_camera, mesh.faces).cast(np.zeros(3), dirs)
+    # The ray direction has unit z, so the ray parameter is the depth along the optical axis.
+    depth = np.where(hits.hit, hits.t_hit, 0.0)
+    return DepthRender(window=(u0, v0, u1, v1), depth_m=depth, normals_camera=hits.normals)

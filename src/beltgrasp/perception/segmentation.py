@@ -33,7 +33,7 @@ from numpy.typing import NDArray
 from beltgrasp.errors import InputDataError
 from beltgrasp.geometry.se3 import transform_points
 from beltgrasp.interfaces import RGBDFrame
-from beltgrasp.perception.clouds import raycast_depth
+from beltgrasp.perception.raycast import raycast_depth
 
 logger = logging.getLogger(__name__)
 

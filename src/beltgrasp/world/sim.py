@@ -453,7 +453,15 @@ class SimWorld:
         self.arm.set_joint_positions(self.config.arm.home_q_rad)
         self.gripper.set_width(cell.gripper.stroke_m)
         self.camera = SimCamera(self)
-        self.arm._contacts = RobotContacts(self)
+        self.robot_contacts = RobotContacts(
+            self.model,
+            self.data,
+            cell.gripper_handles.resolve(self.model).pad_geom_ids,
+            controller._gripper_geoms,
+            ARM_PREFIX,
+            self._geom_to_instance,
+        )
+        self.arm._contacts = self.robot_contacts
         self._video: VideoRecorder | None = None
         self._video_camera = VIEW_CAMERA
         self._video_renderer: mujoco.Renderer | None = None
@@ -502,6 +510,11 @@ class SimWorld:
         i = self.object_names.index(index_or_name) if isinstance(index_or_name, str) else index_or_name
         bid = self._object_body_ids[i]
         return make_transform(self.data.xmat[bid].reshape(3, 3), self.data.xpos[bid])
+
+    def held_instances(self) -> list[int]:
+        """Indices of the objects both pads touch now (held between the jaws): ground truth."""
+        held = self.gripper._ctl.touched_bodies()
+        return [i for i, b in enumerate(self._object_body_ids) if int(b) in held]
 
     def object_positions(self) -> NDArray[np.float64]:
         """Canonical-frame origins (n, 3) of all objects, world frame."""

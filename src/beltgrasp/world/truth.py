@@ -8,14 +8,13 @@ happened and how hard, the way a real UR5e's force monitor would see it.
 
 from __future__ import annotations
 
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING
+from typing import Protocol
 
 import mujoco
 import numpy as np
-
-if TYPE_CHECKING:
-    from beltgrasp.world.sim import SimWorld
+from numpy.typing import NDArray
 
 RobotPart = str
 """Which robot geom touched: "pad" (a finger's inner pad), "hand" (fingers' backs, palm, camera) or "arm"."""
@@ -51,20 +50,36 @@ class ContactRecord:
 
 
 class RobotContacts:
-    """Classifies the robot's geoms once and reads robot-object contacts from the current state."""
+    """Classifies the robot's geoms once and reads robot-object contacts from the current state.
 
-    def __init__(self, world: SimWorld) -> None:
-        m = world.model
-        self._world = world
-        ctl = world.gripper._ctl
+    Args:
+        model: the compiled cell.
+        data: its state.
+        pad_geoms: geom ids of the two pads.
+        hand_geoms: geom ids of the whole gripper (pads included).
+        arm_prefix: name prefix of the arm's bodies.
+        geom_to_instance: object index per geom (ngeom,), -1 for geoms that are not an object's.
+    """
+
+    def __init__(
+        self,
+        model: mujoco.MjModel,
+        data: mujoco.MjData,
+        pad_geoms: Iterable[int],
+        hand_geoms: Iterable[int],
+        arm_prefix: str,
+        geom_to_instance: NDArray[np.int32],
+    ) -> None:
+        m = model
+        self._model, self._data = model, data
         self._pads = np.zeros(m.ngeom, dtype=bool)
-        self._pads[list(ctl.ids.pad_geom_ids)] = True
+        self._pads[list(pad_geoms)] = True
         self._hand = np.zeros(m.ngeom, dtype=bool)
-        self._hand[list(ctl._gripper_geoms)] = True
-        arm_bodies = [b for b in range(m.nbody) if m.body(b).name.startswith("ur5e/")]
+        self._hand[list(hand_geoms)] = True
+        arm_bodies = [b for b in range(m.nbody) if m.body(b).name.startswith(arm_prefix)]
         self._arm = np.isin(m.geom_bodyid, arm_bodies) & ~self._hand
         self._robot = self._hand | self._arm
-        self._instance = world._geom_to_instance
+        self._instance = geom_to_instance
         self._force = np.zeros(6)
 
     def part_of(self, geom: int) -> RobotPart | None:
@@ -84,8 +99,7 @@ class RobotContacts:
             include_pads: also report the pads' contacts (off while the jaws squeeze what they hold:
                 that force is the grip, internal to the hand, not a push on the arm).
         """
-        w = self._world
-        d = w.data
+        d = self._data
         ncon = d.ncon
         if ncon == 0:
             return []
@@ -103,11 +117,20 @@ class RobotContacts:
         for k in hits:
             g1, g2 = int(geoms[k, 0]), int(geoms[k, 1])
             robot_geom, other = (g1, g2) if robot[g1] else (g2, g1)
-            mujoco.mj_contactForce(w.model, d, int(k), self._force)
+            mujoco.mj_contactForce(self._model, d, int(k), self._force)
             part = self.part_of(robot_geom)
             assert part is not None
             out.append((int(self._instance[other]), part, float(abs(self._force[0]))))
         return out
+
+
+class SteppedWorld(Protocol):
+    """What a watch needs of the twin: its state, its robot contacts and a hook after each step."""
+
+    data: mujoco.MjData
+    robot_contacts: RobotContacts
+
+    def add_step_hook(self, hook: Callable[[], None]) -> None: ...
 
 
 class ContactWatch:
@@ -118,9 +141,9 @@ class ContactWatch:
         every_steps: sample every this many physics steps (contacts last many steps; 5 x 2 ms).
     """
 
-    def __init__(self, world: SimWorld, every_steps: int = 5) -> None:
+    def __init__(self, world: SteppedWorld, every_steps: int = 5) -> None:
         self._world = world
-        self._contacts = RobotContacts(world)
+        self._contacts = world.robot_contacts
         self._every = max(1, every_steps)
         self._count = 0
         self.on = False
@@ -150,9 +173,3 @@ class ContactWatch:
             rec.last_s = t
             rec.peak_force_n = max(rec.peak_force_n, force)
             rec.parts.add(part)
-
-
-def held_instances(world: SimWorld) -> list[int]:
-    """Indices of the objects both pads touch now (held between the jaws)."""
-    held = world.gripper._ctl.touched_bodies()
-    return [i for i, b in enumerate(world._object_body_ids) if int(b) in held]

@@ -1,19 +1,15 @@
-"""The ``beltgrasp grasps`` commands: plan a database, draw a model's grasps, validate, count.
+"""Grasps of a whole database: plan (or load from the cache) every model's, count them, draw one's.
 
-Each command is a plain function taking parsed values and returning JSON-able data;
-:func:`add_grasps_parser` registers the ``grasps`` subcommand tree on the main parser, each leaf
-with a ``func`` default taking the parsed namespace and returning the exit status.
+Plain functions returning JSON-able data, for ``beltgrasp grasps ...`` (:mod:`beltgrasp.cli`) and
+the sweep's one-time pre-planning before its workers start.
 """
 
 from __future__ import annotations
 
-import argparse
-import json
 import logging
 import multiprocessing
 import time
 from concurrent.futures import ProcessPoolExecutor, as_completed
-from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -21,7 +17,8 @@ import numpy as np
 from beltgrasp.errors import InputDataError
 from beltgrasp.grasping.antipodal_types import AntipodalConfig
 from beltgrasp.grasping.cache import load_or_plan
-from beltgrasp.objects.database import ObjectDatabase, open_database
+from beltgrasp.objects import open_database
+from beltgrasp.objects.database import ObjectDatabase
 from beltgrasp.parallel import environment, one_thread_env
 from beltgrasp.robot.gripper import GripperSpec, gripper_preset
 
@@ -216,142 +213,3 @@ def show_model(
     fig.savefig(out_path, dpi=110, bbox_inches="tight")
     plt.close(fig)
     return {"model": model_id, "out": str(out_path), "n_drawn": len(grasps), "n_grasps": len(cached.grasps)}
-
-
-# --- validate -------------------------------------------------------------------------------------------
-
-
-def validate_model(
-    model_id: str,
-    n: int = 30,
-    database: str = "builtin",
-    ycb_root: str | Path | None = None,
-    cache_root: str | Path | None = None,
-    details: bool = False,
-) -> dict[str, object]:
-    """Execute the model's top-ranked executable grasps in the simulator (object alone on the belt).
-
-    Returns:
-        ``{"model", "n", "held", "fraction_held"}`` (n = grasps executed), plus ``counts`` per outcome
-        and the per-grasp ``trials`` when ``details``.
-    """
-    from beltgrasp.grasping.validate import validate_grasps
-    from beltgrasp.world.config import WorkcellConfig
-
-    if n <= 0:
-        raise InputDataError(f"--n must be positive, got {n}")
-    db = open_database(database_spec(database, ycb_root))
-    model = db.get(model_id)
-    cell = WorkcellConfig()
-    hand = gripper_preset(cell.cell.gripper)
-    grasps = load_or_plan(model, hand, None, Path(cache_root) if cache_root else None).grasps
-    result = validate_grasps(model, grasps, n, hand, cell)
-    full = result.to_dict()
-    summary: dict[str, object] = {k: full[k] for k in ("model", "n", "held", "fraction_held")}
-    if details:
-        summary["counts"] = full["counts"]
-        summary["trials"] = full["trials"]
-    return summary
-
-
-# --- argparse wiring ------------------------------------------------------------------------------------
-
-
-def _add_database_args(sp: argparse.ArgumentParser) -> None:
-    sp.add_argument("--database", default="builtin", help="object database: 'builtin' or a YCB folder")
-    sp.add_argument(
-        "--ycb-root", default=None, help="a YCB folder (<root>/<name>/google_16k); overrides --database"
-    )
-    sp.add_argument(
-        "--cache-dir", default=None, help="cache root (default $BELTGRASP_CACHE_DIR or ~/.cache/beltgrasp)"
-    )
-
-
-def _cmd_plan(args: argparse.Namespace) -> int:
-    cfg = AntipodalConfig()
-    if args.friction_cone_deg is not None:
-        cfg = replace(cfg, friction_cone_deg=args.friction_cone_deg)
-    res = plan_database(
-        args.database, args.ycb_root, args.gripper, cfg, args.workers, args.cache_dir, args.model or None
-    )
-    if args.json:
-        print(json.dumps(res, indent=1))
-    else:
-        for model_id, r in res.items():
-            status = "planned" if r.get("planned") else "cached"
-            extra = f"  ({r['shortfall']})" if r.get("shortfall") else ""
-            print(f"{model_id:32s} {r.get('n_grasps', 0):5d} grasps  {status}{extra}")
-    return 0
-
-
-def _cmd_show(args: argparse.Namespace) -> int:
-    res = show_model(args.model, args.out, args.database, args.ycb_root, args.gripper, args.n, args.cache_dir)
-    log.info("drew %d of %d grasps of %s to %s", res["n_drawn"], res["n_grasps"], res["model"], res["out"])
-    return 0
-
-
-def _cmd_validate(args: argparse.Namespace) -> int:
-    res = validate_model(args.model, args.n, args.database, args.ycb_root, args.cache_dir, args.details)
-    if args.json:
-        print(json.dumps(res))
-    else:
-        print(f"{res['model']}: held {res['held']} of {res['n']} ({res['fraction_held']:.0%})")
-    return 0
-
-
-def _cmd_stats(args: argparse.Namespace) -> int:
-    res = grasp_stats(args.database, args.ycb_root, args.gripper, args.workers, args.cache_dir)
-    if args.json:
-        print(json.dumps(res))
-    else:
-        for model_id, n in res.items():
-            print(f"{model_id:32s} {n:5d}")
-    return 0
-
-
-def add_grasps_parser(
-    subparsers: argparse._SubParsersAction[argparse.ArgumentParser],
-) -> argparse.ArgumentParser:
-    """Register ``grasps {plan,show,validate,stats}`` on the main parser's subparsers.
-
-    Each leaf sets ``func`` (namespace -> exit status).
-    """
-    gp = subparsers.add_parser("grasps", help="antipodal grasp pre-planning on database models")
-    sub = gp.add_subparsers(dest="grasps_command", required=True)
-
-    sp = sub.add_parser("plan", help="plan (or load from the cache) the grasps of every model")
-    _add_database_args(sp)
-    sp.add_argument("--gripper", default="robotiq_2f140", help="gripper preset (default robotiq_2f140)")
-    sp.add_argument("--workers", type=int, default=DEFAULT_WORKERS, help="processes (default 2)")
-    sp.add_argument("--model", action="append", default=[], help="only this model (repeatable)")
-    sp.add_argument("--friction-cone-deg", type=float, default=None, help="friction cone half-angle")
-    sp.add_argument("--json", action="store_true", help="print the per-model results as JSON")
-    sp.set_defaults(func=_cmd_plan)
-
-    sp = sub.add_parser("show", help="draw a model with its grasps to a PNG")
-    sp.add_argument("model", help="model id, e.g. 005_tomato_soup_can")
-    sp.add_argument("--out", required=True, help="output PNG file")
-    sp.add_argument("--n", type=int, default=30, help="grasps to draw, best first (default 30)")
-    sp.add_argument("--gripper", default="robotiq_2f140", help="gripper preset (default robotiq_2f140)")
-    _add_database_args(sp)
-    sp.set_defaults(func=_cmd_show)
-
-    sp = sub.add_parser(
-        "validate", help="execute a model's top grasps in the simulator; report the fraction held"
-    )
-    sp.add_argument("--model", required=True, help="model id, e.g. 005_tomato_soup_can")
-    sp.add_argument("--n", type=int, default=30, help="grasps to execute (default 30)")
-    sp.add_argument(
-        "--json", action="store_true", help="print one JSON object: model, n, held, fraction_held"
-    )
-    sp.add_argument("--details", action="store_true", help="add outcome counts and per-grasp trials")
-    _add_database_args(sp)
-    sp.set_defaults(func=_cmd_validate)
-
-    sp = sub.add_parser("stats", help="number of grasps per model")
-    sp.add_argument("--json", action="store_true", help="print {model id: number of grasps}")
-    sp.add_argument("--gripper", default="robotiq_2f140", help="gripper preset (default robotiq_2f140)")
-    sp.add_argument("--workers", type=int, default=DEFAULT_WORKERS, help="processes (default 2)")
-    _add_database_args(sp)
-    sp.set_defaults(func=_cmd_stats)
-    return gp

@@ -1,94 +1,31 @@
-"""The ``beltgrasp`` command."""
+"""The episode commands: ``scene``, ``scenarios``, ``speed``, ``run``, ``match``, ``plan`` and ``demo``."""
 
 from __future__ import annotations
 
 import argparse
 import logging
-import math
-import os
-import sys
-from collections.abc import Sequence
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from beltgrasp.errors import BeltgraspError
-
-if TYPE_CHECKING:
-    from beltgrasp.experiments.settings import Settings
+from beltgrasp.cli.common import (
+    common,
+    config_arg,
+    finite_positive,
+    non_negative_float,
+    non_negative_int,
+    positive_int,
+    settings_from,
+)
 
 log = logging.getLogger("beltgrasp")
 
 
-def _setup_logging(verbose: bool) -> None:
-    logging.basicConfig(
-        level=logging.DEBUG if verbose else logging.INFO,
-        format="%(asctime)s %(levelname)-7s %(name)s: %(message)s",
-        datefmt="%H:%M:%S",
-    )
-
-
-def _settings(args: argparse.Namespace) -> Settings:
-    """``--config`` (if given) over the defaults, then the command line's own overrides."""
-    from beltgrasp.experiments.settings import load_settings
-
-    overrides: dict[str, Any] = {}
-    if getattr(args, "compute_time_scale", None) is not None:
-        overrides["clock"] = {"compute_time_scale": args.compute_time_scale}
-    if getattr(args, "prescreen", None):
-        overrides["pipeline"] = {"prescreen": {"kind": args.prescreen}}
-    if getattr(args, "no_video", False):
-        overrides["episode"] = {"record_video": False}
-    return load_settings(getattr(args, "config", None), overrides)
-
-
-def _finite_positive(text: str) -> float:
-    """argparse type: a finite number above 0 (a belt speed)."""
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
-    if not math.isfinite(value) or value <= 0.0:
-        raise argparse.ArgumentTypeError(f"must be a finite number above 0, got {text}")
-    return value
-
-
-def _non_negative_int(text: str) -> int:
-    """argparse type: an integer 0 or above."""
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"must be 0 or more, got {text}")
-    return value
-
-
-def _positive_int(text: str) -> int:
-    """argparse type: an integer 1 or above."""
-    value = _non_negative_int(text)
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"must be 1 or more, got {text}")
-    return value
-
-
-def _non_negative_float(text: str) -> float:
-    """argparse type: a finite number 0 or above."""
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
-    if not math.isfinite(value) or value < 0.0:
-        raise argparse.ArgumentTypeError(f"must be a finite number 0 or above, got {text}")
-    return value
-
-
 def _cmd_scene(args: argparse.Namespace) -> int:
     from beltgrasp.experiments.scene import run_scene
-    from beltgrasp.objects.database import open_database
+    from beltgrasp.objects import open_database
 
-    settings = _settings(args)
+    settings = settings_from(args)
     placed = None
     if getattr(args, "scenario", None):
         from beltgrasp.experiments.scenarios import load_scenario
@@ -127,7 +64,7 @@ def _cmd_scenarios_show(args: argparse.Namespace) -> int:
     from beltgrasp.objects.scenarios import neighbour_gaps_m
     from beltgrasp.world.sim import SimWorld
 
-    cfg = _settings(args).workcell
+    cfg = settings_from(args).workcell
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     scenario = load_scenario(args.scenario, cfg)
@@ -155,7 +92,7 @@ def _cmd_scenarios_sheet(args: argparse.Namespace) -> int:
     from beltgrasp.experiments.scenarios import load_scenario
     from beltgrasp.objects.scenarios import scenario_ids
 
-    cfg = _settings(args).workcell
+    cfg = settings_from(args).workcell
     ids = scenario_ids()
     scenarios = [load_scenario(i, cfg) for i in tqdm(ids, desc="arranging and settling", unit="scenario")]
     contact_sheet(scenarios, Path(args.out))
@@ -172,7 +109,7 @@ def _cmd_speed(args: argparse.Namespace) -> int:
         args.speed_cm_s,
         args.trials,
         scenarios=scenarios,
-        settings=_settings(args),
+        settings=settings_from(args),
         database=args.database,
     )
     log.info(
@@ -193,11 +130,11 @@ def _cmd_speed(args: argparse.Namespace) -> int:
 
 def _cmd_run(args: argparse.Namespace) -> int:
     from beltgrasp.experiments.episode import run_episode
-    from beltgrasp.grasping.commands import plan_database
-    from beltgrasp.objects.database import open_database
+    from beltgrasp.grasping.database_grasps import plan_database
+    from beltgrasp.objects import open_database
 
     database = open_database(args.database)
-    settings = _settings(args)
+    settings = settings_from(args)
     # Grasps are pre-planned offline on every database model (cached after the first run), as in the paper.
     plan_database(args.database, config=settings.pipeline.antipodal, gripper=settings.cell.gripper)
     log.info("episode %s at %.1f cm/s -> %s", args.scenario, args.speed_cm_s, args.out)
@@ -229,14 +166,14 @@ def _cmd_run(args: argparse.Namespace) -> int:
 
 def _cmd_match(args: argparse.Namespace) -> int:
     from beltgrasp.experiments.inspect import run_match
-    from beltgrasp.objects.database import open_database
+    from beltgrasp.objects import open_database
 
     out = run_match(
         Path(args.out),
         args.scenario,
         open_database(args.database),
         args.speed_cm_s,
-        _settings(args),
+        settings_from(args),
         args.seed,
     )
     for o in out["objects"]:
@@ -255,14 +192,14 @@ def _cmd_match(args: argparse.Namespace) -> int:
 
 def _cmd_plan(args: argparse.Namespace) -> int:
     from beltgrasp.experiments.inspect import run_plan
-    from beltgrasp.objects.database import open_database
+    from beltgrasp.objects import open_database
 
     out = run_plan(
         Path(args.out),
         args.scenario,
         open_database(args.database),
         args.speed_cm_s,
-        _settings(args),
+        settings_from(args),
         args.seed,
     )
     for e in out["plan"]["sequence"]:
@@ -302,43 +239,16 @@ def _cmd_demo(args: argparse.Namespace) -> int:
     return _cmd_run(args)
 
 
-def config_arg(sp: argparse.ArgumentParser) -> None:
-    """``--config FILE.toml``: one settings layout for every command (beltgrasp.experiments.settings)."""
-    sp.add_argument(
-        "--config",
-        type=Path,
-        default=None,
-        help="TOML settings file ([cell], [cell.belt], [cell.box], [camera], [arm], [sim], [clock], "
-        "[pipeline.*], [episode]); an unknown key is an error",
-    )
-
-
-def database_arg(sp: argparse.ArgumentParser) -> None:
-    """``--database builtin|DIR``."""
-    sp.add_argument("--database", default="builtin", help="object database: 'builtin' or a YCB folder")
-
-
-def build_parser() -> argparse.ArgumentParser:
-    """The argument parser (exposed for tests and docs)."""
-    p = argparse.ArgumentParser(
-        prog="beltgrasp",
-        description="Grasping moving objects in dense clutter on a conveyor belt (UR5e, 2F-140, D435).",
-    )
-    p.add_argument("-v", "--verbose", action="store_true", help="debug logging")
-    sub = p.add_subparsers(dest="command", required=True)
-
-    def common(sp: argparse.ArgumentParser) -> None:
-        database_arg(sp)
-        config_arg(sp)
-
+def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
+    """Add the episode commands to the main parser's sub-commands."""
     sp = sub.add_parser("scene", help="build the workcell, take the observation views, run the belt")
     sp.add_argument("--out", required=True, help="output directory")
     sp.add_argument(
-        "--speed-cm-s", type=_finite_positive, default=11.0, help="belt speed in cm/s (default 11)"
+        "--speed-cm-s", type=finite_positive, default=11.0, help="belt speed in cm/s (default 11)"
     )
     sp.add_argument(
         "--seconds",
-        type=_non_negative_float,
+        type=non_negative_float,
         default=3.0,
         help="simulated seconds of belt motion (default 3)",
     )
@@ -364,9 +274,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     sp = sub.add_parser("speed", help="belt-speed estimation trials (the paper's Fig. 5 right)")
     sp.add_argument(
-        "--speed-cm-s", type=_finite_positive, default=5.5, help="belt speed in cm/s (default 5.5)"
+        "--speed-cm-s", type=finite_positive, default=5.5, help="belt speed in cm/s (default 5.5)"
     )
-    sp.add_argument("--trials", type=_positive_int, default=10, help="number of trials (default 10)")
+    sp.add_argument("--trials", type=positive_int, default=10, help="number of trials (default 10)")
     sp.add_argument(
         "--scenarios",
         default=None,
@@ -380,17 +290,17 @@ def build_parser() -> argparse.ArgumentParser:
     sp = sub.add_parser("run", help="one episode of the paper's task cycle (the main job)")
     sp.add_argument("--scenario", default="P1-C2-A1", help="scenario id or file (default P1-C2-A1)")
     sp.add_argument(
-        "--speed-cm-s", type=_finite_positive, default=5.5, help="belt speed in cm/s (default 5.5)"
+        "--speed-cm-s", type=finite_positive, default=5.5, help="belt speed in cm/s (default 5.5)"
     )
     sp.add_argument(
-        "--targets", type=_non_negative_int, default=None, help="objects to grasp (default 2 at 5.5, 1 at 11)"
+        "--targets", type=non_negative_int, default=None, help="objects to grasp (default 2 at 5.5, 1 at 11)"
     )
     sp.add_argument("--out", default="out/run", help="output directory (default out/run)")
     sp.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
     sp.add_argument("--prescreen", choices=("offline", "llm", "none"), default=None, help="pre-screener")
     sp.add_argument(
         "--compute-time-scale",
-        type=_non_negative_float,
+        type=non_negative_float,
         default=None,
         help="world seconds charged per compute second (1 default; 0 freezes the world: exact replay)",
     )
@@ -405,52 +315,21 @@ def build_parser() -> argparse.ArgumentParser:
         sp = sub.add_parser(name, help=text)
         sp.add_argument("--scenario", required=True, help="scenario id (P3-C1-A1 ...) or scenario file")
         sp.add_argument(
-            "--speed-cm-s", type=_finite_positive, default=5.5, help="belt speed in cm/s (default 5.5)"
+            "--speed-cm-s", type=finite_positive, default=5.5, help="belt speed in cm/s (default 5.5)"
         )
         sp.add_argument("--out", required=True, help="output directory")
         sp.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
         sp.add_argument("--prescreen", choices=("offline", "llm", "none"), default=None, help="pre-screener")
         sp.add_argument(
             "--compute-time-scale",
-            type=_non_negative_float,
+            type=non_negative_float,
             default=None,
             help="world seconds per compute second (0: what an episode with the same setting plans)",
         )
         common(sp)
         sp.set_defaults(func=func)
 
-    from beltgrasp.experiments.commands import add_experiment_parser
-    from beltgrasp.grasping.commands import add_grasps_parser
-
-    add_grasps_parser(sub)
-    add_experiment_parser(sub)
-
     sp = sub.add_parser("demo", help="the main job on the built-in defaults (the README's first command)")
     sp.add_argument("--out", default="out/demo", help="output directory (default out/demo)")
     sp.add_argument("--scene-only", action="store_true", help="only the workcell scene demo (fast)")
     sp.set_defaults(func=_cmd_demo)
-    return p
-
-
-def main(argv: Sequence[str] | None = None) -> int:
-    """Entry point of the ``beltgrasp`` console script."""
-    os.environ.setdefault("MUJOCO_GL", "egl")
-    os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
-    args = build_parser().parse_args(argv)
-    _setup_logging(args.verbose)
-    try:
-        return int(args.func(args))
-    except BeltgraspError as exc:
-        log.error("%s", exc)
-        return 2
-    except (FileExistsError, NotADirectoryError) as exc:
-        # An output folder whose path is taken by a file (``--out`` pointing at one).
-        log.error("%s exists and is not a folder: give --out a folder path", exc.filename)
-        return 2
-    except KeyboardInterrupt:
-        log.error("interrupted")
-        return 130
-
-
-if __name__ == "__main__":
-    sys.exit(main())

@@ -1,5 +1,8 @@
 """``beltgrasp experiment ...``: Table 1, the ablation, the speed study, speed estimation, reports.
 
+The command line's part: presets, selections, and flags to a
+:class:`~beltgrasp.experiments.sweep_config.SweepConfig`; the work is :mod:`beltgrasp.experiments`'.
+
 Selections accept lists and ranges: ``--clutters C1-C5``, ``--clutters C1,C3``, ``--arrangements
 A1-A3,A7``; speeds are comma-separated cm/s values (``--speeds 5.5,11``).
 """
@@ -7,7 +10,6 @@ A1-A3,A7``; speeds are comma-separated cm/s values (``--speeds 5.5,11``).
 from __future__ import annotations
 
 import argparse
-import json
 import logging
 import re
 from dataclasses import dataclass
@@ -17,7 +19,6 @@ from typing import TYPE_CHECKING, Any
 from beltgrasp.errors import ConfigError
 
 if TYPE_CHECKING:
-    from beltgrasp.experiments.settings import Settings
     from beltgrasp.experiments.sweep_config import SweepConfig
 
 log = logging.getLogger(__name__)
@@ -172,69 +173,9 @@ def _cmd_report(args: argparse.Namespace) -> int:
     return 0
 
 
-def run_speed_trials(
-    out_dir: Path, speeds_cm_s: list[float], trials: int, settings: Settings | None = None
-) -> dict[str, Any]:
-    """``run_speed_study`` per speed into ``out_dir/<speed>/``, plus ``speed_summary.json`` and ``.png``."""
-    from beltgrasp.experiments.metrics import speed_label
-    from beltgrasp.experiments.speed_study import run_speed_study
-
-    out_dir.mkdir(parents=True, exist_ok=True)
-    summary: dict[str, Any] = {"trials": trials, "speeds": []}
-    for s in speeds_cm_s:
-        r = run_speed_study(out_dir / speed_label(s), s, trials, settings=settings)
-        summary["speeds"].append(
-            {
-                "speed_cm_s": s,
-                "clutter_truth_cm_s": r["clutter_truth_cm_s"],
-                "eq2": {k: v for k, v in r["eq2"].items()},
-                "ours": {k: v for k, v in r["ours"].items()},
-                "p2_error_m_max": r["p2_error_m_max"],
-                "paper": r.get("paper"),
-            }
-        )
-    (out_dir / "speed_summary.json").write_text(json.dumps(summary, indent=2))
-    _plot_speed_summary(summary, out_dir / "speed_summary.png")
-    return summary
-
-
-def _plot_speed_summary(summary: dict[str, Any], path: Path) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    rows = summary["speeds"]
-    truth = [r["speed_cm_s"] for r in rows]
-    fig, ax = plt.subplots(figsize=(6.0, 4.0))
-    for key, label, dx in (("eq2", "eq. 2", -0.15), ("ours", "least squares", 0.15)):
-        err = [r[key]["mean_cm_s"] - r["speed_cm_s"] for r in rows]
-        std = [r[key]["std_cm_s"] for r in rows]
-        ax.errorbar([t + dx for t in truth], err, yerr=std, fmt="o", capsize=3, label=label)
-    paper = [(r["speed_cm_s"], r["paper"]) for r in rows if r.get("paper")]
-    if paper:
-        ax.errorbar(
-            [t for t, _ in paper],
-            [p["mean_cm_s"] - t for t, p in paper],
-            yerr=[p["std_cm_s"] for _, p in paper],
-            fmt="s",
-            color="grey",
-            capsize=3,
-            label="paper (real)",
-        )
-    ax.axhline(0.0, color="k", lw=0.8)
-    ax.set_xlabel("belt speed (cm/s)")
-    ax.set_ylabel("estimate − belt speed (cm/s), mean ± std")
-    ax.set_title(f"Speed estimation ({summary['trials']} trials per speed)")
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-
-
 def _cmd_speed(args: argparse.Namespace) -> int:
     from beltgrasp.experiments.settings import load_settings
+    from beltgrasp.experiments.speed_study import run_speed_trials
 
     summary = run_speed_trials(
         Path(args.out), parse_speeds(args.speeds), args.trials, load_settings(args.config)
@@ -294,10 +235,10 @@ def _add_sweep_args(sp: argparse.ArgumentParser, preset: str) -> None:
     sp.set_defaults(func=_cmd_sweep, preset=preset)
 
 
-def add_experiment_parser(
+def register(
     subparsers: argparse._SubParsersAction[argparse.ArgumentParser],
 ) -> argparse.ArgumentParser:
-    """Register ``experiment {table1,ablation,speed-study,speed,report}``; each leaf sets ``func``."""
+    """Add ``experiment {table1,ablation,speed-study,speed,report}`` to the main parser's sub-commands."""
     ep = subparsers.add_parser("experiment", help="the paper's experiments: Table 1, ablation, speed studies")
     sub = ep.add_subparsers(dest="experiment_command", required=True)
     for name, preset in PRESETS.items():

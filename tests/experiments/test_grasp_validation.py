@@ -7,10 +7,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from beltgrasp.experiments.grasp_validation import ValidationConfig, _lowest_box_point_z, validate_grasps
 from beltgrasp.grasping.antipodal_types import AntipodalConfig
 from beltgrasp.grasping.cache import load_or_plan
-from beltgrasp.grasping.validate import ValidationConfig, _lowest_box_point_z, validate_grasps
-from beltgrasp.objects.database import open_database
+from beltgrasp.objects import open_database
 from beltgrasp.robot.gripper import ROBOTIQ_2F140
 
 
@@ -42,7 +42,7 @@ def test_grasps_from_below_or_into_the_belt_are_skipped(soup) -> None:
     up = grasps.approach_dirs[:, 2] > 0.5
     assert up.any()
     # A grasp whose approach points up is screened out before any simulation.
-    from beltgrasp.grasping.validate import _plan_trial
+    from beltgrasp.experiments.grasp_validation import _plan_trial
     from beltgrasp.robot.kinematics import UR5eKinematics
 
     kin = UR5eKinematics(T_flange_tcp=ROBOTIQ_2F140.T_flange_tcp)

@@ -8,23 +8,30 @@ open to the planned pre-grasp width, move to a pre-grasp 8 cm back along the app
 straight line, close, lift 20 cm, hold 2 s. A grasp *held* when the object rose by at least 18 cm and
 both pads still touch it.
 
-This module drives the simulator directly (it is a tool for the offline database, like a test rig),
-so it imports ``beltgrasp.world``; nothing in the online pipeline depends on it.
+The approach and the close are the pipeline's own (:class:`beltgrasp.pipeline.WorldGraspActions`, on
+a stopped belt), so a grasp is validated the way an episode executes it; reaching the pre-grasp from
+above is the rig's own (an episode comes from the local observation pose instead).
 """
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import math
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 from numpy.typing import NDArray
 
+from beltgrasp.errors import ArmStoppedError, InputDataError
 from beltgrasp.geometry.se3 import make_transform, rot_z
 from beltgrasp.grasping.antipodal_types import AntipodalConfig
+from beltgrasp.grasping.cache import load_or_plan
 from beltgrasp.grasping.grasps import GraspSet
+from beltgrasp.objects import open_database
 from beltgrasp.objects.model import ObjectModel, PlacedObject
+from beltgrasp.pipeline import PipelineConfig, WorldGraspActions
 from beltgrasp.robot.cartesian import UnreachableError, linear_path
 from beltgrasp.robot.gripper import GripperSpec, gripper_preset
 from beltgrasp.robot.kinematics import UR5eKinematics
@@ -86,7 +93,8 @@ class GraspTrial:
         index: index of the grasp in the set given (its rank when the set is sorted).
         quality: the planner's score.
         outcome: "held", "dropped" (rose less than required), "not_grasping" (pads lost contact),
-            "missed" (nothing between the pads after closing), or a skip reason: "from_below",
+            "missed" (nothing between the pads after closing), "collision" (a protective stop on
+            the way in), or a skip reason: "from_below",
             "hits_belt", "unreachable".
         rise_m: how far the object rose (NaN when skipped).
         closed_width_m: opening after closing (NaN when skipped).
@@ -105,7 +113,7 @@ class GraspTrial:
     @property
     def executed(self) -> bool:
         """Whether the grasp was run in the simulator (not skipped)."""
-        return self.outcome in ("held", "dropped", "not_grasping", "missed")
+        return self.outcome in ("held", "dropped", "not_grasping", "missed", "collision")
 
     def to_dict(self) -> dict[str, object]:
         """JSON-able values (NaN as None)."""
@@ -248,6 +256,13 @@ def _plan_trial(
     return reason, 0.0, down
 
 
+def _pipeline_config(cfg: ValidationConfig) -> PipelineConfig:
+    """The pipeline's settings with the rig's pre-close clearance (half the extra opening each side)."""
+    base = PipelineConfig()
+    static = dataclasses.replace(base.static, pre_close_clearance_m=cfg.open_clearance_m / 2.0)
+    return dataclasses.replace(base, static=static)
+
+
 def execute_grasp(
     model: ObjectModel,
     T_object_grasp: FloatArray,
@@ -284,11 +299,12 @@ def execute_grasp(
             q_via = _waypoints(w.kinematics, w.arm.joint_positions(), T_grasp, cfg)
             w.arm.move_to(q_via)
             w.arm.move(linear_path(w.kinematics, w.arm.joint_positions(), T_pre, cfg.via_duration_s))
-            w.arm.move(linear_path(w.kinematics, w.arm.joint_positions(), T_grasp, cfg.approach_duration_s))
+            actions = WorldGraspActions(w, 0.0, _pipeline_config(cfg))
+            actions.approach_and_grasp(T_grasp, width_m, cfg.approach_duration_s)
+            closed = w.gripper.width_m()
             pushed = float(np.linalg.norm(w.object_pose(0)[:3, 3] - T_world_object[:3, 3]))
             if pushed > 0.01:
                 log.info("the approach pushed '%s' by %.3f m before closing", model.model_id, pushed)
-            closed = w.gripper.close()
             if not w.gripper.is_grasping():
                 return "missed", 0.0, closed
             z0 = float(w.object_pose(0)[2, 3])
@@ -297,6 +313,8 @@ def execute_grasp(
             w.arm.move(linear_path(w.kinematics, w.arm.joint_positions(), lift, cfg.lift_duration_s))
         except UnreachableError:
             return "unreachable", math.nan, math.nan
+        except ArmStoppedError:
+            return "collision", math.nan, math.nan
         w.clock.wait(cfg.hold_s)
         rise = float(w.object_pose(0)[2, 3]) - z0
         if rise < cfg.min_rise_m:
@@ -353,3 +371,32 @@ def validate_grasps(
     for t in trials:
         counts[t.outcome] = counts.get(t.outcome, 0) + 1
     return ValidationResult(model.model_id, n, tuple(trials), counts)
+
+
+def validate_model(
+    model_id: str,
+    n: int = 30,
+    database: str = "builtin",
+    cache_root: str | Path | None = None,
+    details: bool = False,
+    cell: WorkcellConfig | None = None,
+) -> dict[str, object]:
+    """Execute the model's top-ranked executable grasps in the twin (object alone on the belt).
+
+    Returns:
+        ``{"model", "n", "held", "fraction_held"}`` (n = grasps executed), plus ``counts`` per outcome
+        and the per-grasp ``trials`` when ``details``.
+    """
+    if n <= 0:
+        raise InputDataError(f"--n must be positive, got {n}")
+    model = open_database(database).get(model_id)
+    cell = cell or WorkcellConfig()
+    hand = gripper_preset(cell.cell.gripper)
+    grasps = load_or_plan(model, hand, None, Path(cache_root) if cache_root else None).grasps
+    result = validate_grasps(model, grasps, n, hand, cell)
+    full = result.to_dict()
+    summary: dict[str, object] = {k: full[k] for k in ("model", "n", "held", "fraction_held")}
+    if details:
+        summary["counts"] = full["counts"]
+        summary["trials"] = full["trials"]
+    return summary
