@@ -32,6 +32,7 @@ from dataclasses import replace
 import numpy as np
 import trimesh
 
+from beltgrasp.cell import Cell
 from beltgrasp.geometry.se3 import make_transform, rot_z
 from beltgrasp.grasping.antipodal import plan_antipodal_grasps
 from beltgrasp.grasping.feasibility import (
@@ -51,6 +52,7 @@ from beltgrasp.robot.kinematics import UR5eKinematics
 
 MODELS = ("005_tomato_soup_can", "004_sugar_box", "006_mustard_bottle", "010_potted_meat_can", "025_mug")
 CAMERA = np.array([-0.55, 0.22, 0.62])  # the global observation's camera centre
+CELL = Cell()
 
 
 def build_clutter(rng: np.random.Generator) -> tuple[list[PlanningObject], list[tuple]]:
@@ -87,12 +89,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     kin = UR5eKinematics(T_flange_tcp=ROBOTIQ_2F140.T_flange_tcp)
     cfg = StaticPlannerConfig()
     q_ref = np.asarray(cfg.q_ref_rad)
-    offset = clutter_offset(objects, cfg.p0_x_m)
+    offset = clutter_offset(objects, CELL.p0_x_m)
     at_p0 = [o.translated(offset) for o in objects]
-    at_p0 = [replace(o, grasps_world=lift_off_belt(o.grasps_world, ROBOTIQ_2F140, cfg)) for o in at_p0]
+    at_p0 = [
+        replace(o, grasps_world=lift_off_belt(o.grasps_world, ROBOTIQ_2F140, CELL.belt, cfg)) for o in at_p0
+    ]
     hand = hand_boxes(ROBOTIQ_2F140)
     T_offset = make_transform(None, offset)
-    scenes = [scene_for(o, [p for p in at_p0 if p is not o], cfg) for o in at_p0]
+    scenes = [scene_for(o, [p for p in at_p0 if p is not o], cfg, CELL.belt) for o in at_p0]
     geo_cfg = replace(cfg)
 
     per = {"check": [], "ik_only": [], "geometry_only": [], "check_worst_case": []}
@@ -118,13 +122,13 @@ def main(argv: Sequence[str] | None = None) -> int:
             t0 = time.perf_counter()
             g = transfer_grasps(g_obj, T_offset @ T)
             geometric_reasons(g, scenes[k], hand, ROBOTIQ_2F140, geo_cfg)
-            solve_ik(g.T_frame_grasp, kin, q_ref, cfg)
+            solve_ik(g.T_frame_grasp, kin, q_ref, cfg, belt=CELL.belt)
             per["check_worst_case"].append((time.perf_counter() - t0) / n)
     plan_s = []
     plan = None
     for _ in range(max(3, args.repeats // 3)):
         t0 = time.perf_counter()
-        plan = plan_static(objects, kin, ROBOTIQ_2F140, cfg)
+        plan = plan_static(objects, kin, ROBOTIQ_2F140, cfg, cell=CELL)
         plan_s.append(time.perf_counter() - t0)
     assert plan is not None
     med = {k: float(np.median(v)) * 1e3 for k, v in per.items()}

@@ -153,7 +153,7 @@ def main(argv: list[str] | None = None) -> int:
             continue
         for name, pre in (("offline", OfflinePreScreener(rest)), ("none", NoPreScreener(rest))):
             t = time.perf_counter()
-            (r,) = match_objects(frame, dets[:1], rest, pre, config)
+            (r,) = match_objects(frame, dets[:1], rest, pre, config, belt_z_m=0.0)
             seconds = time.perf_counter() - t
             valid = 0.0
             if r.reference is not None and r.T_world_model is not None:

@@ -229,7 +229,14 @@ def similarity_matching(
     """Step 2: pre-screen candidates and register them to each object's cloud."""
     with world.clock.compute("matching"):
         prescreener = make_prescreener(config.prescreen.kind, database, config.prescreen)
-        results = match_objects(observation.frame, observation.clouds, database, prescreener, config.match)
+        results = match_objects(
+            observation.frame,
+            observation.clouds,
+            database,
+            prescreener,
+            config.match,
+            belt_z_m=world.cell.belt.top_z_m,
+        )
     if config.latency.prescreen_s > 0.0 and config.prescreen.kind == "llm":
         world.clock.charge_latency("matching:llm_latency", config.latency.prescreen_s * len(results))
     for r in results:
@@ -290,8 +297,11 @@ def static_planning(
             world.arm.joint_positions(),
             config.observation,
             config.static,
+            cell=world.cell,
         )
-        plan = plan_static(objects, kin, world.gripper.spec, config.static, local_observation=local)
+        plan = plan_static(
+            objects, kin, world.gripper.spec, config.static, local_observation=local, cell=world.cell
+        )
     return plan, local
 
 
@@ -328,7 +338,7 @@ def local_detection(
             shift = 2.0 * height * math.tan(world.camera.intrinsics.fov_y_rad / 2.0)
             x_new = float(local.T_world_camera[0, 3]) + shift
             log.warning("the clutter was already in the local view; moving the view %.2f m downstream", shift)
-            obs_cfg = dataclasses.replace(config.observation, preferred_x_m=x_new, p0_x_m=x_new + 0.3)
+            obs_cfg = dataclasses.replace(config.observation, preferred_x_m=x_new)
             with world.clock.compute("static_planning:observation_pose"):
                 local = local_observation_pose(
                     [c.points_world for c in clouds],
@@ -337,6 +347,8 @@ def local_detection(
                     world.arm.joint_positions(),
                     obs_cfg,
                     config.static,
+                    cell=world.cell,
+                    search_to_x_m=x_new + 0.3,
                 )
     raise AssertionError("unreachable")
 
@@ -545,7 +557,9 @@ def dynamic_grasping(
             e: PlannedObject = entry,
             nb: list[PlanningObject] = neighbours,
         ) -> FeasibleGrasps:
-            chk = check_grasps_at(e, offset, kin, q_ref, nb, config.static, world.gripper.spec)
+            chk = check_grasps_at(
+                e, offset, kin, q_ref, nb, config.static, world.gripper.spec, belt=world.cell.belt
+            )
             feasible = chk.feasible.copy()
             # The pregrasp must be reachable on the grasp's own IK branch (the planner checks the grasp).
             for i in np.flatnonzero(feasible):

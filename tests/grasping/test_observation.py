@@ -7,6 +7,7 @@ import math
 import numpy as np
 import pytest
 
+from beltgrasp.cell import Cell
 from beltgrasp.errors import InputDataError
 from beltgrasp.geometry.camera import PinholeIntrinsics
 from beltgrasp.geometry.se3 import invert, transform_points
@@ -29,7 +30,7 @@ def clutter(rng: np.random.Generator) -> list[np.ndarray]:
 def test_pose_height_centreline_and_ik() -> None:
     clouds = clutter(np.random.default_rng(0))
     pts = np.vstack(clouds)
-    obs = local_observation_pose(clouds, KIN, T_FLANGE_CAMERA)
+    obs = local_observation_pose(clouds, KIN, T_FLANGE_CAMERA, cell=Cell())
     front = pts[np.argmax(pts[:, 0])]
     np.testing.assert_allclose(obs.frontmost_point_world, front)
     # 30 cm above the highest point, looking straight down.
@@ -51,7 +52,9 @@ def test_pose_height_centreline_and_ik() -> None:
 
 def test_unreachable_preferred_x_moves_toward_p0() -> None:
     clouds = clutter(np.random.default_rng(1))
-    obs = local_observation_pose(clouds, KIN, T_FLANGE_CAMERA, config=ObservationConfig(preferred_x_m=-1.5))
+    obs = local_observation_pose(
+        clouds, KIN, T_FLANGE_CAMERA, config=ObservationConfig(preferred_x_m=-1.5), cell=Cell()
+    )
     x = obs.T_world_camera[0, 3]
     assert -1.5 < x <= 0.0
     assert len(KIN.ik_all(obs.T_world_tcp)) > 0
@@ -60,6 +63,8 @@ def test_unreachable_preferred_x_moves_toward_p0() -> None:
 def test_no_reachable_pose_is_a_clear_error() -> None:
     clouds = clutter(np.random.default_rng(2))
     with pytest.raises(InputDataError, match="no IK-solvable top-down observation pose"):
-        local_observation_pose(clouds, KIN, T_FLANGE_CAMERA, config=ObservationConfig(height_above_top_m=2.0))
+        local_observation_pose(
+            clouds, KIN, T_FLANGE_CAMERA, config=ObservationConfig(height_above_top_m=2.0), cell=Cell()
+        )
     with pytest.raises(InputDataError):
-        local_observation_pose([], KIN, T_FLANGE_CAMERA)
+        local_observation_pose([], KIN, T_FLANGE_CAMERA, cell=Cell())

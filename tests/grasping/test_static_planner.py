@@ -7,6 +7,7 @@ import math
 import numpy as np
 import pytest
 
+from beltgrasp.cell import Cell
 from beltgrasp.grasping.feasibility import check_grasps_at, settle_into_object
 from beltgrasp.grasping.grasps import GraspSet
 from beltgrasp.grasping.reachability import link_points
@@ -18,6 +19,7 @@ from beltgrasp.robot.kinematics import UR5eKinematics
 
 # The hand-built grasps sit at the heights the tests put them; do not move them to mid-height.
 HAND_BUILT = StaticPlannerConfig(settle_into_object=False)
+CELL = Cell()
 KIN = UR5eKinematics(T_flange_tcp=ROBOTIQ_2F140.T_flange_tcp)
 SIZE = (0.06, 0.05, 0.10)  # x, y, z of the default box
 
@@ -116,7 +118,7 @@ X0 = -1.2
 
 
 def test_single_object_planned_at_p0() -> None:
-    plan = plan_static([obj("a", (X0, 0.5))], KIN, config=HAND_BUILT)
+    plan = plan_static([obj("a", (X0, 0.5))], KIN, config=HAND_BUILT, cell=CELL)
     np.testing.assert_allclose(plan.offset_m, [-X0, 0, 0], atol=1e-9)
     e = plan.sequence[0]
     assert e.G_p == 1 and e.G_u == 0 and e.labels == ("stable",)
@@ -129,16 +131,16 @@ def test_pregrasp_in_collision_area_rejected() -> None:
     # A tall neighbour upstream in the same lane: its red area covers the target's pregrasp column.
     a = obj("a", (X0, 0.5))
     tall = obj("tall", (X0 - 0.12, 0.5), size=(0.06, 0.05, 0.30), grasps=GraspSet.empty("world"))
-    plan = plan_static([a, tall], KIN, config=HAND_BUILT)
+    plan = plan_static([a, tall], KIN, config=HAND_BUILT, cell=CELL)
     ea = entry(plan, "a")
     assert ea.G_p == 0
     assert ea.rejected["pregrasp_in_collision_area"] == 1
     # A short one there leaves the pregrasp (8 cm above the grasp) outside.
     short = obj("short", (X0 - 0.12, 0.5), size=(0.06, 0.05, 0.10), grasps=GraspSet.empty("world"))
-    assert entry(plan_static([a, short], KIN, config=HAND_BUILT), "a").G_p == 1
+    assert entry(plan_static([a, short], KIN, config=HAND_BUILT, cell=CELL), "a").G_p == 1
     # A side grasp from upstream has its pregrasp in the target's own blue area (swept backwards).
     side = grasp((X0 - 0.03 + 0.02, 0.5, 0.05), (1, 0, 0), (0, 1, 0), 0.05)
-    plan = plan_static([obj("a", (X0, 0.5), grasps=side)], KIN, config=HAND_BUILT)
+    plan = plan_static([obj("a", (X0, 0.5), grasps=side)], KIN, config=HAND_BUILT, cell=CELL)
     assert plan.sequence[0].rejected["pregrasp_in_collision_area"] == 1
 
 
@@ -147,8 +149,11 @@ def test_finger_cutting_a_neighbour_rejected() -> None:
     g = topdown((X0, 0.5), yaw_rad=math.pi / 2)
     a = obj("a", (X0, 0.5), grasps=g)
     b = obj("b", (X0 + 0.08, 0.5), grasps=GraspSet.empty("world"))
-    assert entry(plan_static([a, b], KIN, config=HAND_BUILT), "a").rejected["neighbour_collision"] == 1
-    assert entry(plan_static([a], KIN, config=HAND_BUILT), "a").G_p == 1
+    assert (
+        entry(plan_static([a, b], KIN, config=HAND_BUILT, cell=CELL), "a").rejected["neighbour_collision"]
+        == 1
+    )
+    assert entry(plan_static([a], KIN, config=HAND_BUILT, cell=CELL), "a").G_p == 1
 
 
 def test_fingers_in_the_target_and_empty_closing_region_rejected() -> None:
@@ -156,7 +161,7 @@ def test_fingers_in_the_target_and_empty_closing_region_rejected() -> None:
     g = topdown((X0, 0.5))
     narrow = GraspSet(g.T_frame_grasp, np.array([0.02]), g.contacts, g.normals, g.quality, "world")
     assert (
-        plan_static([obj("a", (X0, 0.5), grasps=narrow)], KIN, config=HAND_BUILT)
+        plan_static([obj("a", (X0, 0.5), grasps=narrow)], KIN, config=HAND_BUILT, cell=CELL)
         .sequence[0]
         .rejected["fingers_hit_target"]
         == 1
@@ -164,7 +169,7 @@ def test_fingers_in_the_target_and_empty_closing_region_rejected() -> None:
     # A grasp 20 cm beside the box closes on nothing.
     off = topdown((X0, 0.70))
     assert (
-        plan_static([obj("a", (X0, 0.5), grasps=off)], KIN, config=HAND_BUILT)
+        plan_static([obj("a", (X0, 0.5), grasps=off)], KIN, config=HAND_BUILT, cell=CELL)
         .sequence[0]
         .rejected["target_not_in_closing_region"]
         == 1
@@ -174,7 +179,7 @@ def test_fingers_in_the_target_and_empty_closing_region_rejected() -> None:
 @pytest.mark.parametrize(("theta_deg", "unstable"), [(40.0, True), (20.0, False)])
 def test_theta_decides_unstable(theta_deg: float, unstable: bool) -> None:
     g = topdown((X0, 0.5), yaw_rad=math.radians(theta_deg))
-    e = plan_static([obj("a", (X0, 0.5), grasps=g)], KIN, config=HAND_BUILT).sequence[0]
+    e = plan_static([obj("a", (X0, 0.5), grasps=g)], KIN, config=HAND_BUILT, cell=CELL).sequence[0]
     assert e.G_p == 1
     assert e.G_u == (1 if unstable else 0)
     theta = contact_angles(g, box_cloud((X0, 0.5)))
@@ -192,11 +197,11 @@ def test_priority_follows_eq1() -> None:
         [topdown((X0, 0.5), math.radians(a), quality=0.5 + a / 200) for a in (0, 5, 15, 20, 40, 50, 60)]
     )
     objects = [obj("a", (X0, 0.5), grasps=g, S_c=0.9, S_f=0.7)]
-    e = plan_static(objects, KIN, config=HAND_BUILT).sequence[0]
+    e = plan_static(objects, KIN, config=HAND_BUILT, cell=CELL).sequence[0]
     assert (e.G_p, e.G_u) == (7, 3)
     assert pytest.approx(0.9 * 0.7 * (7 - 3) / 5.0, rel=1e-12) == e.P
     e2 = plan_static(
-        objects, KIN, config=StaticPlannerConfig(time_window_s=2.0, settle_into_object=False)
+        objects, KIN, config=StaticPlannerConfig(time_window_s=2.0, settle_into_object=False), cell=CELL
     ).sequence[0]
     assert pytest.approx(0.9 * 0.7 * 4 / 2.0, rel=1e-12) == e2.P
     # Only the stable ones are usable, best quality first.
@@ -211,27 +216,27 @@ def test_sequence_by_priority_and_removal_unblocks_a_neighbour() -> None:
     gb = topdown((X0 + 0.08, 0.5), yaw_rad=math.pi / 2)
     a = obj("a", (X0, 0.5), grasps=ga, S_c=0.9, S_f=0.8)
     b = obj("b", (X0 + 0.08, 0.5), grasps=gb, S_c=0.95, S_f=0.9)
-    plan = plan_static([b, a], KIN, config=HAND_BUILT)
+    plan = plan_static([b, a], KIN, config=HAND_BUILT, cell=CELL)
     assert [e.name for e in plan.sequence] == ["a", "b"]
     ea, eb = plan.sequence
     assert pytest.approx(0.9 * 0.8 * 2 / 5.0) == ea.P
     assert eb.G_p == 1 and pytest.approx(0.95 * 0.9 * 1 / 5.0) == eb.P
     # With a still on the belt, b's grasp is blocked by it.
-    blocked = check_grasps_at(eb, np.zeros(3), KIN, plan.q_ref_rad, neighbours=[ea.object])
+    blocked = check_grasps_at(eb, np.zeros(3), KIN, plan.q_ref_rad, neighbours=[ea.object], belt=CELL.belt)
     assert not blocked.feasible[0]
     assert REJECTION_REASONS[blocked.reason[0]] == "neighbour_collision"
-    free = check_grasps_at(eb, np.zeros(3), KIN, plan.q_ref_rad)
+    free = check_grasps_at(eb, np.zeros(3), KIN, plan.q_ref_rad, belt=CELL.belt)
     assert free.feasible[0]
 
 
 def test_check_grasps_at_translates_and_rechecks_ik() -> None:
-    plan = plan_static([obj("a", (X0, 0.5))], KIN, config=HAND_BUILT)
+    plan = plan_static([obj("a", (X0, 0.5))], KIN, config=HAND_BUILT, cell=CELL)
     e = plan.sequence[0]
-    ahead = check_grasps_at(e, [0.1, 0.0, 0.0], KIN, plan.q_ref_rad)
+    ahead = check_grasps_at(e, [0.1, 0.0, 0.0], KIN, plan.q_ref_rad, belt=CELL.belt)
     assert ahead.feasible[0]
     np.testing.assert_allclose(ahead.grasps.centers[0], e.grasps.centers[0] + [0.1, 0, 0])
     np.testing.assert_allclose(KIN.tcp_pose(ahead.q_rad[0]), ahead.grasps.T_frame_grasp[0], atol=1e-9)
-    gone = check_grasps_at(e, [3.0, 0.0, 0.0], KIN, plan.q_ref_rad)
+    gone = check_grasps_at(e, [3.0, 0.0, 0.0], KIN, plan.q_ref_rad, belt=CELL.belt)
     assert not gone.feasible[0] and REJECTION_REASONS[gone.reason[0]] == "ik_unreachable"
     assert np.isnan(gone.q_rad[0]).all()
 
@@ -243,23 +248,28 @@ def test_unseen_contacts_are_potential_and_only_a_fallback() -> None:
     seen = topdown((X0, 0.5), dx=-0.02, quality=0.5)
     unseen = topdown((X0, 0.5), dx=+0.02, quality=0.9)
     a = obj("a", (X0, 0.5), grasps=stack([unseen, seen]), cloud=cloud)
-    e = plan_static([a], KIN, config=HAND_BUILT).sequence[0]
+    e = plan_static([a], KIN, config=HAND_BUILT, cell=CELL).sequence[0]
     assert (e.G_p, e.G_u, e.n_stable, e.n_potential) == (2, 0, 1, 1)
     assert e.labels == ("stable",)
     np.testing.assert_allclose(e.grasps.centers[0, 0], -0.02, atol=1e-9)
     e_all = plan_static(
-        [a], KIN, config=StaticPlannerConfig(keep_potential_with_stable=True, settle_into_object=False)
+        [a],
+        KIN,
+        config=StaticPlannerConfig(keep_potential_with_stable=True, settle_into_object=False),
+        cell=CELL,
     ).sequence[0]
     assert e_all.labels == ("stable", "potential")
     # Without the seen grasp, the potential one is used.
-    only = plan_static([obj("a", (X0, 0.5), grasps=unseen, cloud=cloud)], KIN, config=HAND_BUILT).sequence[0]
+    only = plan_static(
+        [obj("a", (X0, 0.5), grasps=unseen, cloud=cloud)], KIN, config=HAND_BUILT, cell=CELL
+    ).sequence[0]
     assert only.labels == ("potential",) and only.reason is None
     assert np.isnan(only.theta_rad[0]).all()
 
 
 def test_ik_unreachable_rejected() -> None:
     far = obj("far", (X0, 1.4))  # 1.4 m beside the robot base
-    e = plan_static([far], KIN, config=HAND_BUILT).sequence[0]
+    e = plan_static([far], KIN, config=HAND_BUILT, cell=CELL).sequence[0]
     assert e.rejected["ik_unreachable"] == 1 and e.G_p == 0
     assert e.reason is not None and "ik_unreachable" in e.reason
 
@@ -268,7 +278,9 @@ def test_belt_collision_rejected() -> None:
     # A flat box grasped from the side 2 cm above the belt: the palm would go through the belt.
     size = (0.06, 0.05, 0.04)
     low = grasp((X0, 0.5 - 0.025 + 0.02, 0.02), (0, 1, 0), (1, 0, 0), 0.06)
-    e = plan_static([obj("flat", (X0, 0.5), grasps=low, size=size)], KIN, config=HAND_BUILT).sequence[0]
+    e = plan_static(
+        [obj("flat", (X0, 0.5), grasps=low, size=size)], KIN, config=HAND_BUILT, cell=CELL
+    ).sequence[0]
     assert e.rejected["belt_collision"] == 1
 
 
@@ -277,14 +289,14 @@ def test_low_object_grasp_lifted_off_the_belt() -> None:
     size = (0.06, 0.05, 0.03)
     g = topdown((X0, 0.5), size=size, depth=0.02)
     a = obj("low", (X0, 0.5), grasps=g, size=size)
-    e = plan_static([a], KIN, config=HAND_BUILT).sequence[0]
+    e = plan_static([a], KIN, config=HAND_BUILT, cell=CELL).sequence[0]
     assert e.G_p == 1
     tip_z = e.grasps.centers[0, 2] - ROBOTIQ_2F140.pad_length_m / 2
     assert tip_z >= 0.003 - 1e-9
     # The contacts stay on the pads, and are unchanged.
     np.testing.assert_allclose(e.grasps.contacts, g.contacts + e.offset_m)
     off = plan_static(
-        [a], KIN, config=StaticPlannerConfig(lift_off_belt=False, settle_into_object=False)
+        [a], KIN, config=StaticPlannerConfig(lift_off_belt=False, settle_into_object=False), cell=CELL
     ).sequence[0]
     assert off.rejected["belt_collision"] == 1
 
@@ -300,13 +312,13 @@ def test_link_points_end_at_the_flange() -> None:
 def test_objects_without_usable_grasps_come_last_and_stay_obstacles() -> None:
     a = obj("a", (X0, 0.5), S_c=0.1, S_f=0.1)
     far = obj("far", (X0, 1.4), S_c=1.0, S_f=1.0)
-    plan = plan_static([far, a], KIN, config=HAND_BUILT)
+    plan = plan_static([far, a], KIN, config=HAND_BUILT, cell=CELL)
     assert [e.name for e in plan.sequence] == ["a", "far"]
     assert plan.sequence[1].reason is not None
     # An ungraspable object is not removed from its neighbour's planning: the neighbour it blocks
     # stays blocked (both end the sequence with reasons).
     ungraspable = obj("tall", (X0 - 0.12, 0.5), size=(0.06, 0.05, 0.30), grasps=GraspSet.empty("world"))
-    plan = plan_static([ungraspable, obj("b", (X0, 0.5))], KIN, config=HAND_BUILT)
+    plan = plan_static([ungraspable, obj("b", (X0, 0.5))], KIN, config=HAND_BUILT, cell=CELL)
     assert all(e.G_p == 0 and e.reason is not None for e in plan.sequence)
 
 
@@ -319,5 +331,5 @@ def test_grasps_from_above_settle_to_the_targets_mid_height() -> None:
     T[2, 2, 3] = 0.08  # approach along +z (from below): stays
     g = GraspSet(T, np.full(3, 0.05), np.zeros((3, 2, 3)), np.zeros((3, 2, 3)), np.ones(3), "world")
     cloud = np.array([[0.0, 0.5, 0.10], [0.01, 0.5, 0.02]])
-    out = settle_into_object(g, cloud, StaticPlannerConfig())
+    out = settle_into_object(g, cloud, CELL.belt)
     np.testing.assert_allclose(out.T_frame_grasp[:, 2, 3], [0.05, 0.03, 0.08], atol=1e-12)

@@ -41,6 +41,7 @@ def test_bad_objects_reported_others_matched(db, render_frame) -> None:  # type:
         db,
         _Fixed(["004_sugar_box", "003_cracker_box", "009_gelatin_box"]),
         MatchConfig(k=3),
+        belt_z_m=0.0,
     )
     assert len(results) == 2
     assert results[0].reference is None and "points" in (results[0].error or "")
@@ -62,20 +63,22 @@ def test_failed_registration_reported(db, render_frame) -> None:  # type: ignore
     box = db.get("004_sugar_box")
     frame = render_frame([(box.mesh, make_transform(translation=[-1.2, 0.5, 0.0]))], np.random.default_rng(0))
     det = Detection.from_mask(frame.instance_ids == 0, "box", 0.9, 0)
-    results = match_objects(frame, [det], db, _Fixed(["062_dice"]), MatchConfig(k=1, min_score=0.95))
+    results = match_objects(
+        frame, [det], db, _Fixed(["062_dice"]), MatchConfig(k=1, min_score=0.95), belt_z_m=0.0
+    )
     assert results[0].reference is None
     assert "registration failed" in (results[0].error or "")
-    none = match_objects(frame, [det], db, _Fixed([]), MatchConfig(k=1))
+    none = match_objects(frame, [det], db, _Fixed([]), MatchConfig(k=1), belt_z_m=0.0)
     assert "proposed no model" in (none[0].error or "")
 
 
 def test_empty_frame(db, render_frame) -> None:  # type: ignore[no-untyped-def]
     frame = render_frame([])
-    assert match_objects(frame, [], db, NoPreScreener(db)) == []
+    assert match_objects(frame, [], db, NoPreScreener(db), belt_z_m=0.0) == []
     # A detection over pure depth holes is reported, not raised.
     blank = Detection.from_mask(np.ones(frame.depth_m.shape, dtype=bool), "box", 0.9)
     holes = type(frame)(frame.rgb, np.zeros_like(frame.depth_m), frame.T_world_camera, frame.intrinsics, 0.0)
-    (r,) = match_objects(holes, [blank], db, NoPreScreener(db))
+    (r,) = match_objects(holes, [blank], db, NoPreScreener(db), belt_z_m=0.0)
     assert r.reference is None and r.error
 
 
@@ -108,12 +111,12 @@ def test_larger_object_matched_to_a_smaller_model_scaled(db, render_frame) -> No
     frame = render_frame([(big, T_true)], np.random.default_rng(3))
     det = Detection.from_mask(frame.instance_ids == 0, "can", 0.9, 0)
     candidates = _Fixed(["005_tomato_soup_can", "006_mustard_bottle"])
-    (r,) = match_objects(frame, [det], db, candidates, MatchConfig(k=2))
+    (r,) = match_objects(frame, [det], db, candidates, MatchConfig(k=2), belt_z_m=0.0)
     assert r.reference == "005_tomato_soup_can"
     assert r.scale == pytest.approx(1.35, rel=0.08)
     assert r.score > 0.85
     assert r.to_json()["scale"] == pytest.approx(r.scale, abs=1e-4)
-    (plain,) = match_objects(frame, [det], db, candidates, MatchConfig(k=2, rescale=False))
+    (plain,) = match_objects(frame, [det], db, candidates, MatchConfig(k=2, rescale=False), belt_z_m=0.0)
     assert plain.score < r.score - 0.1
     grasps = load_or_plan(can, ROBOTIQ_2F140).grasps
     world = transfer_match_grasps(grasps, r, ROBOTIQ_2F140.stroke_m, 0.006)

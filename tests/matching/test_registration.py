@@ -41,7 +41,7 @@ def test_recovers_known_pose_from_simulated_view(db) -> None:  # type: ignore[no
         T_true = world.object_pose(0)
     assert frame.instance_ids is not None
     det = Detection.from_mask(frame.instance_ids == 0, "bottle", 0.9, 0)
-    obs = prepare_observation(object_cloud(frame, det), frame)
+    obs = prepare_observation(object_cloud(frame, det), frame, belt_z_m=0.0)
     reg = register(obs, model)
     err_t = float(np.linalg.norm(reg.T_world_model[:3, 3] - T_true[:3, 3]))
     err_r = float(np.degrees(rotation_angle(reg.T_world_model[:3, :3], T_true[:3, :3])))
@@ -59,7 +59,7 @@ def test_two_sided_score_prefers_own_model_over_larger_one(db, render_frame) -> 
         [(model.mesh, make_transform(translation=[-1.2, 0.5, 0.0]))], np.random.default_rng(1)
     )
     det = Detection.from_mask(frame.instance_ids == 0, "can", 0.9, 0)
-    obs = prepare_observation(object_cloud(frame, det), frame)
+    obs = prepare_observation(object_cloud(frame, det), frame, belt_z_m=0.0)
     own = register(obs, model)
     big = register(obs, db.get("002_master_chef_can"))
     assert own.score > 0.9
@@ -104,7 +104,7 @@ def test_registers_a_model_at_another_scale(db, render_frame) -> None:  # type: 
     big.apply_scale(scale)
     frame = render_frame([(big, T_true)], np.random.default_rng(2))
     det = Detection.from_mask(frame.instance_ids == 0, "box", 0.9, 0)
-    obs = prepare_observation(object_cloud(frame, det), frame)
+    obs = prepare_observation(object_cloud(frame, det), frame, belt_z_m=0.0)
     scaled = register(obs, model, scale=scale)
     plain = register(obs, model)
     assert scaled.scale == pytest.approx(scale)

@@ -28,6 +28,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from beltgrasp.cell import BeltConfig
 from beltgrasp.geometry.areas import AABB, PlanningAreas, planning_areas
 from beltgrasp.grasping.grasps import GraspSet
 from beltgrasp.grasping.reachability import solve_ik
@@ -175,11 +176,10 @@ class CheckScene:
     target_points: FloatArray  # thinned target cloud (and model points), world
     neighbour_points: FloatArray  # thinned neighbours' points, world
     areas: PlanningAreas | None
+    belt: BeltConfig  # the cell's belt
 
 
-def settle_into_object(
-    grasps: GraspSet, target_points_world: FloatArray, config: StaticPlannerConfig
-) -> GraspSet:
+def settle_into_object(grasps: GraspSet, target_points_world: FloatArray, belt: BeltConfig) -> GraspSet:
     """Grasps from above (approach z < -0.7) moved down to the target's observed mid-height.
 
     The target stands on the belt, so its mid-height is halfway between the belt and the top of its
@@ -189,7 +189,7 @@ def settle_into_object(
         return grasps
     T = grasps.T_frame_grasp
     a_z = T[:, 2, 2]
-    z_mid = 0.5 * (config.belt_top_z_m + float(np.max(target_points_world[:, 2])))
+    z_mid = 0.5 * (belt.top_z_m + float(np.max(target_points_world[:, 2])))
     drop = T[:, 2, 3] - z_mid  # height to lose
     move = (a_z < -0.7) & (drop > 0.0)
     if not move.any():
@@ -201,7 +201,7 @@ def settle_into_object(
 
 
 def lift_off_belt(
-    grasps: GraspSet, gripper: GripperSpec, config: StaticPlannerConfig | None = None
+    grasps: GraspSet, gripper: GripperSpec, belt: BeltConfig, config: StaticPlannerConfig | None = None
 ) -> GraspSet:
     """The grasps, each moved back along its approach just enough for the hand to clear the belt.
 
@@ -219,7 +219,7 @@ def lift_off_belt(
     c, h = _swept(hand, open_w, cfg.pregrasp_distance_m, 0.0)
     corners = c[:, :, None, :] + _CORNERS[None, None] * h[None, :, None, :]
     z = np.einsum("nbcj,nj->nbc", corners, T[:, 2, :3]) + T[:, 2, 3][:, None, None]
-    deficit = cfg.belt_top_z_m + cfg.belt_margin_m - z.reshape(n, -1).min(axis=1)
+    deficit = belt.top_z_m + cfg.belt_margin_m - z.reshape(n, -1).min(axis=1)
     a_z = T[:, 2, 2]
     rise = np.where(a_z < -0.2, -a_z, np.inf)  # moving back by s raises the hand by s·|a_z|
     s = np.where(deficit > 0.0, deficit / rise + 1e-6, 0.0)
@@ -262,7 +262,7 @@ def geometric_reasons(
     c_t, h_t = _swept(hand, open_w, d, 0.0)
     corners = c_t[:, :, None, :] + _CORNERS[None, None] * h_t[None, :, None, :]  # (n, B, 8, 3)
     z = np.einsum("nbcj,nj->nbc", corners, T[:, 2, :3]) + T[:, 2, 3][:, None, None]
-    fail(z.reshape(n, -1).min(axis=1) < cfg.belt_top_z_m + cfg.belt_margin_m, "belt_collision")
+    fail(z.reshape(n, -1).min(axis=1) < scene.belt.top_z_m + cfg.belt_margin_m, "belt_collision")
     # Target: boxes at the pre-close opening, swept from the pregrasp, no margin (the cloud is the
     # surface itself); the closing region at the same opening.
     alive = np.flatnonzero(reason < 0)
@@ -322,7 +322,7 @@ def check_prepared(
             missing = [i for i in todo if int(index[i]) not in ik_cache]
             if missing:
                 mi = np.asarray(missing)
-                qm, reach, free = solve_ik(grasps.T_frame_grasp[mi], kinematics, q_ref, cfg)
+                qm, reach, free = solve_ik(grasps.T_frame_grasp[mi], kinematics, q_ref, cfg, belt=scene.belt)
                 for j, i in enumerate(mi):
                     code = (
                         -1
@@ -339,7 +339,7 @@ def check_prepared(
                 q[i] = qi
                 reason[i] = code
         else:
-            qm, reach, free = solve_ik(grasps.T_frame_grasp[todo], kinematics, q_ref, cfg)
+            qm, reach, free = solve_ik(grasps.T_frame_grasp[todo], kinematics, q_ref, cfg, belt=scene.belt)
             q[todo] = qm
             reason[todo] = np.where(
                 free,
@@ -367,10 +367,11 @@ def scene_for(
     target: PlanningObject,
     neighbours: Sequence[PlanningObject],
     cfg: StaticPlannerConfig,
+    belt: BeltConfig,
     with_areas: bool = True,
 ) -> CheckScene:
     """The scene of ``target``'s checks: thinned clouds, neighbours' points near its grasps, the areas."""
-    down = cfg.belt_top_z_m if cfg.aabb_down_to_belt else None
+    down = belt.top_z_m if cfg.aabb_down_to_belt else None
     areas = (
         planning_areas(target.box(down), [o.box(down) for o in neighbours], cfg.areas) if with_areas else None
     )
@@ -383,7 +384,7 @@ def scene_for(
         c = target.grasps_world.centers
         box = AABB(c.min(axis=0) - reach, c.max(axis=0) + reach)
         npts = npts[box.contains(npts)]
-    return CheckScene(tp, npts, areas)
+    return CheckScene(tp, npts, areas, belt)
 
 
 def check_grasps(
@@ -395,6 +396,8 @@ def check_grasps(
     config: StaticPlannerConfig | None = None,
     gripper: GripperSpec = ROBOTIQ_2F140,
     check_areas: bool = True,
+    *,
+    belt: BeltConfig,
 ) -> GraspCheck:
     """Feasibility of grasps on ``target`` among ``neighbours``, all where they are given (vectorised).
 
@@ -410,9 +413,10 @@ def check_grasps(
         config: planner settings.
         gripper: the hand.
         check_areas: test the pregrasp against the collision area.
+        belt: the cell's belt.
     """
     cfg = config or StaticPlannerConfig()
-    scene = scene_for(target, neighbours, cfg, with_areas=check_areas)
+    scene = scene_for(target, neighbours, cfg, belt, with_areas=check_areas)
     ref = np.asarray(q_ref_rad, dtype=float).reshape(6)
     return check_prepared(grasps, scene, hand_boxes(gripper), gripper, kinematics, ref, cfg)
 
@@ -426,6 +430,8 @@ def check_grasps_at(
     config: StaticPlannerConfig | None = None,
     gripper: GripperSpec = ROBOTIQ_2F140,
     check_areas: bool = False,
+    *,
+    belt: BeltConfig,
 ) -> GraspCheck:
     """Re-check a planned object's usable grasps with the clutter moved from ``p_0`` by ``offset_m``.
 
@@ -443,6 +449,7 @@ def check_grasps_at(
         config: planner settings (the plan's).
         gripper: the hand.
         check_areas: also test the pregrasp against the collision area.
+        belt: the cell's belt.
 
     Returns:
         The check of ``entry.grasps`` translated by ``offset_m``, in the same order.
@@ -457,4 +464,5 @@ def check_grasps_at(
         config,
         gripper,
         check_areas,
+        belt=belt,
     )

@@ -17,6 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from beltgrasp.cell import Cell
 from beltgrasp.errors import InputDataError
 from beltgrasp.grasping.reachability import solve_ik
 from beltgrasp.grasping.static_types import HOME_Q_RAD, StaticPlannerConfig
@@ -34,15 +35,14 @@ class ObservationConfig:
 
     Attributes:
         height_above_top_m: camera height above the clutter's highest point (paper: 30 cm).
-        preferred_x_m: camera x tried first (upstream of ``p_0``).
-        p0_x_m: x of ``p_0``; the search moves from ``preferred_x_m`` toward it, never past it.
+        preferred_x_m: camera x tried first (upstream of ``p_0``); the search moves from it toward
+            the cell's ``p_0``, never past it.
         search_step_m: step of that search.
         motion_dir: the belt's motion direction (3,), horizontal.
     """
 
     height_above_top_m: float = 0.30
     preferred_x_m: float = -0.45
-    p0_x_m: float = 0.0
     search_step_m: float = 0.02
     motion_dir: tuple[float, float, float] = (1.0, 0.0, 0.0)
 
@@ -77,6 +77,9 @@ def local_observation_pose(
     q_ref_rad: ArrayLike = HOME_Q_RAD,
     config: ObservationConfig | None = None,
     planner_config: StaticPlannerConfig | None = None,
+    *,
+    cell: Cell,
+    search_to_x_m: float | None = None,
 ) -> LocalObservation:
     """The top-down camera pose for local detection.
 
@@ -86,10 +89,12 @@ def local_observation_pose(
         T_flange_camera: hand-eye pose (4, 4) of the camera's optical frame on the flange.
         q_ref_rad: configuration (6,) the IK branch is chosen near.
         config: placement settings.
-        planner_config: belt geometry and link radius of the arm's belt check.
+        planner_config: the link radius of the arm's belt check.
+        cell: the cell (its belt, and ``p_0``, where the search for a reachable pose ends).
+        search_to_x_m: where the search ends instead of ``p_0`` (a view moved downstream).
 
     Raises:
-        InputDataError: no points, or no IK-solvable pose between ``preferred_x_m`` and ``p0_x_m``.
+        InputDataError: no points, or no IK-solvable pose between ``preferred_x_m`` and ``p_0``.
     """
     cfg = config or ObservationConfig()
     if isinstance(clouds_world, np.ndarray):
@@ -104,13 +109,14 @@ def local_observation_pose(
     front = pts[int(np.argmax(pts @ motion))]
     top_z = float(pts[:, 2].max())
     z_cam = top_z + cfg.height_above_top_m
-    x0, x1 = cfg.preferred_x_m, cfg.p0_x_m
+    x0 = cfg.preferred_x_m
+    x1 = cell.p0_x_m if search_to_x_m is None else search_to_x_m
     n_steps = int(np.floor(abs(x1 - x0) / cfg.search_step_m + 1e-9)) + 1
     xs = x0 + np.sign(x1 - x0) * cfg.search_step_m * np.arange(n_steps)
     T_flange_camera = np.asarray(T_flange_camera, dtype=float)
     poses = [topdown_view([x, front[1], z_cam], motion) for x in xs]
     T_tcp = np.stack([tcp_for_camera(T, T_flange_camera, kinematics.T_flange_tcp) for T in poses])
-    q, _, free = solve_ik(T_tcp, kinematics, q_ref_rad, planner_config)
+    q, _, free = solve_ik(T_tcp, kinematics, q_ref_rad, planner_config, belt=cell.belt)
     ok = np.flatnonzero(free)
     if len(ok) == 0:
         raise InputDataError(

@@ -15,6 +15,7 @@ import math
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from beltgrasp.cell import BeltConfig
 from beltgrasp.grasping.static_types import StaticPlannerConfig
 from beltgrasp.robot.kinematics import UR5eKinematics
 
@@ -52,7 +53,9 @@ def link_points(q_rad: ArrayLike) -> FloatArray:
     return np.concatenate([o, mids], axis=1)
 
 
-def _arm_hits_belt(q: FloatArray, kinematics: UR5eKinematics, cfg: StaticPlannerConfig) -> BoolArray:
+def _arm_hits_belt(
+    q: FloatArray, kinematics: UR5eKinematics, cfg: StaticPlannerConfig, belt: BeltConfig
+) -> BoolArray:
     """Mask (N,) of configurations whose elbow, forearm or wrist points dip into the belt."""
     if len(q) == 0:
         return np.zeros(0, dtype=bool)
@@ -60,8 +63,8 @@ def _arm_hits_belt(q: FloatArray, kinematics: UR5eKinematics, cfg: StaticPlanner
     Tb = np.asarray(kinematics.T_world_base)
     pts = pts @ Tb[:3, :3].T + Tb[:3, 3]
     r = cfg.link_radius_m
-    over_belt = np.abs(pts[..., 1] - cfg.belt_center_y_m) < cfg.belt_width_m / 2.0 + r
-    low = pts[..., 2] < cfg.belt_top_z_m + r
+    over_belt = np.abs(pts[..., 1] - belt.center_y_m) < belt.width_m / 2.0 + r
+    low = pts[..., 2] < belt.top_z_m + r
     return np.asarray((over_belt & low).any(axis=1))
 
 
@@ -70,6 +73,8 @@ def solve_ik(
     kinematics: UR5eKinematics,
     q_ref_rad: ArrayLike,
     config: StaticPlannerConfig | None = None,
+    *,
+    belt: BeltConfig,
 ) -> tuple[FloatArray, BoolArray, BoolArray]:
     """IK of many TCP poses: all branches, the arm's belt check, the branch nearest ``q_ref_rad``.
 
@@ -77,7 +82,8 @@ def solve_ik(
         T_world_tcp: poses (n, 4, 4).
         kinematics: the arm.
         q_ref_rad: reference configuration (6,).
-        config: planner settings (belt geometry, link radius).
+        config: planner settings (the link radius).
+        belt: the cell's belt (the arm's links must stay clear of it).
 
     Returns:
         q (n, 6) (NaN where none), reachable (n,) (some branch exists), free (n,) (some branch clears
@@ -100,7 +106,7 @@ def solve_ik(
         return q_out, reachable, free
     sols = np.vstack(all_sols)
     who = np.concatenate(owner)
-    ok = ~_arm_hits_belt(sols, kinematics, cfg)
+    ok = ~_arm_hits_belt(sols, kinematics, cfg, belt)
     sols, who = sols[ok], who[ok]
     if len(sols) == 0:
         return q_out, reachable, free

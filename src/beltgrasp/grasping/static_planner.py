@@ -23,6 +23,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.spatial import cKDTree
 
+from beltgrasp.cell import BeltConfig, Cell
 from beltgrasp.errors import InputDataError
 from beltgrasp.geometry.areas import PlanningAreas
 from beltgrasp.grasping.feasibility import (
@@ -88,12 +89,13 @@ def _rate(
     kinematics: UR5eKinematics,
     q_ref: FloatArray,
     cfg: StaticPlannerConfig,
+    belt: BeltConfig,
     ik_cache: dict[int, tuple[FloatArray, int]],
     trees: dict[int, cKDTree],
 ) -> _Rating:
     t0 = time.perf_counter()
     target = objects[i]
-    scene = scene_for(target, [objects[j] for j in remaining if j != i], cfg)
+    scene = scene_for(target, [objects[j] for j in remaining if j != i], cfg, belt)
     assert scene.areas is not None
     g = target.grasps_world
     n = len(g)
@@ -197,6 +199,8 @@ def plan_static(
     config: StaticPlannerConfig | None = None,
     q_ref_rad: ArrayLike | None = None,
     local_observation: object | None = None,
+    *,
+    cell: Cell,
 ) -> StaticPlan:
     """Plan the clutter at ``p_0``: usable grasps per object and the grasp sequence.
 
@@ -209,6 +213,7 @@ def plan_static(
             default ``config.q_ref_rad``, or the local observation's when given.
         local_observation: the local observation pose to record in the plan (an object with a
             ``q_rad`` attribute, see :mod:`beltgrasp.grasping.observation`), or None.
+        cell: the cell (``p_0`` and the belt).
 
     Returns:
         The plan; objects whose grasps are all infeasible come last with a reason.
@@ -224,14 +229,17 @@ def plan_static(
         q_obs = getattr(local_observation, "q_rad", None)
         q_ref_rad = q_obs if q_obs is not None else cfg.q_ref_rad
     q_ref = np.asarray(q_ref_rad, dtype=float).reshape(6)
-    offset = clutter_offset(objects, cfg.p0_x_m)
+    offset = clutter_offset(objects, cell.p0_x_m)
     at_p0 = [o.translated(offset) for o in objects]
     if cfg.settle_into_object:
         at_p0 = [
-            replace(o, grasps_world=settle_into_object(o.grasps_world, o.points_world, cfg)) for o in at_p0
+            replace(o, grasps_world=settle_into_object(o.grasps_world, o.points_world, cell.belt))
+            for o in at_p0
         ]
     if cfg.lift_off_belt:
-        at_p0 = [replace(o, grasps_world=lift_off_belt(o.grasps_world, gripper, cfg)) for o in at_p0]
+        at_p0 = [
+            replace(o, grasps_world=lift_off_belt(o.grasps_world, gripper, cell.belt, cfg)) for o in at_p0
+        ]
     hand = hand_boxes(gripper)
     ik_caches: dict[int, dict[int, tuple[FloatArray, int]]] = {i: {} for i in range(len(at_p0))}
     trees: dict[int, cKDTree] = {}
@@ -241,7 +249,7 @@ def plan_static(
     t_rounds = time.perf_counter()
     while remaining:
         ratings = [
-            _rate(i, at_p0, remaining, hand, gripper, kinematics, q_ref, cfg, ik_caches[i], trees)
+            _rate(i, at_p0, remaining, hand, gripper, kinematics, q_ref, cfg, cell.belt, ik_caches[i], trees)
             for i in remaining
         ]
         usable = [r for r in ratings if np.any((r.klass == 0) | (r.klass == 1))]

@@ -46,14 +46,12 @@ class StaticPlannerConfig:
         time_window_s: the window ``T`` over which feasible grasps are counted, per object and round.
         theta_max_deg: largest angle between jaw axis and contact normal of a stable grasp.
         pregrasp_distance_m: back-off of the pregrasp along the approach axis.
-        p0_x_m: x of ``p_0``, where the clutter's centre is assumed during planning.
         areas: extension lengths of the collision and overlap areas.
         aabb_down_to_belt: extend every AABB down to the belt top (objects rest on it; the camera
             does not see their bottoms).
         pre_close_clearance_m: extra opening on each side of the contact width before closing.
         min_closing_points: observed target points that must lie between the pads.
         collision_margin_m: inflation of the gripper boxes against the neighbours' points.
-        belt_top_z_m: height of the belt surface.
         belt_margin_m: every gripper box must stay this far above the belt.
         settle_into_object: a grasp approaching from above whose TCP sits above the target's observed
             mid-height is moved down along its approach to it, so the pads cover the object's
@@ -64,8 +62,6 @@ class StaticPlannerConfig:
             approach (same contacts, shallower) when its contacts then stay on the pads, at least
             ``pad_edge_margin_m`` from the pads' ends (low objects: a tuna can, a golf ball).
         pad_edge_margin_m: closest a contact may come to a pad's end after such a lift.
-        belt_center_y_m: y of the belt's centre line (for the arm's link check).
-        belt_width_m: belt width (for the arm's link check).
         link_radius_m: radius of the forearm and wrist links in the arm's belt check.
         contact_radius_m: observed points within this of a contact estimate its normal.
         contact_min_points: fewer observed points than this near a contact: the contact is unseen.
@@ -82,19 +78,15 @@ class StaticPlannerConfig:
     time_window_s: float = 5.0
     theta_max_deg: float = 30.0
     pregrasp_distance_m: float = 0.08
-    p0_x_m: float = 0.0
     areas: AreaConfig = field(default_factory=AreaConfig)
     aabb_down_to_belt: bool = True
     pre_close_clearance_m: float = 0.01
     min_closing_points: int = 3
     collision_margin_m: float = 0.005
-    belt_top_z_m: float = 0.0
     belt_margin_m: float = 0.003
     lift_off_belt: bool = True
     settle_into_object: bool = True
     pad_edge_margin_m: float = 0.005
-    belt_center_y_m: float = 0.5
-    belt_width_m: float = 0.4
     link_radius_m: float = 0.045
     contact_radius_m: float = 0.01
     contact_min_points: int = 5

@@ -187,6 +187,8 @@ def match_cloud(
     prescreener: PreScreener,
     config: MatchConfig | None = None,
     seconds: dict[str, float] | None = None,
+    *,
+    belt_z_m: float,
 ) -> MatchResult:
     """Match one object given its cloud (see :func:`match_objects`)."""
     config = config or MatchConfig()
@@ -195,7 +197,7 @@ def match_cloud(
     t_start = time.perf_counter()
     t0 = time.perf_counter()
     try:
-        observation = prepare_observation(cloud, frame, config.registration)
+        observation = prepare_observation(cloud, frame, config.registration, belt_z_m=belt_z_m)
     except InputDataError as exc:
         return _failed(det, str(exc), seconds, n_points=len(cloud))
     seconds["features"] = time.perf_counter() - t0
@@ -300,6 +302,8 @@ def match_objects(
     database: ObjectDatabase,
     prescreener: PreScreener,
     config: MatchConfig | None = None,
+    *,
+    belt_z_m: float,
 ) -> list[MatchResult]:
     """Match every detected object to a database model.
 
@@ -309,6 +313,7 @@ def match_objects(
         database: the known models.
         prescreener: proposes the candidates of each object.
         config: settings.
+        belt_z_m: height of the belt surface the objects stand on (the cell's).
 
     Returns:
         One result per input, in order; a failed object has ``reference`` None and ``error`` set.
@@ -328,7 +333,7 @@ def match_objects(
                 results.append(_failed(item, str(exc), seconds))
                 continue
             seconds["cloud"] = time.perf_counter() - t0
-        results.append(match_cloud(frame, cloud, database, prescreener, config, seconds))
+        results.append(match_cloud(frame, cloud, database, prescreener, config, seconds, belt_z_m=belt_z_m))
     return results
 
 

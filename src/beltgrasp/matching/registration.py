@@ -58,9 +58,12 @@ def _global_config(config: RegistrationConfig) -> RegistrationConfig:
 
 
 def prepare_observation(
-    cloud: ObjectCloud, frame: RGBDFrame, config: RegistrationConfig | None = None
+    cloud: ObjectCloud, frame: RGBDFrame, config: RegistrationConfig | None = None, *, belt_z_m: float
 ) -> Observation:
     """Features of one object's cloud (computed once, shared by all its candidates).
+
+    ``belt_z_m`` is the height of the belt surface the object stands on (the cell's): upright
+    hypotheses start on it, the belt prior scores against it and rescaling keeps it fixed.
 
     Raises:
         InputDataError: the cloud has fewer than ``config.min_points`` points.
@@ -100,6 +103,7 @@ def prepare_observation(
         mask_box=mask_box,
         global_points_world=np.asarray(global_pcd.points, dtype=float).copy(),
         global_normals_world=np.asarray(global_pcd.normals, dtype=float).copy(),
+        belt_z_m=float(belt_z_m),
     )
 
 
@@ -117,7 +121,7 @@ def scaled_observation(
     if not scale > 0.0:
         raise ValueError(f"scale must be positive, got {scale}")
     t0 = time.perf_counter()
-    pivot = _shrink_pivot(observation, config)
+    pivot = _shrink_pivot(observation)
 
     def shrink(p: NDArray[np.float64]) -> NDArray[np.float64]:
         return pivot + (np.asarray(p, dtype=float) - pivot) / scale
@@ -149,9 +153,9 @@ def scaled_observation(
     )
 
 
-def _shrink_pivot(observation: Observation, config: RegistrationConfig) -> NDArray[np.float64]:
+def _shrink_pivot(observation: Observation) -> NDArray[np.float64]:
     """The fixed point of :func:`scaled_observation`: below the cloud's centre on the belt plane."""
-    return np.array([*observation.cloud.points_world[:, :2].mean(axis=0), config.belt_z_m])
+    return np.array([*observation.cloud.points_world[:, :2].mean(axis=0), observation.belt_z_m])
 
 
 def _unshrink_pose(
@@ -206,7 +210,7 @@ def _upright_hypotheses(
     out = []
     for k in range(4):
         yaw = observation.main_axis_yaw_rad - features.main_axis_yaw_rad + k * np.pi / 2.0
-        out.append(make_transform(rot_z(yaw), [centre[0], centre[1], config.belt_z_m]))
+        out.append(make_transform(rot_z(yaw), [centre[0], centre[1], observation.belt_z_m]))
     return out
 
 
@@ -234,7 +238,7 @@ def register(
         shrunk = scaled_observation(observation, scale, config)
         t_shrink = time.perf_counter() - t0
         r = register(shrunk, model, config)
-        pivot = np.array([*observation.cloud.points_world[:, :2].mean(axis=0), config.belt_z_m])
+        pivot = np.array([*observation.cloud.points_world[:, :2].mean(axis=0), observation.belt_z_m])
         timing = dict(r.seconds)
         timing["features"] = timing.get("features", 0.0) + t_shrink
         return replace(

@@ -40,7 +40,6 @@ class RegistrationConfig:
         normal_max_deg: largest angle between observed and model normals for a precise point.
         window_margin_px: margin around the object's box and the model's projection scored.
         use_belt_prior: objects rest on the belt: add upright hypotheses and penalise floating poses.
-        belt_z_m: height of the belt's top surface in the world frame.
         belt_tolerance_m: bottom-to-belt distance tolerated without penalty.
         model_points_per_m2: surface sampling density of model clouds before voxelisation.
         min_points: fewer observed points than this is an input error.
@@ -71,7 +70,6 @@ class RegistrationConfig:
     normal_max_deg: float = 45.0
     window_margin_px: int = 12
     use_belt_prior: bool = True
-    belt_z_m: float = 0.0
     belt_tolerance_m: float = 0.01
     model_points_per_m2: float = 200_000.0
     min_points: int = 30
@@ -141,6 +139,7 @@ class Observation:
         mask_box: the mask's pixel box (u0, v0, u1, v1), u1 and v1 exclusive.
         global_points_world: the points (m, 3) of :attr:`global_pcd`.
         global_normals_world: their unit normals (m, 3).
+        belt_z_m: height of the belt's top surface the object stands on (the cell's), world.
     """
 
     cloud: ObjectCloud
@@ -156,6 +155,7 @@ class Observation:
     mask_box: tuple[int, int, int, int]
     global_points_world: NDArray[np.float64]
     global_normals_world: NDArray[np.float64]
+    belt_z_m: float
 
     def feature(self) -> o3d.pipelines.registration.Feature:
         """The FPFH descriptors as an Open3D feature."""

@@ -125,7 +125,7 @@ def score_pose(
     f_score = 2.0 * precision * recall / (precision + recall) if precision + recall > 0 else 0.0
     # The lowest point of a posed mesh is a vertex of its convex hull (trimesh caches the hull).
     verts_world = transform_points(T_world_model, model.mesh.convex_hull.vertices)
-    gap = float(abs(verts_world[:, 2].min() - config.belt_z_m))
+    gap = float(abs(verts_world[:, 2].min() - observation.belt_z_m))
     score = f_score
     if config.use_belt_prior:
         excess = max(0.0, gap - config.belt_tolerance_m)
