@@ -45,7 +45,7 @@ os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
 
 import numpy as np
 
-from beltgrasp.experiments.episode import cell_geometry
+from beltgrasp.experiments.scenarios import load_scenario
 from beltgrasp.grasping.cache import load_or_plan
 from beltgrasp.grasping.transfer import transfer_grasps
 from beltgrasp.matching.features import model_features
@@ -55,7 +55,7 @@ from beltgrasp.matching.registration_types import RegistrationConfig
 from beltgrasp.objects import open_database
 from beltgrasp.objects.database import ObjectDatabase
 from beltgrasp.objects.model import ObjectModel
-from beltgrasp.objects.scenarios import load_scenario, scenario_ids
+from beltgrasp.objects.scenarios import scenario_ids
 from beltgrasp.perception.segmentation import ObjectTruth, SimSegmenter, SimSegmenterConfig
 from beltgrasp.pipeline import (
     PipelineConfig,
@@ -140,9 +140,9 @@ def run_scenario(
     valid_share: Any,
 ) -> dict[str, Any]:
     """One scenario: global detection once, then each variant's matching and planning on it."""
-    scenario = load_scenario(scenario_id)
-    db = database.without(scenario.excluded_model_ids) if scenario.excluded_model_ids else database
     wcfg = dataclasses.replace(WorkcellConfig(), clock=ClockConfig(compute_time_scale=1.0))
+    scenario = load_scenario(scenario_id, wcfg)
+    db = database.without(scenario.excluded_model_ids) if scenario.excluded_model_ids else database
     rec: dict[str, Any] = {"scenario": scenario_id}
     with SimWorld(wcfg, scenario.placed()) as world:
         poses_at_segmentation: list[np.ndarray] = []
@@ -158,7 +158,6 @@ def run_scenario(
         segmenter = SimSegmenter(truth, SimSegmenterConfig(seed=0))
         world.belt.set_speed(speed_cm_s / 100.0)
         first = next(iter(variants.values()))
-        first = dataclasses.replace(first, cell=cell_geometry(wcfg))
         n0 = len(world.clock.timeline)
         obs = global_detection(world, segmenter, first)
         det = {e.stage: e.duration_s for e in world.clock.timeline[n0:] if e.kind == "compute"}
@@ -167,7 +166,7 @@ def run_scenario(
         truth_models = [p.model for p in world.placed_objects]
         truth_poses = list(poses_at_segmentation)
         for name in order:
-            cfg = dataclasses.replace(variants[name], cell=cell_geometry(wcfg))
+            cfg = variants[name]
             n0 = len(world.clock.timeline)
             matches = similarity_matching(world, obs, db, cfg)
             t0 = time.perf_counter()
