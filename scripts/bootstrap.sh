@@ -69,16 +69,26 @@ case "$mode" in
     .venv/bin/ruff check src tests benchmarks
     .venv/bin/ruff format --check src tests benchmarks
     .venv/bin/mypy
+    # Layering: each package imports only those below it, no import cycles (pyproject.toml).
+    .venv/bin/lint-imports --no-cache
+    # The whole fast suite also keeps the task cycle and its judge covered (at least 85%).
+    cov=()
+    [ $# -eq 0 ] && cov=(--cov=beltgrasp.pipeline --cov=beltgrasp.experiments.episode
+      --cov=beltgrasp.experiments.judge --cov-report=json:.coverage.json --cov-report=)
     # pytest exits 5 when it collected no test: that is a failure here, not a pass.
     set +e
-    .venv/bin/python -m pytest -m "not slow" "$@"
+    .venv/bin/python -m pytest -m "not slow" "${cov[@]}" "$@"
     rc=$?
     set -e
     if [ "$rc" -eq 5 ]; then
       echo "bootstrap: pytest collected no tests; failing." >&2
       exit 1
     fi
-    exit "$rc"
+    [ "$rc" -ne 0 ] && exit "$rc"
+    if [ ${#cov[@]} -gt 0 ]; then
+      .venv/bin/python scripts/check_coverage.py .coverage.json 85 \
+        src/beltgrasp/pipeline.py src/beltgrasp/experiments/episode.py src/beltgrasp/experiments/judge.py
+    fi
     ;;
   *)
     echo "usage: scripts/bootstrap.sh demo|test [ARGS...]" >&2

@@ -36,7 +36,8 @@ class BeltConfig:
         width_m: belt width along y.
         top_z_m: height of the belt's top surface (the robot base's height by default).
         clutter_start_x_m: x where the clutter's centre starts (near the upstream end).
-        speed_m_s: surface speed along +x once running (commands may set another).
+        speed_m_s: running speed along +x: what a command runs the belt at when it is not given one
+            (``--speed-cm-s``); the paper's slower mode by default.
         ramp_s: time to ramp between speeds (avoids rocking objects at start).
     """
 
@@ -69,6 +70,8 @@ class BeltConfig:
             raise ValueError("clutter_start_x_m must lie on the belt")
         if self.ramp_s < 0.0:
             raise ValueError("belt ramp_s must be non-negative")
+        if self.speed_m_s <= 0.0:
+            raise ValueError("belt speed_m_s (the running speed) must be above 0")
 
     @property
     def length_m(self) -> float:

@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import logging
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -18,7 +19,17 @@ from beltgrasp.cli.common import (
     settings_from,
 )
 
+if TYPE_CHECKING:
+    from beltgrasp.experiments.settings import Settings
+
 log = logging.getLogger("beltgrasp")
+
+
+def belt_speed_cm_s(args: argparse.Namespace, settings: Settings) -> float:
+    """``--speed-cm-s``, or the configured belt's running speed when it is not given."""
+    if getattr(args, "speed_cm_s", None) is not None:
+        return float(args.speed_cm_s)
+    return 100.0 * settings.cell.belt.speed_m_s
 
 
 def _cmd_scene(args: argparse.Namespace) -> int:
@@ -34,7 +45,7 @@ def _cmd_scene(args: argparse.Namespace) -> int:
     result = run_scene(
         Path(args.out),
         open_database(args.database),
-        speed_m_s=args.speed_cm_s / 100.0,
+        speed_m_s=belt_speed_cm_s(args, settings) / 100.0,
         seconds=args.seconds,
         seed=args.seed,
         config=settings.workcell,
@@ -104,12 +115,13 @@ def _cmd_speed(args: argparse.Namespace) -> int:
     from beltgrasp.experiments.speed_study import run_speed_study
 
     scenarios = [t.strip() for t in args.scenarios.split(",") if t.strip()] if args.scenarios else None
+    settings = settings_from(args)
     r = run_speed_study(
         Path(args.out),
-        args.speed_cm_s,
+        belt_speed_cm_s(args, settings),
         args.trials,
         scenarios=scenarios,
-        settings=settings_from(args),
+        settings=settings,
         database=args.database,
     )
     log.info(
@@ -137,10 +149,9 @@ def _cmd_run(args: argparse.Namespace) -> int:
     settings = settings_from(args)
     # Grasps are pre-planned offline on every database model (cached after the first run), as in the paper.
     plan_database(args.database, config=settings.pipeline.antipodal, gripper=settings.cell.gripper)
-    log.info("episode %s at %.1f cm/s -> %s", args.scenario, args.speed_cm_s, args.out)
-    ep = run_episode(
-        args.scenario, args.speed_cm_s, database, Path(args.out), args.targets, args.seed, settings
-    )
+    speed = belt_speed_cm_s(args, settings)
+    log.info("episode %s at %.1f cm/s -> %s", args.scenario, speed, args.out)
+    ep = run_episode(args.scenario, speed, database, Path(args.out), args.targets, args.seed, settings)
     for a in ep["attempts"]:
         log.info(
             "attempt on %s: %s (t_p %s s, t_m %s s, wait %s s)",
@@ -168,12 +179,13 @@ def _cmd_match(args: argparse.Namespace) -> int:
     from beltgrasp.experiments.inspect import run_match
     from beltgrasp.objects import open_database
 
+    settings = settings_from(args)
     out = run_match(
         Path(args.out),
         args.scenario,
         open_database(args.database),
-        args.speed_cm_s,
-        settings_from(args),
+        belt_speed_cm_s(args, settings),
+        settings,
         args.seed,
     )
     for o in out["objects"]:
@@ -194,12 +206,13 @@ def _cmd_plan(args: argparse.Namespace) -> int:
     from beltgrasp.experiments.inspect import run_plan
     from beltgrasp.objects import open_database
 
+    settings = settings_from(args)
     out = run_plan(
         Path(args.out),
         args.scenario,
         open_database(args.database),
-        args.speed_cm_s,
-        settings_from(args),
+        belt_speed_cm_s(args, settings),
+        settings,
         args.seed,
     )
     for e in out["plan"]["sequence"]:
@@ -244,7 +257,10 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     sp = sub.add_parser("scene", help="build the workcell, take the observation views, run the belt")
     sp.add_argument("--out", required=True, help="output directory")
     sp.add_argument(
-        "--speed-cm-s", type=finite_positive, default=11.0, help="belt speed in cm/s (default 11)"
+        "--speed-cm-s",
+        type=finite_positive,
+        default=None,
+        help="belt speed in cm/s (default: the config's [cell.belt] speed_m_s, 5.5 cm/s)",
     )
     sp.add_argument(
         "--seconds",
@@ -274,7 +290,10 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
 
     sp = sub.add_parser("speed", help="belt-speed estimation trials (the paper's Fig. 5 right)")
     sp.add_argument(
-        "--speed-cm-s", type=finite_positive, default=5.5, help="belt speed in cm/s (default 5.5)"
+        "--speed-cm-s",
+        type=finite_positive,
+        default=None,
+        help="belt speed in cm/s (default: the config's [cell.belt] speed_m_s, 5.5 cm/s)",
     )
     sp.add_argument("--trials", type=positive_int, default=10, help="number of trials (default 10)")
     sp.add_argument(
@@ -290,7 +309,10 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     sp = sub.add_parser("run", help="one episode of the paper's task cycle (the main job)")
     sp.add_argument("--scenario", default="P1-C2-A1", help="scenario id or file (default P1-C2-A1)")
     sp.add_argument(
-        "--speed-cm-s", type=finite_positive, default=5.5, help="belt speed in cm/s (default 5.5)"
+        "--speed-cm-s",
+        type=finite_positive,
+        default=None,
+        help="belt speed in cm/s (default: the config's [cell.belt] speed_m_s, 5.5 cm/s)",
     )
     sp.add_argument(
         "--targets", type=non_negative_int, default=None, help="objects to grasp (default 2 at 5.5, 1 at 11)"
@@ -315,7 +337,10 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
         sp = sub.add_parser(name, help=text)
         sp.add_argument("--scenario", required=True, help="scenario id (P3-C1-A1 ...) or scenario file")
         sp.add_argument(
-            "--speed-cm-s", type=finite_positive, default=5.5, help="belt speed in cm/s (default 5.5)"
+            "--speed-cm-s",
+            type=finite_positive,
+            default=None,
+            help="belt speed in cm/s (default: the config's [cell.belt] speed_m_s, 5.5 cm/s)",
         )
         sp.add_argument("--out", required=True, help="output directory")
         sp.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
