@@ -87,7 +87,7 @@ case "$mode" in
     [ "$rc" -ne 0 ] && exit "$rc"
     if [ ${#cov[@]} -gt 0 ]; then
       .venv/bin/python scripts/check_coverage.py .coverage.json 85 \
-        src/beltgrasp/pipeline.py src/beltgrasp/experiments/episode.py src/beltgrasp/experiments/judge.py
+        src/beltgrasp/pipeline src/beltgrasp/experiments/episode.py src/beltgrasp/experiments/judge.py
     fi
     ;;
   *)

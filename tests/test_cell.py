@@ -16,6 +16,7 @@ import numpy as np
 import pytest
 
 from beltgrasp import pipeline
+from beltgrasp.pipeline import stages
 from beltgrasp.cell import Cell
 from beltgrasp.experiments.settings import Settings, load_settings
 from beltgrasp.geometry.se3 import make_transform, rot_x
@@ -187,21 +188,21 @@ def test_the_belt_height_reaches_registration_and_the_tracker(
 ) -> None:
     settings = _settings(tmp_path, "[cell.belt]\ntop_z_m = 0.05\n[clock]\ncompute_time_scale = 0.0\n")
     seen: dict[str, float] = {}
-    real_match = pipeline.match_objects
+    real_match = stages.match_objects
 
     def match_spy(*args: Any, **kwargs: Any) -> Any:
         seen["registration"] = kwargs["belt_z_m"]
         return real_match(*args, **kwargs)
 
-    real_tracker = pipeline.ClutterTracker
+    real_tracker = stages.ClutterTracker
 
     class TrackerSpy(real_tracker):  # type: ignore[misc, valid-type]
         def __init__(self, *args: Any, **kwargs: Any) -> None:
             seen["tracker"] = kwargs["belt_z_world_m"]
             super().__init__(*args, **kwargs)
 
-    monkeypatch.setattr(pipeline, "match_objects", match_spy)
-    monkeypatch.setattr(pipeline, "ClutterTracker", TrackerSpy)
+    monkeypatch.setattr(stages, "match_objects", match_spy)
+    monkeypatch.setattr(stages, "ClutterTracker", TrackerSpy)
     from beltgrasp.experiments.episode import episode_world
 
     pcfg = settings.with_overrides({"pipeline": {"max_stream_s": 0.2, "local_retries": 0}}).pipeline
@@ -214,7 +215,7 @@ def test_the_belt_height_reaches_registration_and_the_tracker(
             model = scene.database.get(m.reference)
             bottom = (model.mesh.vertices * m.scale) @ m.T_world_model[:3, :3].T + m.T_world_model[:3, 3]
             assert bottom[:, 2].min() == pytest.approx(0.05, abs=0.02)  # on it, not at z = 0
-        with pytest.raises(pipeline.ClutterNotObservedError):
+        with pytest.raises(stages.ClutterNotObservedError):
             pipeline.local_detection(scene.world, cycle.local, pcfg, cycle.observation.clouds)
     assert seen == {"registration": 0.05, "tracker": 0.05}
 

@@ -1,0 +1,161 @@
+"""The robot's actions of the task cycle on a World: pregrasp, approach and close, lift and place, recover."""
+
+from __future__ import annotations
+
+import logging
+import math
+from collections.abc import Callable
+
+import numpy as np
+from numpy.typing import NDArray
+
+from beltgrasp.errors import ArmStoppedError
+from beltgrasp.geometry.se3 import make_transform
+from beltgrasp.interfaces import World
+from beltgrasp.pipeline.config import PipelineConfig
+from beltgrasp.pipeline.stages import TaskCycleError, kinematics_for
+from beltgrasp.robot.cartesian import UnreachableError, linear_path
+from beltgrasp.robot.trajectory import plan_point_to_point
+
+log = logging.getLogger(__name__)
+
+
+class WorldGraspActions:
+    """Algorithm 1's robot actions on a World: pregrasp motions, approach, close (tracking the belt)."""
+
+    def __init__(self, world: World, speed_m_s: float, config: PipelineConfig) -> None:
+        self.world = world
+        self.kin = kinematics_for(world)
+        self.speed_m_s = speed_m_s
+        self.cfg = config
+        self.last_phase: dict[str, float] = {}
+
+    def joint_positions(self) -> NDArray[np.float64]:
+        return self.world.arm.joint_positions()
+
+    def pregrasp_of(self, T_world_grasp: NDArray[np.float64]) -> NDArray[np.float64]:
+        back = self.cfg.static.pregrasp_distance_m
+        T = np.array(T_world_grasp, dtype=float)
+        T[:3, 3] -= back * T[:3, 2]
+        return T
+
+    def pre_close_width(self, width_m: float) -> float:
+        """The opening before closing: the grasp width plus the planner's clearance on each side."""
+        return self.world.gripper.spec.clamp_width(width_m + 2.0 * self.cfg.static.pre_close_clearance_m)
+
+    def move_to_pregrasp(
+        self, T_world_grasp: NDArray[np.float64], q_grasp_rad: NDArray[np.float64], width_m: float
+    ) -> float:
+        T_pre = self.pregrasp_of(T_world_grasp)
+        q_pre = self.kin.ik_nearest(T_pre, q_grasp_rad)
+        if q_pre is None:
+            raise UnreachableError("pregrasp out of reach")
+        traj = plan_point_to_point(self.world.arm.joint_positions(), q_pre, self.world.arm.limits)
+        # The hand pre-shapes to the grasp's opening while the arm moves.
+        self.world.gripper.open(self.pre_close_width(width_m), blocking=False)
+        self.world.arm.move(traj, "motion:to_pregrasp")
+        return traj.duration_s
+
+    def approach_and_grasp(
+        self, T_world_grasp: NDArray[np.float64], width_m: float, approach_s: float
+    ) -> None:
+        w = self.world
+        spec = w.gripper.spec
+        open_w = self.pre_close_width(width_m)
+        if abs(w.gripper.width_m() - open_w) > 0.003:
+            w.gripper.open(open_w)
+        path = linear_path(self.kin, w.arm.joint_positions(), T_world_grasp, approach_s)
+        w.arm.move(path, "motion:approach")
+        follow_end_s = None
+        if self.cfg.execution.track_belt_while_closing and self.speed_m_s > 0.0:
+            close_s = (open_w - max(width_m - 0.01, 0.0)) / spec.closing_speed_m_s + 0.2
+            T_follow = np.array(T_world_grasp, dtype=float)
+            T_follow[0, 3] += self.speed_m_s * close_s
+            try:
+                follow_end_s = w.arm.start(linear_path(self.kin, w.arm.joint_positions(), T_follow, close_s))
+            except UnreachableError:
+                log.debug("cannot follow the belt while closing; closing in place")
+        w.gripper.close()
+        if follow_end_s is not None:
+            w.clock.wait_until(follow_end_s, "motion:follow_belt")
+
+
+def lift_and_place(
+    world: World, config: PipelineConfig, on_lifted: Callable[[], None] | None = None
+) -> dict[str, float]:
+    """Lift straight up, carry to the box, open; returns the phase end times (world clock)."""
+    kin = kinematics_for(world)
+    ex = config.execution
+    times: dict[str, float] = {}
+    belt, box = world.cell.belt, world.cell.box
+    T = kin.tcp_pose(world.arm.joint_positions())
+    # The object hangs below the TCP by the TCP's height above the belt at closing.
+    clear_z = box.rim_z_m + (T[2, 3] - belt.top_z_m) + ex.rim_clearance_m
+    T_up = T.copy()
+    T_up[2, 3] = max(T[2, 3] + ex.lift_m, clear_z)
+    lift_s = ex.lift_s * max(1.0, (T_up[2, 3] - T[2, 3]) / ex.lift_m)
+    try:
+        world.arm.move(linear_path(kin, world.arm.joint_positions(), T_up, lift_s), "motion:lift")
+    except UnreachableError:
+        q = world.arm.joint_positions().copy()
+        q[1] -= 0.25  # shoulder up: a lift without a straight line
+        world.arm.move(plan_point_to_point(world.arm.joint_positions(), q, world.arm.limits), "motion:lift")
+    times["lifted_s"] = world.clock.now_s()
+    if on_lifted is not None:
+        on_lifted()
+    T_drop = make_transform(
+        np.diag([1.0, -1.0, -1.0]),
+        [box.center_x_m, box.center_y_m, max(box.floor_z_m + ex.drop_height_m, clear_z)],
+    )
+    limits = world.arm.limits.scaled(ex.carry_speed_fraction)
+    # Swing over on the base joint alone, so the arm keeps the lifted pose's shape: a straight
+    # joint-space move to the drop pose folds the elbow and the forearm can hit the held object
+    # (measured: a 9 cm can knocked out of the grip at the end of the carry).
+    q = world.arm.joint_positions()
+    tcp = kin.tcp_pose(q)[:3, 3] - world.arm.T_world_base[:3, 3]
+    target = np.asarray(T_drop[:3, 3]) - world.arm.T_world_base[:3, 3]
+    swing = math.atan2(target[1], target[0]) - math.atan2(tcp[1], tcp[0])
+    swing = (swing + math.pi) % (2.0 * math.pi) - math.pi
+    q_swung = q.copy()
+    q_swung[0] += swing
+    world.arm.move(plan_point_to_point(q, q_swung, limits), "motion:carry")
+    # Then straight to the point above the box with the hand's orientation kept: a fixed drop
+    # orientation made the nearest IK solution a looping move whose wrist turn flung the object
+    # out of the jaws (measured: a 9 cm can, the jaws forced open to 0.17 m).
+    T_keep = kin.tcp_pose(world.arm.joint_positions())
+    T_keep[:3, 3] = T_drop[:3, 3]
+    q_drop = kin.ik_nearest(T_keep, world.arm.joint_positions())
+    if q_drop is None:
+        q_drop = kin.ik_nearest(T_drop, world.arm.joint_positions())
+    if q_drop is None:
+        raise TaskCycleError("the drop pose above the box is out of reach")
+    world.arm.move(plan_point_to_point(world.arm.joint_positions(), q_drop, limits), "motion:carry")
+    times["carried_s"] = world.clock.now_s()
+    world.gripper.open()
+    times["released_s"] = world.clock.now_s()
+    return times
+
+
+def recover_from_stop(world: World, config: PipelineConfig) -> None:
+    """After a protective stop: unlock the arm, back straight up out of the clutter, open the hand.
+
+    Backing away comes first: the hand rests on what it hit, and opening the jaws there would push
+    into it again.
+
+    Raises:
+        TaskCycleError: the arm cannot be moved clear (the cycle cannot go on safely).
+    """
+    world.arm.clear_fault()
+    kin = kinematics_for(world)
+    q = world.arm.joint_positions()
+    T_up = kin.tcp_pose(q)
+    T_up[2, 3] += config.execution.retreat_m
+    try:
+        world.arm.move(linear_path(kin, q, T_up, config.execution.lift_s), "motion:retreat")
+    except UnreachableError:
+        q_up = q.copy()
+        q_up[1] -= 0.25  # shoulder up: clear of the belt without a straight line
+        world.arm.move(plan_point_to_point(q, q_up, world.arm.limits), "motion:retreat")
+    except ArmStoppedError as exc:
+        raise TaskCycleError(f"the arm stopped again while backing away from a collision: {exc}") from exc
+    world.gripper.open()

@@ -1,0 +1,96 @@
+"""The task cycle's settings: one frozen dataclass per stage, gathered in :class:`PipelineConfig`."""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass, field
+
+from beltgrasp.grasping.antipodal_types import AntipodalConfig
+from beltgrasp.grasping.dynamic_planner import (
+    DynamicPlannerConfig,
+)
+from beltgrasp.grasping.observation import ObservationConfig
+from beltgrasp.grasping.static_types import StaticPlannerConfig
+from beltgrasp.matching.matcher import (
+    MatchConfig,
+)
+from beltgrasp.matching.prescreen import PrescreenConfig
+from beltgrasp.perception.clouds import CloudConfig
+from beltgrasp.perception.speed import SpeedConfig
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class LatencyConfig:
+    """Configured stand-ins for models this machine does not run (charged on the clock; 0 = none).
+
+    Attributes:
+        segmentation_s: per frame, for Detic on the paper's RTX 3060.
+        prescreen_s: per object, for a GPT-4o call.
+    """
+
+    segmentation_s: float = 0.0
+    prescreen_s: float = 0.0
+
+
+@dataclass(frozen=True)
+class ExecutionConfig:
+    """How a grasp is executed once Algorithm 1 commits to it.
+
+    Attributes:
+        track_belt_while_closing: move the hand with the estimated belt speed while the jaws close.
+        lift_m: straight lift after closing (at least; higher when the held object must clear the
+            box's rim on the way over).
+        lift_s: duration of a lift of ``lift_m`` (longer lifts take proportionally longer).
+        retreat_m: after a protective stop the hand backs straight up this far before going on.
+        rim_clearance_m: the held object's bottom passes this far above the box's rim. It hangs
+            as far below the TCP as the TCP was above the belt when the jaws closed (measured
+            before this: cans held at mid-height were swept into the box's outer wall, 10 of the
+            first 17 Table 1 episodes lost one so).
+        carry_speed_fraction: share of the joint speed limit for the carry to the box.
+        drop_height_m: TCP height above the box floor when releasing (raised where a tall object
+            held low would not clear the rim).
+        max_approach_turn_rad: a grasp is usable only if its pregrasp has an IK solution within
+            this (max over joints) of the grasp's own: the straight approach stays on one IK branch.
+            Near the edge of the reach the pregrasp's nearest solution can be on another branch, and
+            moving there swings the whole arm (measured: 2.9 rad on the base joint, through a bottle).
+    """
+
+    track_belt_while_closing: bool = True
+    lift_m: float = 0.15
+    lift_s: float = 0.6
+    carry_speed_fraction: float = 0.8
+    max_approach_turn_rad: float = 1.0
+    rim_clearance_m: float = 0.03
+    drop_height_m: float = 0.30
+    retreat_m: float = 0.10
+
+
+@dataclass(frozen=True)
+class PipelineConfig:
+    """Every stage's settings; a TOML file overrides any field (tables by stage).
+
+    The cell's layout is not here: every stage reads it from ``world.cell`` (one source).
+    """
+
+    global_eye_m: tuple[float, float, float] = (-0.55, 0.22, 0.62)
+    global_target_m: tuple[float, float, float] = (-1.22, 0.50, 0.04)
+    latency: LatencyConfig = field(default_factory=LatencyConfig)
+    cloud: CloudConfig = field(default_factory=CloudConfig)
+    prescreen: PrescreenConfig = field(default_factory=PrescreenConfig)
+    match: MatchConfig = field(default_factory=MatchConfig)
+    antipodal: AntipodalConfig = field(default_factory=AntipodalConfig)
+    static: StaticPlannerConfig = field(default_factory=StaticPlannerConfig)
+    observation: ObservationConfig = field(default_factory=ObservationConfig)
+    speed: SpeedConfig = field(default_factory=SpeedConfig)
+    speed_estimator: str = "least_squares"
+    max_stream_s: float = 40.0
+    local_retries: int = 2
+    dynamic: DynamicPlannerConfig = field(default_factory=DynamicPlannerConfig)
+    execution: ExecutionConfig = field(default_factory=ExecutionConfig)
+    model_surface_points: int = 500
+
+    def __post_init__(self) -> None:
+        if self.speed_estimator not in ("least_squares", "eq2"):
+            raise ValueError("speed_estimator must be 'least_squares' or 'eq2'")

@@ -1,0 +1,240 @@
+"""One task cycle: the front (:func:`plan_cycle`) then Algorithm 1 with pick and place per target."""
+
+from __future__ import annotations
+
+import functools
+import logging
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from beltgrasp.errors import BeltgraspError, InputDataError
+from beltgrasp.grasping.dynamic_planner import (
+    ClutterMotion,
+    DynamicAttempt,
+    FeasibleGrasps,
+    grasp_moving_object,
+)
+from beltgrasp.grasping.feasibility import check_grasps_at
+from beltgrasp.grasping.observation import LocalObservation
+from beltgrasp.grasping.static_types import PlannedObject, PlanningObject, StaticPlan
+from beltgrasp.interfaces import World
+from beltgrasp.matching.matcher import (
+    MatchResult,
+)
+from beltgrasp.objects.database import ObjectDatabase
+from beltgrasp.perception.segmentation import Segmenter
+from beltgrasp.perception.speed import SpeedEstimate
+from beltgrasp.pipeline.actions import WorldGraspActions, lift_and_place, recover_from_stop
+from beltgrasp.pipeline.config import PipelineConfig
+from beltgrasp.pipeline.stages import (
+    GlobalObservation,
+    TaskCycleError,
+    global_detection,
+    kinematics_for,
+    lead_point_x,
+    local_detection,
+    object_name,
+    planning_objects,
+    similarity_matching,
+    static_planning,
+)
+from beltgrasp.robot.cartesian import UnreachableError
+
+log = logging.getLogger(__name__)
+
+
+GraspObserver = Callable[[int, dict[str, Any], str], None]
+"""``(attempt index, attempt record, phase)``: called as each attempt closes, lifts and is placed."""
+
+
+@dataclass
+class CycleResult:
+    """What the task cycle did (the episode runner adds ground truth).
+
+    Attributes:
+        observation: the global observation.
+        matches: one match per cloud.
+        plan: the static plan (None if planning was impossible).
+        local: the local observation pose used (moved downstream if the clutter was already in view).
+        speed: the speed estimate used (and the other one).
+        attempts: Algorithm 1's record per targeted object, with the execution phases.
+        error: why the cycle stopped early, if it did.
+        static_local: the local observation pose static planning chose.
+        detection_of: each planned object's index into ``observation.detections``.
+    """
+
+    observation: GlobalObservation | None = None
+    matches: list[MatchResult] = field(default_factory=list)
+    plan: StaticPlan | None = None
+    local: LocalObservation | None = None
+    speed: SpeedEstimate | None = None
+    speed_other: SpeedEstimate | None = None
+    attempts: list[dict[str, Any]] = field(default_factory=list)
+    error: str | None = None
+    static_local: LocalObservation | None = None
+    detection_of: dict[str, int] = field(default_factory=dict)
+
+
+def attempt_record(attempt: DynamicAttempt) -> dict[str, Any]:
+    """The JSON record of one Algorithm 1 run."""
+    return {
+        "object": attempt.object,
+        "t_2_s": round(attempt.t_2_s, 4),
+        "grasped": attempt.grasped,
+        "n": attempt.n,
+        "t_n_s": None if attempt.t_n_s is None else round(attempt.t_n_s, 4),
+        "t_p": round(attempt.t_p_s, 4),
+        "t_m": round(attempt.t_m_s, 4),
+        "wait": round(attempt.wait_s, 4),
+        "width_m": attempt.width_m,
+        "tries": [
+            {
+                "n": s.n,
+                "t_n_s": round(s.t_n_s, 4),
+                "feasible": s.feasible,
+                "t_p_s": round(s.t_p_s, 5),
+                "t_m_s": round(s.t_m_s, 4),
+                "t_c_s": round(s.t_c_s, 4),
+                "accepted": s.accepted,
+            }
+            for s in attempt.tries
+        ],
+        "reason": attempt.reason,
+        "protective_stop": attempt.protective_stop,
+    }
+
+
+def dynamic_grasping(
+    world: World,
+    plan: StaticPlan,
+    motion: ClutterMotion,
+    targets: int,
+    config: PipelineConfig,
+    on_grasped: GraspObserver | None = None,
+) -> list[dict[str, Any]]:
+    """Step 5: Algorithm 1 for the first ``targets`` objects of the sequence, with pick and place.
+
+    ``on_grasped(index, record, phase)`` (optional) is called with phase "closed" when an attempt ends
+    (the jaws closed, or no grasp was executed), "lifted" after the lift and "placed" after the
+    release over the box, so an observer (the twin's episode judge) can judge it from ground truth.
+    """
+    kin = kinematics_for(world)
+    actions = WorldGraspActions(world, motion.speed_m_s, config)
+    sequence = [e for e in plan.sequence if len(e.grasps) > 0]
+    records: list[dict[str, Any]] = []
+    remaining: list[PlannedObject] = list(sequence)
+    for k, entry in enumerate(sequence[:targets]):
+        neighbours = [e.object for e in remaining if e is not entry]
+        # Later objects: t_2 delayed by the time spent on the earlier ones (the clutter's position
+        # propagated with the speed); the first one starts from the measured t_2.
+        m = motion if k == 0 else motion.delayed(world.clock.now_s())
+
+        def check_at(
+            offset: NDArray[np.float64],
+            q_ref: NDArray[np.float64],
+            e: PlannedObject = entry,
+            nb: list[PlanningObject] = neighbours,
+        ) -> FeasibleGrasps:
+            chk = check_grasps_at(
+                e, offset, kin, q_ref, nb, config.static, world.gripper.spec, belt=world.cell.belt
+            )
+            feasible = chk.feasible.copy()
+            # The pregrasp must be reachable on the grasp's own IK branch (the planner checks the grasp).
+            for i in np.flatnonzero(feasible):
+                q_pre = kin.ik_nearest(actions.pregrasp_of(chk.grasps.T_frame_grasp[i]), chk.q_rad[i])
+                if (
+                    q_pre is None
+                    or np.max(np.abs(q_pre - chk.q_rad[i])) > config.execution.max_approach_turn_rad
+                ):
+                    feasible[i] = False
+            return FeasibleGrasps(chk.grasps, feasible, chk.q_rad)
+
+        try:
+            attempt = grasp_moving_object(entry.name, m, check_at, actions, world.clock, config.dynamic)
+        except UnreachableError as exc:
+            attempt = DynamicAttempt(object=entry.name, t_2_s=m.t_2_s, reason=f"unreachable: {exc}")
+        if attempt.protective_stop is not None:
+            recover_from_stop(world, config)
+        record = attempt_record(attempt)
+        record["sequence_rank"] = k
+        record["closed_width_m"] = round(world.gripper.width_m(), 5)
+        if on_grasped is not None:
+            on_grasped(k, record, "closed")
+        if attempt.grasped:
+            lifted = None if on_grasped is None else functools.partial(on_grasped, k, record, "lifted")
+            record["phase_times"] = lift_and_place(world, config, lifted)
+            if on_grasped is not None:
+                on_grasped(k, record, "placed")
+        records.append(record)
+        remaining = [e for e in remaining if e is not entry]
+    return records
+
+
+def plan_cycle(
+    world: World,
+    segmenter: Segmenter,
+    database: ObjectDatabase,
+    config: PipelineConfig | None = None,
+    result: CycleResult | None = None,
+) -> CycleResult:
+    """The task cycle's front on ``world``: global detection, similarity matching, static planning.
+
+    What ``beltgrasp plan`` shows and what an episode then executes are this one function's output.
+    A stage that fails ends it with ``error`` set and everything done so far kept.
+    """
+    cfg = config or PipelineConfig()
+    result = result if result is not None else CycleResult()
+    try:
+        result.observation = global_detection(world, segmenter, cfg)
+        result.matches = similarity_matching(world, result.observation, database, cfg)
+        objects = planning_objects(result.observation, result.matches, database, world, cfg)
+        if not objects:
+            raise TaskCycleError("no object was matched to a database model")
+        index = {object_name(c, i): i for i, c in enumerate(result.observation.clouds)}
+        result.detection_of = {o.name: index[o.name] for o in objects}
+        result.plan, result.local = static_planning(world, objects, cfg)
+        result.static_local = result.local
+    except (BeltgraspError, InputDataError) as exc:
+        log.warning("task cycle stopped: %s", exc)
+        result.error = f"{type(exc).__name__}: {exc}"
+    return result
+
+
+def run_task_cycle(
+    world: World,
+    segmenter: Segmenter,
+    database: ObjectDatabase,
+    targets: int,
+    config: PipelineConfig | None = None,
+    on_grasped: GraspObserver | None = None,
+) -> CycleResult:
+    """The paper's task cycle on ``world`` (its belt already running): global detection to placement.
+
+    Stages that fail end the cycle with ``error`` set and everything done so far kept.
+    """
+    cfg = config or PipelineConfig()
+    result = plan_cycle(world, segmenter, database, cfg)
+    if result.error is not None or result.plan is None or result.local is None:
+        return result
+    assert result.observation is not None
+    try:
+        eq2, ours, local = local_detection(world, result.local, cfg, result.observation.clouds)
+        result.local = local
+        chosen, other = (ours, eq2) if cfg.speed_estimator == "least_squares" else (eq2, ours)
+        result.speed, result.speed_other = chosen, other
+        lead_obs = lead_point_x(result.observation.clouds)
+        motion = ClutterMotion(
+            t_2_s=chosen.t_2_s,
+            p_2_x_m=float(chosen.p_2_world[0]),
+            speed_m_s=chosen.speed_m_s,
+            lead_p0_x_m=lead_obs + float(result.plan.offset_m[0]),
+        )
+        result.attempts = dynamic_grasping(world, result.plan, motion, targets, cfg, on_grasped)
+    except (BeltgraspError, InputDataError) as exc:
+        log.warning("task cycle stopped: %s", exc)
+        result.error = f"{type(exc).__name__}: {exc}"
+    return result
