@@ -16,7 +16,6 @@ import numpy as np
 import pytest
 
 from beltgrasp import pipeline
-from beltgrasp.pipeline import stages
 from beltgrasp.cell import Cell
 from beltgrasp.experiments.settings import Settings, load_settings
 from beltgrasp.geometry.se3 import make_transform, rot_x
@@ -26,6 +25,7 @@ from beltgrasp.grasping.reachability import solve_ik
 from beltgrasp.grasping.static_types import PlanningObject
 from beltgrasp.objects import open_database
 from beltgrasp.objects.model import PlacedObject
+from beltgrasp.pipeline import stages
 from beltgrasp.robot.gripper import gripper_preset
 from beltgrasp.robot.kinematics import UR5eKinematics
 from beltgrasp.world.builder import BELT_GEOM

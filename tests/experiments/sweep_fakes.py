@@ -13,6 +13,7 @@ SMALL = {
     "patterns": ("P1", "P2"),
     "clutters": ("C1",),
     "arrangements": ("A1", "A2"),
+    "executions": ("paper",),
 }
 """8 episodes."""
 

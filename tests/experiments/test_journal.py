@@ -24,7 +24,7 @@ PLAN = plan_episodes(CONFIG)
 
 def record(index: int, **extra: Any) -> dict[str, Any]:
     """The record of episode ``PLAN[index]`` as an earlier run wrote it."""
-    scenario, speed = PLAN[index]
+    scenario, speed, _ = PLAN[index]
     return {
         "key": episode_key(scenario, speed, "offline", 0),
         "scenario": scenario,
@@ -46,7 +46,7 @@ def line(index: int, **extra: Any) -> bytes:
 
 
 def key(index: int) -> str:
-    return episode_key(*PLAN[index], "offline", 0)
+    return episode_key(*PLAN[index][:2], "offline", 0)
 
 
 # ---------------------------------------------------------------------------------------------- writing

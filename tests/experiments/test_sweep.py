@@ -22,7 +22,13 @@ from sweep_fakes import (
 
 from beltgrasp.errors import ConfigError, MissingDependencyError
 from beltgrasp.experiments.journal import Journal
-from beltgrasp.experiments.metrics import default_targets, episode_key, latest_records, load_records
+from beltgrasp.experiments.metrics import (
+    default_targets,
+    episode_key,
+    latest_records,
+    load_records,
+    table1_rows,
+)
 from beltgrasp.experiments.pool import THREAD_ENV_VARS, episode_config
 from beltgrasp.experiments.report import CSV_COLUMNS, render_report
 from beltgrasp.experiments.sweep import plan_episodes, prepare_database_grasps, run_sweep
@@ -59,10 +65,25 @@ def old_record(scenario: str, speed_cm_s: float, **extra: Any) -> dict[str, Any]
 def test_plan_is_speed_major_and_targets_follow_the_paper() -> None:
     plan = plan_episodes(CONFIG)
     assert len(plan) == 8 == CONFIG.episodes
-    assert [s for _, s in plan] == [5.5] * 4 + [11.0] * 4
-    assert plan[0] == ("P1-C1-A1", 5.5)
+    assert [s for _, s, _ in plan] == [5.5] * 4 + [11.0] * 4
+    assert plan[0] == ("P1-C1-A1", 5.5, "paper")
     assert (default_targets(5.5), default_targets(11.0), default_targets(33.0)) == (2, 1, 1)
     assert (CONFIG.targets_at(5.5), SweepConfig(targets=3).targets_at(5.5)) == (2, 3)
+
+
+def test_executions_run_side_by_side_and_resume_separately(tmp_path: Path) -> None:
+    both = SweepConfig(**{**SMALL, "executions": ("closed", "paper")})
+    plan = plan_episodes(both)
+    assert len(plan) == 16 == both.episodes
+    assert plan[:2] == [("P1-C1-A1", 5.5, "closed"), ("P1-C1-A1", 5.5, "paper")]
+    run_sweep(tmp_path, SweepConfig(**SMALL), episode_fn=fake_episode, **QUIET)  # the paper's first
+    result = run_sweep(tmp_path, both, episode_fn=fake_episode, **QUIET)
+    assert (result.skipped, result.finished) == (8, 8)  # only the closed-loop episodes were run
+    records = load_records(tmp_path / "episodes.jsonl")
+    assert sorted({r["execution"] for r in records}) == ["closed", "paper"]
+    assert len({r["key"] for r in records}) == 16
+    rows = table1_rows(records)
+    assert {r.execution for r in rows} == {"closed", "paper"}
 
 
 def test_mixed_prescreen_folder_is_refused(tmp_path: Path) -> None:
@@ -76,8 +97,8 @@ def test_resume_runs_only_the_rest_and_reruns_a_truncated_line(tmp_path: Path) -
     path = tmp_path / "episodes.jsonl"
     plan = plan_episodes(CONFIG)
     finished = plan[:3]
-    lines = [json.dumps(old_record(s, v)) for s, v in finished]
-    killed = json.dumps({"key": episode_key(*plan[3], "offline", 0), "scenario": plan[3][0]})[:30]
+    lines = [json.dumps(old_record(s, v)) for s, v, _ in finished]
+    killed = json.dumps({"key": episode_key(*plan[3][:2], "offline", 0), "scenario": plan[3][0]})[:30]
     path.write_text("\n".join(lines) + "\n" + killed)
 
     result = run_sweep(tmp_path, CONFIG, episode_fn=fake_episode, **QUIET)
@@ -86,10 +107,10 @@ def test_resume_runs_only_the_rest_and_reruns_a_truncated_line(tmp_path: Path) -
     records = load_records(path)
     assert len(records) == 8  # the partial line is gone, not glued to the next record
     assert [r["key"] for r in records if r.get("from_before")] == [
-        episode_key(s, v, "offline", 0) for s, v in finished
+        episode_key(s, v, "offline", 0) for s, v, _ in finished
     ]
     new = [r for r in records if not r.get("from_before")]
-    assert sorted(r["key"] for r in new) == sorted(episode_key(s, v, "offline", 0) for s, v in plan[3:])
+    assert sorted(r["key"] for r in new) == sorted(episode_key(s, v, "offline", 0) for s, v, _ in plan[3:])
     assert all(r["worker_pid"] != os.getpid() for r in new)
     for r in new:  # the workers were pinned to one thread per numeric library and EGL
         assert r["env"] == dict.fromkeys(THREAD_ENV_VARS, "1") | {
@@ -223,6 +244,7 @@ def test_table1_csv_columns_and_rows(rendered: Path) -> None:
         rows = list(reader)
     assert tuple(header) == CSV_COLUMNS
     assert header == [
+        "execution",
         "pattern",
         "clutter",
         "speed_cm_s",
@@ -234,7 +256,8 @@ def test_table1_csv_columns_and_rows(rendered: Path) -> None:
         "SR",
         "ER",
     ]
-    keyed = {(r[0], r[1], r[2]): r for r in rows}
+    assert {r[0] for r in rows} == {"paper"}
+    keyed = {(r[1], r[2], r[3]): r[1:] for r in rows}
     assert set(keyed) == {(p, c, s) for p in ("P1", "P2") for c in ("C1", "avg") for s in ("5.5", "11")}
     # P1 C1 at 5.5: A1 two successes, A2 two targets with no grasp executed: SR 1, ER 0.5
     assert keyed["P1", "C1", "5.5"][3:] == ["2", "4", "2", "2", "2", "1.0000", "0.5000"]
@@ -273,5 +296,5 @@ def test_one_real_episode_through_the_sweep(tmp_path: Path) -> None:
     assert record["crashed"] is False, record.get("error")
     assert record["targets"] == 1 and len(record["attempts"]) >= 1
     assert record["stage_totals_s"] and record["wall_s"] > 0
-    assert (tmp_path / "episodes" / "P1-C1-A1_11" / "episode.json").is_file()
+    assert (tmp_path / "episodes" / "P1-C1-A1_11_closed" / "episode.json").is_file()
     assert (tmp_path / "report.html").is_file()

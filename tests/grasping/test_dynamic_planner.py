@@ -12,6 +12,7 @@ from beltgrasp.grasping.dynamic_planner import (
     ClutterMotion,
     DynamicPlannerConfig,
     FeasibleGrasps,
+    GraspDecision,
     choose_grasp,
     grasp_moving_object,
 )
@@ -55,15 +56,37 @@ class ScriptedClock:
 class ScriptedRobot:
     """Motions that take scripted times on the scripted clock."""
 
-    def __init__(self, clock: ScriptedClock, motion_times_s: list[float]) -> None:
+    def __init__(
+        self,
+        clock: ScriptedClock,
+        motion_times_s: list[float],
+        reject: int = 0,
+        blocked_x_m: tuple[float, ...] = (),
+    ) -> None:
         self.clock = clock
         self.motion_times_s = list(motion_times_s)
         self.q = np.zeros(6)
         self.grasped_at_s: float | None = None
         self.approach_started_s: float | None = None
+        self.reject = reject  # the first ``reject`` grasps seen at the pregrasp are rejected
+        self.blocked_x_m = blocked_x_m  # grasps (by x) whose pregrasp move would hit the clutter
+        self.waited: list[float] = []
 
     def joint_positions(self) -> np.ndarray:
         return self.q
+
+    def path_is_clear(self, T_world_grasp: np.ndarray, q_grasp_rad: np.ndarray) -> bool:
+        return not any(abs(T_world_grasp[0, 3] - x) < 1e-9 for x in self.blocked_x_m)
+
+    def wait_for_object(
+        self, wait_s: float, T_world_grasp: np.ndarray, width_m: float, t_close_s: float
+    ) -> GraspDecision:
+        self.clock.wait(wait_s, "wait_for_object")
+        self.waited.append(wait_s)
+        if self.reject > 0:
+            self.reject -= 1
+            return GraspDecision(None, width_m, "jaw_off_target")
+        return GraspDecision(T_world_grasp, width_m)
 
     def move_to_pregrasp(self, T_world_grasp: np.ndarray, q_grasp_rad: np.ndarray, width_m: float) -> float:
         t = self.motion_times_s.pop(0) if len(self.motion_times_s) > 1 else self.motion_times_s[0]
@@ -180,3 +203,38 @@ def test_no_big_swing_once_beside_the_clutter() -> None:
     assert [s.t_m_s for s in a.tries] == pytest.approx([1.2, 0.0, 0.2])
     assert a.grasped and a.n == 5
     assert np.allclose(robot.q, 0.3)
+
+
+def test_a_grasp_rejected_at_the_pregrasp_is_not_executed_and_the_next_state_is_tried() -> None:
+    clock = ScriptedClock(t0_s=10.0, planning_s=0.05)
+    robot = ScriptedRobot(clock, [0.3], reject=1)
+    motion = ClutterMotion(t_2_s=10.0, p_2_x_m=-0.4, speed_m_s=0.055, lead_p0_x_m=0.05)
+    grasps = _grasps(3)
+    attempt = grasp_moving_object("obj", motion, lambda _o, _q: grasps, robot, clock, DynamicPlannerConfig())
+    assert attempt.grasped and attempt.n == 4  # n = 3 rejected at the pregrasp, n = 4 executed
+    first, second = attempt.tries
+    assert first.rejected == "jaw_off_target" and not first.accepted
+    assert second.accepted and second.rejected is None
+    assert attempt.grasp_index != 0  # the rejected grasp (the nearest at n = 3) is not taken again
+    assert len(robot.waited) == 2
+
+
+def test_a_grasp_whose_pregrasp_move_is_blocked_gives_way_to_the_next_nearest() -> None:
+    clock = ScriptedClock(t0_s=10.0, planning_s=0.05)
+    robot = ScriptedRobot(clock, [0.3], blocked_x_m=(0.0,))  # grasp 0 (nearest q = 0) is blocked
+    motion = ClutterMotion(t_2_s=10.0, p_2_x_m=-0.4, speed_m_s=0.055, lead_p0_x_m=0.05)
+    grasps = _grasps(3)
+    attempt = grasp_moving_object("obj", motion, lambda _o, _q: grasps, robot, clock, DynamicPlannerConfig())
+    assert attempt.grasped and attempt.grasp_index == 1
+    assert attempt.tries[0].blocked == 1
+    robot_all = ScriptedRobot(ScriptedClock(10.0, 0.05), [0.3], blocked_x_m=(0.0, 0.01, 0.02))
+    none = grasp_moving_object(
+        "obj",
+        motion,
+        lambda _o, _q: grasps,
+        robot_all,
+        robot_all.clock,
+        DynamicPlannerConfig(max_lookahead_s=3.0),
+    )
+    assert not none.grasped and none.reason == "no_feasible_grasp_before_belt_end"
+    assert all(t.blocked == 3 and t.feasible == 0 for t in none.tries)

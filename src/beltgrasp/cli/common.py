@@ -19,7 +19,9 @@ def settings_from(args: argparse.Namespace) -> Settings:
     if getattr(args, "compute_time_scale", None) is not None:
         overrides["clock"] = {"compute_time_scale": args.compute_time_scale}
     if getattr(args, "prescreen", None):
-        overrides["pipeline"] = {"prescreen": {"kind": args.prescreen}}
+        overrides.setdefault("pipeline", {})["prescreen"] = {"kind": args.prescreen}
+    if getattr(args, "execution", None):
+        overrides.setdefault("pipeline", {})["execution"] = {"mode": args.execution}
     if getattr(args, "no_video", False):
         overrides["episode"] = {"record_video": False}
     return load_settings(getattr(args, "config", None), overrides)

@@ -327,6 +327,12 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
         help="world seconds charged per compute second (1 default; 0 freezes the world: exact replay)",
     )
     sp.add_argument("--no-video", action="store_true", help="skip the episode video")
+    sp.add_argument(
+        "--execution",
+        choices=("closed", "paper"),
+        default=None,
+        help="closed (ours: look again, check, retry) or paper (open loop after t_2); default: the config's",
+    )
     common(sp)
     sp.set_defaults(func=_cmd_run)
 

@@ -106,6 +106,17 @@ def parse_speeds(text: str) -> list[float]:
     return speeds
 
 
+def parse_executions(text: str) -> list[str]:
+    """Comma-separated executions: ``"closed,paper"`` → ["closed", "paper"] (order kept, no repeats)."""
+    from beltgrasp.experiments.metrics import EXECUTIONS
+
+    out = list(dict.fromkeys(t.strip() for t in text.split(",") if t.strip()))
+    bad = [e for e in out if e not in EXECUTIONS]
+    if not out or bad:
+        raise ConfigError(f"bad executions '{text}': use closed, paper or closed,paper")
+    return out
+
+
 def _overrides(args: argparse.Namespace) -> dict[str, Any]:
     """The ``Settings`` overrides of ``--config`` and the clock flags (checked by ``SweepConfig``)."""
     from beltgrasp.config import load_toml
@@ -140,6 +151,7 @@ def sweep_config(args: argparse.Namespace) -> SweepConfig:
         targets=args.targets,
         config_overrides=_overrides(args),
         retry_crashed=args.retry_crashed,
+        executions=tuple(parse_executions(args.executions)),
     )
 
 
@@ -232,6 +244,12 @@ def _add_sweep_args(sp: argparse.ArgumentParser, preset: str) -> None:
         help="world s per compute s (1 default; 0 freezes the world)",
     )
     sp.add_argument("--retry-crashed", action="store_true", help="run crashed episodes again on resume")
+    sp.add_argument(
+        "--executions",
+        default="closed",
+        help="how grasps are executed, comma-separated: closed (ours) and/or paper (the paper's, open "
+        "loop after t_2); each is a full set of episodes, side by side in the tables (default closed)",
+    )
     sp.set_defaults(func=_cmd_sweep, preset=preset)
 
 

@@ -24,6 +24,7 @@ fields (``prescreen``, ``seed``, ``crashed``, ``wall_s``); this module imports n
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import logging
 import re
@@ -76,9 +77,25 @@ def default_targets(speed_cm_s: float) -> int:
     return 2 if speed_key(speed_cm_s) <= 5.5 else 1
 
 
-def episode_key(scenario: str, speed_cm_s: float, prescreen: str, seed: int) -> str:
+EXECUTIONS = ("closed", "paper")
+"""How grasps are executed: ours, closed loop (look again at the pregrasp, check, retry), and the
+paper's (open loop after ``t_2``). Records written before executions existed are the paper's."""
+
+EXECUTION_TITLES = {
+    "closed": "Ours: closed-loop execution",
+    "paper": "The paper's execution (open loop after t_2)",
+}
+
+
+def execution_of(record: dict[str, Any]) -> str:
+    """A record's execution ("paper" for records from before the closed loop existed)."""
+    return str(record.get("execution") or "paper")
+
+
+def episode_key(scenario: str, speed_cm_s: float, prescreen: str, seed: int, execution: str = "paper") -> str:
     """The identity of an episode in a sweep (what resume matches on)."""
-    return f"{scenario}|{speed_label(speed_cm_s)}|{prescreen}|{int(seed)}"
+    key = f"{scenario}|{speed_label(speed_cm_s)}|{prescreen}|{int(seed)}"
+    return key if execution == "paper" else f"{key}|{execution}"
 
 
 def record_key(record: dict[str, Any]) -> str:
@@ -88,6 +105,7 @@ def record_key(record: dict[str, Any]) -> str:
         float(record["speed_cm_s"]),
         str(record.get("prescreen") or "offline"),
         int(record.get("seed") or 0),
+        execution_of(record),
     )
 
 
@@ -206,6 +224,7 @@ class CellRow:
         counts: summed counts (over all sets for "avg").
         sr: the cell's SR; for "avg" the mean of the per-set SRs (the paper's convention).
         er: the cell's ER; for "avg" the mean of the per-set ERs.
+        execution: how the grasps were executed (:data:`EXECUTIONS`).
     """
 
     pattern: str
@@ -214,6 +233,7 @@ class CellRow:
     counts: Counts
     sr: float | None
     er: float | None
+    execution: str = "paper"
 
     @property
     def pooled_sr(self) -> float | None:
@@ -231,12 +251,27 @@ def _mean(values: Sequence[float | None]) -> float | None:
     return sum(defined) / len(defined) if defined else None
 
 
-def table1_rows(records: Iterable[dict[str, Any]]) -> list[CellRow]:
-    """Table 1's cells: per speed and pattern, each clutter set present, then the average.
+def executions_in(records: Iterable[dict[str, Any]]) -> list[str]:
+    """The executions the records hold, ours first."""
+    found = {execution_of(r) for r in records}
+    return [e for e in EXECUTIONS if e in found] + sorted(found - set(EXECUTIONS))
 
-    Rows are ordered by speed, pattern, clutter set, with the "avg" row last in each (pattern, speed).
-    Records of scenario files (no pattern in the id) are left out.
+
+def table1_rows(records: Iterable[dict[str, Any]]) -> list[CellRow]:
+    """Table 1's cells: per execution, speed and pattern, each clutter set present, then the average.
+
+    Rows are ordered by execution (ours first), speed, pattern, clutter set, with the "avg" row last in
+    each (pattern, speed). Records of scenario files (no pattern in the id) are left out.
     """
+    records = list(records)
+    rows: list[CellRow] = []
+    for execution in executions_in(records):
+        mine = [r for r in records if execution_of(r) == execution]
+        rows += [dataclasses.replace(row, execution=execution) for row in _table1_rows(mine)]
+    return rows
+
+
+def _table1_rows(records: Iterable[dict[str, Any]]) -> list[CellRow]:
     cells: dict[tuple[float, str, str], Counts] = {}
     for r in records:
         pattern, clutter, _ = parse_scenario(str(r["scenario"]))

@@ -61,6 +61,7 @@ class EpisodeTask:
         rel_dir: the same, relative to the sweep folder (stored in the record).
         record_video: record this episode's video.
         config_overrides: nested overrides of :class:`beltgrasp.experiments.settings.Settings`.
+        execution: how grasps are executed ("closed" or "paper").
     """
 
     key: str
@@ -74,6 +75,7 @@ class EpisodeTask:
     rel_dir: str | None
     record_video: bool
     config_overrides: dict[str, Any] = field(default_factory=dict)
+    execution: str = "paper"
 
 
 EpisodeFn = Callable[[EpisodeTask], dict[str, Any]]
@@ -83,7 +85,9 @@ OnRecord = Callable[[dict[str, Any]], None]
 """Called in the parent with each finished episode's record, in the order they finish."""
 
 
-def episode_config(overrides: Mapping[str, Any], prescreen: str, record_video: bool = False) -> Settings:
+def episode_config(
+    overrides: Mapping[str, Any], prescreen: str, record_video: bool = False, execution: str | None = None
+) -> Settings:
     """The :class:`~beltgrasp.experiments.settings.Settings` a sweep's episodes run with.
 
     The one place it is built: the workers use it for their episodes, the parent to check the
@@ -94,12 +98,13 @@ def episode_config(overrides: Mapping[str, Any], prescreen: str, record_video: b
     """
     from beltgrasp.experiments.settings import Settings
 
+    pipeline: dict[str, Any] = {"prescreen": {"kind": prescreen}}
+    if execution is not None:
+        pipeline["execution"] = {"mode": execution}
     return (
         Settings()
         .with_overrides(dict(overrides))
-        .with_overrides(
-            {"pipeline": {"prescreen": {"kind": prescreen}}, "episode": {"record_video": record_video}}
-        )
+        .with_overrides({"pipeline": pipeline, "episode": {"record_video": record_video}})
     )
 
 
@@ -141,7 +146,7 @@ def run_real_episode(task: EpisodeTask) -> dict[str, Any]:
         Path(task.out_dir) if task.out_dir else None,
         task.targets,
         task.seed,
-        episode_config(task.config_overrides, task.prescreen, task.record_video),
+        episode_config(task.config_overrides, task.prescreen, task.record_video, task.execution),
     )
 
 
@@ -192,6 +197,7 @@ def with_sweep_fields(
         {
             "key": task.key,
             "prescreen": task.prescreen,
+            "execution": task.execution,
             "seed": task.seed,
             "targets": record.get("targets", task.targets),
             "database": task.database,

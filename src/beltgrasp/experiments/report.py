@@ -22,9 +22,12 @@ from typing import Any
 from beltgrasp.experiments.metrics import (
     AVERAGE,
     CLUTTERS,
+    EXECUTION_TITLES,
     PAPER_ABLATION_NOTE,
     CellRow,
     crashed_episodes,
+    execution_of,
+    executions_in,
     failure_counts,
     format_rate,
     latest_records,
@@ -40,6 +43,7 @@ log = logging.getLogger(__name__)
 EPISODES_FILE = "episodes.jsonl"
 SWEEP_FILE = "sweep.json"
 CSV_COLUMNS = (
+    "execution",
     "pattern",
     "clutter",
     "speed_cm_s",
@@ -80,11 +84,19 @@ def _cell(ours: float | None, paper: float | None) -> str:
 
 
 def table1_markdown(rows: Sequence[CellRow], with_paper: bool = True) -> str:
-    """Table 1 in the paper's layout: rows P SR / P ER, columns C1-C5 + Average per speed.
+    """Table 1 in the paper's layout, one table per execution (ours first): rows P SR / P ER, columns
+    C1-C5 + Average per speed.
 
     Cells read "ours (paper)" when ``with_paper`` and the paper has the cell. Averages are the mean of
     the per-set rates. Clutter sets with no episodes show "–".
     """
+    executions = list(dict.fromkeys(r.execution for r in rows))
+    if len(executions) > 1:
+        parts = []
+        for e in executions:
+            parts += [f"### {EXECUTION_TITLES.get(e, e)}", ""]
+            parts.append(table1_markdown([r for r in rows if r.execution == e], with_paper))
+        return "\n".join(parts)
     by = {(r.speed_cm_s, r.pattern, r.clutter): r for r in rows}
     speeds = sorted({r.speed_cm_s for r in rows})
     patterns = sorted({r.pattern for r in rows})
@@ -113,14 +125,15 @@ def counts_markdown(rows: Sequence[CellRow]) -> str:
     """Per cell: episodes, targeted, performed (and of those closed on the target), successes,
     crashed, and pooled vs mean averages."""
     out = [
-        "| Speed (cm/s) | Pattern | Clutter | Episodes | Targeted | Performed | Closed on target "
-        "| Successes | Crashed | SR | ER | pooled SR | pooled ER |",
-        "|" + "|".join([":-:"] * 13) + "|",
+        "| Execution | Speed (cm/s) | Pattern | Clutter | Episodes | Targeted | Performed "
+        "| Closed on target | Successes | Crashed | SR | ER | pooled SR | pooled ER |",
+        "|" + "|".join([":-:"] * 14) + "|",
     ]
     for r in rows:
         c = r.counts
         out.append(
-            f"| {speed_label(r.speed_cm_s)} | {r.pattern} | {r.clutter} | {c.episodes} | {c.targeted} | "
+            f"| {r.execution} | {speed_label(r.speed_cm_s)} | {r.pattern} | {r.clutter} | {c.episodes} | "
+            f"{c.targeted} | "
             f"{c.performed} | {c.closed_on_target} | {c.successes} | {c.crashed} | "
             f"{format_rate(r.sr)} | {format_rate(r.er)} | "
             f"{format_rate(r.pooled_sr)} | {format_rate(r.pooled_er)} |"
@@ -145,6 +158,7 @@ def write_table1_csv(rows: Sequence[CellRow], path: Path) -> Path:
             c = r.counts
             w.writerow(
                 [
+                    r.execution,
                     r.pattern,
                     r.clutter,
                     speed_label(r.speed_cm_s),
@@ -181,37 +195,39 @@ def _grouped_positions(n_groups: int, series: int, n_series: int, width: float) 
 
 
 def plot_sr_er(rows: Sequence[CellRow], path: Path) -> Path:
-    """Bars of SR and ER (the per-set mean) per pattern and speed, ours beside the paper's."""
+    """Bars of SR and ER (the per-set mean) per pattern and speed: each execution beside the paper's."""
     plt = _plt()
-    avg = [r for r in rows if r.clutter == AVERAGE]
-    labels = [f"{r.pattern}\n{speed_label(r.speed_cm_s)} cm/s" for r in avg]
-    fig, axes = plt.subplots(1, 2, figsize=(max(6.0, 1.1 * len(avg) + 3), 3.8), sharey=True)
+    executions = list(dict.fromkeys(r.execution for r in rows))
+    avg = {
+        e: {(r.pattern, r.speed_cm_s): r for r in rows if r.clutter == AVERAGE and r.execution == e}
+        for e in executions
+    }
+    groups = sorted({k for by in avg.values() for k in by}, key=lambda k: (k[1], k[0]))
+    labels = [f"{p}\n{speed_label(s)} cm/s" for p, s in groups]
+    n_series = len(executions) + 1
+    w = 0.8 / n_series
+    colours = {"closed": "#1f77b4", "paper": "#ff7f0e"}
+    fig, axes = plt.subplots(1, 2, figsize=(max(6.0, 1.2 * len(groups) + 3), 3.8), sharey=True)
     for ax, metric in zip(axes, ("SR", "ER"), strict=True):
-        xs = list(range(len(avg)))
-        ours = [(r.sr if metric == "SR" else r.er) for r in avg]
-        paper = [paper_rate(r.speed_cm_s, r.pattern, metric, AVERAGE) for r in avg]
-        w = 0.38
-        ax.bar(
-            [x - w / 2 for x in xs], [100 * (v or 0.0) for v in ours], w, label="ours (sim)", color="#1f77b4"
-        )
-        ax.bar(
-            [x + w / 2 for x in xs],
-            [100 * (v or 0.0) for v in paper],
-            w,
-            label="paper (real)",
-            color="#bbbbbb",
-        )
-        for x, v in zip(xs, ours, strict=True):
-            ax.text(x - w / 2, 100 * (v or 0.0) + 1.5, format_rate(v), ha="center", fontsize=7)
-        ax.set_xticks(xs)
+        for i, e in enumerate(executions):
+            xs = _grouped_positions(len(groups), i, n_series, w)
+            vals = [avg[e].get(g) for g in groups]
+            ours = [None if r is None else (r.sr if metric == "SR" else r.er) for r in vals]
+            ax.bar(xs, [100 * (v or 0.0) for v in ours], w, label=f"ours (twin): {e}", color=colours.get(e))
+            for x, v in zip(xs, ours, strict=True):
+                ax.text(x, 100 * (v or 0.0) + 1.5, format_rate(v), ha="center", fontsize=6)
+        xs = _grouped_positions(len(groups), n_series - 1, n_series, w)
+        paper = [paper_rate(s, p, metric, AVERAGE) for p, s in groups]
+        ax.bar(xs, [100 * (v or 0.0) for v in paper], w, label="paper (real cell)", color="#bbbbbb")
+        ax.set_xticks(range(len(groups)))
         ax.set_xticklabels(labels, fontsize=8)
         ax.set_ylim(0, 110)
         ax.set_title(f"{metric} (mean over clutter sets)")
         ax.set_ylabel("%")
         ax.grid(axis="y", alpha=0.3)
     handles, names = axes[0].get_legend_handles_labels()
-    fig.legend(handles, names, fontsize=8, loc="lower center", ncol=2)
-    fig.tight_layout(rect=(0.0, 0.07, 1.0, 1.0))
+    fig.legend(handles, names, fontsize=8, loc="lower center", ncol=n_series)
+    fig.tight_layout(rect=(0.0, 0.08, 1.0, 1.0))
     return _save(plt, fig, path)
 
 
@@ -347,7 +363,10 @@ def render_markdown(records: Sequence[dict[str, Any]], sweep: dict[str, Any]) ->
         counts_markdown(rows),
         "",
     ]
-    parts += ["## Attempt outcomes", "", _failures_markdown(failure_counts(records)), ""]
+    parts += ["## Attempt outcomes", ""]
+    for e in executions_in(records):
+        mine = [r for r in records if execution_of(r) == e]
+        parts += [f"### {EXECUTION_TITLES.get(e, e)}", "", _failures_markdown(failure_counts(mine)), ""]
     parts += ["## World seconds per stage and episode", "", _stages_markdown(stage_times(records)), ""]
     crashed = crashed_episodes(records)
     if crashed:
@@ -428,7 +447,11 @@ def render_html(
     body.append("<h2>Table 1</h2>" + _md_table_to_html(table1_markdown(rows)))
     body.append(f'<img alt="SR and ER" src="{_data_uri(images["sr_er"], "image/png")}">')
     body.append("<h2>Counts per cell</h2>" + _md_table_to_html(counts_markdown(rows)))
-    body.append("<h2>Attempt outcomes</h2>" + _md_table_to_html(_failures_markdown(failure_counts(records))))
+    body.append("<h2>Attempt outcomes</h2>")
+    for e in executions_in(records):
+        mine = [r for r in records if execution_of(r) == e]
+        body.append(f"<h3>{html.escape(EXECUTION_TITLES.get(e, e))}</h3>")
+        body.append(_md_table_to_html(_failures_markdown(failure_counts(mine))))
     body.append(f'<img alt="failure classes" src="{_data_uri(images["failures"], "image/png")}">')
     body.append("<h2>World seconds per stage</h2>")
     body.append(f'<img alt="stage times" src="{_data_uri(images["stage_times"], "image/png")}">')

@@ -63,21 +63,26 @@ class SweepResult:
     report: ReportFiles | None
 
 
-def plan_episodes(config: SweepConfig) -> list[tuple[str, float]]:
-    """(scenario id, speed in cm/s) pairs, speed-major (a scenario's two speeds are far apart in the list)."""
+def plan_episodes(config: SweepConfig) -> list[tuple[str, float, str]]:
+    """(scenario id, speed in cm/s, execution) triples, speed-major (a scenario's two speeds are far
+    apart in the list), the executions of one scenario and speed next to each other (so a sweep cut
+    short still compares them on the same scenarios)."""
     return [
-        (f"{p}-{c}-{a}", s)
+        (f"{p}-{c}-{a}", s, e)
         for s in config.speeds_cm_s
         for p in config.patterns
         for c in config.clutters
         for a in config.arrangements
+        for e in config.executions
     ]
 
 
-def episode_dir_name(scenario: str, speed_cm_s: float, seed: int) -> str:
-    """The episode's folder under ``DIR/episodes/``: ``P1-C1-A1_5.5``, with ``_s<seed>`` for seeds but 0."""
+def episode_dir_name(scenario: str, speed_cm_s: float, seed: int, execution: str = "paper") -> str:
+    """The episode's folder under ``DIR/episodes/``: ``P1-C1-A1_5.5``, with ``_s<seed>`` for seeds but 0
+    and ``_<execution>`` for executions but the paper's (the folder names of older sweeps)."""
     name = f"{scenario}_{speed_label(speed_cm_s)}"
-    return name if seed == 0 else f"{name}_s{seed}"
+    name = name if seed == 0 else f"{name}_s{seed}"
+    return name if execution == "paper" else f"{name}_{execution}"
 
 
 def plan_tasks(config: SweepConfig, out: Path, finished: set[str]) -> tuple[int, list[EpisodeTask]]:
@@ -89,11 +94,11 @@ def plan_tasks(config: SweepConfig, out: Path, finished: set[str]) -> tuple[int,
     """
     plan = plan_episodes(config)
     tasks: list[EpisodeTask] = []
-    for index, (scenario, speed) in enumerate(plan):
-        key = episode_key(scenario, speed, config.prescreen, config.seed)
+    for index, (scenario, speed, execution) in enumerate(plan):
+        key = episode_key(scenario, speed, config.prescreen, config.seed, execution)
         if key in finished:
             continue
-        rel = f"episodes/{episode_dir_name(scenario, speed, config.seed)}"
+        rel = f"episodes/{episode_dir_name(scenario, speed, config.seed, execution)}"
         tasks.append(
             EpisodeTask(
                 key=key,
@@ -107,6 +112,7 @@ def plan_tasks(config: SweepConfig, out: Path, finished: set[str]) -> tuple[int,
                 rel_dir=rel,
                 record_video=index < config.videos,
                 config_overrides=dict(config.config_overrides),
+                execution=execution,
             )
         )
     return len(plan), tasks

@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from beltgrasp.errors import ConfigError
-from beltgrasp.experiments.metrics import default_targets, speed_label
+from beltgrasp.experiments.metrics import EXECUTIONS, default_targets, speed_label
 from beltgrasp.matching.prescreen import PRESCREEN_KINDS
 from beltgrasp.objects.scenarios import ARRANGEMENTS, CLUTTERS, PATTERNS
 
@@ -47,6 +47,8 @@ class SweepConfig:
             Deep-copied, so changing the caller's dict later changes nothing.
         retry_crashed: on resume, run again the episodes whose latest record is a crash (their new
             record is appended and wins, as :func:`beltgrasp.experiments.metrics.latest_records` reads).
+        executions: how grasps are executed, each a full set of episodes side by side in the tables
+            (:data:`beltgrasp.experiments.metrics.EXECUTIONS`: "closed", ours, and "paper").
 
     Raises:
         ConfigError: on any invalid field, naming it and saying what is accepted.
@@ -65,6 +67,7 @@ class SweepConfig:
     targets: int | None = None
     config_overrides: Mapping[str, Any] = field(default_factory=dict)
     retry_crashed: bool = False
+    executions: tuple[str, ...] = ("closed",)
 
     def __post_init__(self) -> None:
         set_ = object.__setattr__  # frozen: normalise the fields once, here
@@ -72,6 +75,12 @@ class SweepConfig:
         set_(self, "patterns", _ids("patterns", self.patterns, PATTERNS))
         set_(self, "clutters", _ids("clutters", self.clutters, CLUTTERS))
         set_(self, "arrangements", _ids("arrangements", self.arrangements, ARRANGEMENTS))
+        executions = tuple(dict.fromkeys(str(e) for e in self.executions))
+        if not executions or any(e not in EXECUTIONS for e in executions):
+            raise ConfigError(
+                f"executions must be some of {', '.join(EXECUTIONS)}, got {list(self.executions)!r}"
+            )
+        set_(self, "executions", executions)
         if self.prescreen not in PRESCREENS:
             raise ConfigError(
                 f"unknown pre-screener '{self.prescreen}': choose one of {', '.join(PRESCREENS)}"
@@ -99,7 +108,10 @@ class SweepConfig:
     @property
     def episodes(self) -> int:
         """Episodes in the sweep."""
-        return len(self.speeds_cm_s) * len(self.patterns) * len(self.clutters) * len(self.arrangements)
+        per_execution = (
+            len(self.speeds_cm_s) * len(self.patterns) * len(self.clutters) * len(self.arrangements)
+        )
+        return per_execution * len(self.executions)
 
     def targets_at(self, speed_cm_s: float) -> int:
         """Objects targeted per episode at ``speed_cm_s``."""

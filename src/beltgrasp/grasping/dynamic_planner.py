@@ -48,6 +48,8 @@ class DynamicPlannerConfig:
             swing (often to another IK branch) that no collision check covers; measured: a 2.9 rad
             base-and-shoulder swing from one side pregrasp to the next knocked a 21 cm bottle over.
             Following the same grasp along the belt turns joints by about 0.1 rad per Δt.
+        max_blocked_per_state: grasps whose move to the pregrasp would hit the clutter are skipped
+            for the next nearest, at most this many per state.
     """
 
     dt_s: float = 1.0
@@ -55,6 +57,7 @@ class DynamicPlannerConfig:
     first_n: int = 3
     max_lookahead_s: float = 40.0
     max_switch_rad: float = 0.5
+    max_blocked_per_state: int = 5
 
     def __post_init__(self) -> None:
         if self.dt_s <= 0.0 or self.approach_s < 0.0 or self.first_n < 3:
@@ -108,11 +111,56 @@ class FeasibleGrasps:
     q_rad: NDArray[np.float64]
 
 
+@dataclass(frozen=True, eq=False)
+class GraspDecision:
+    """What the robot decided at the pregrasp, just before the approach.
+
+    Attributes:
+        T_world_grasp: the grasp to execute (4, 4): the planned one, or corrected by what the wrist
+            camera saw; None when the grasp was rejected.
+        width_m: its width.
+        rejected: why the grasp is not executed (a check against the fresh observation failed), or None.
+    """
+
+    T_world_grasp: NDArray[np.float64] | None
+    width_m: float
+    rejected: str | None = None
+
+
+class MotionModel(Protocol):
+    """Where the target will be: the translation from its static plan at ``p_0`` at a future time."""
+
+    @property
+    def t_2_s(self) -> float:
+        """The time future states are counted from."""
+        ...
+
+    def offset_at(self, t_s: float) -> NDArray[np.float64]:
+        """Translation (3,) from the ``p_0`` frame to the target's predicted place at ``t_s``."""
+        ...
+
+
 class GraspActions(Protocol):
-    """The robot's part of Algorithm 1."""
+    """The robot's part of Algorithm 1.
+
+    The paper's execution moves, waits and grasps (:meth:`path_is_clear` always true,
+    :meth:`wait_for_object` only waits); the closed loop checks the joint move against the
+    clutter's predicted places, looks at the target while waiting, corrects the grasp and checks it
+    against what it sees (see ``beltgrasp.pipeline.closed_loop``).
+    """
 
     def joint_positions(self) -> NDArray[np.float64]:
         """Current joint angles (6,)."""
+        ...
+
+    def path_is_clear(self, T_world_grasp: NDArray[np.float64], q_grasp_rad: NDArray[np.float64]) -> bool:
+        """Whether the move from here to this grasp's pregrasp keeps clear of the clutter."""
+        ...
+
+    def wait_for_object(
+        self, wait_s: float, T_world_grasp: NDArray[np.float64], width_m: float, t_close_s: float
+    ) -> GraspDecision:
+        """Wait ``wait_s`` at the pregrasp for the object; the grasp to execute (closing at ``t_close_s``)."""
         ...
 
     def move_to_pregrasp(
@@ -133,7 +181,12 @@ class GraspActions(Protocol):
 
 @dataclass
 class StateTry:
-    """One future state Algorithm 1 looked at."""
+    """One future state Algorithm 1 looked at.
+
+    ``rejected`` says why a grasp that met the time condition was not executed (the check against
+    the fresh observation failed); ``blocked`` counts grasps skipped because the move to their
+    pregrasp would hit the clutter.
+    """
 
     n: int
     t_n_s: float
@@ -142,6 +195,8 @@ class StateTry:
     t_m_s: float
     t_c_s: float
     accepted: bool
+    rejected: str | None = None
+    blocked: int = 0
 
 
 @dataclass
@@ -200,22 +255,25 @@ def choose_grasp(
 
 def grasp_moving_object(
     name: str,
-    motion: ClutterMotion,
+    motion: MotionModel,
     check_at: Callable[[NDArray[np.float64], NDArray[np.float64]], FeasibleGrasps],
     robot: GraspActions,
     clock: Clock,
     config: DynamicPlannerConfig | None = None,
+    excluded: set[int] | None = None,
 ) -> DynamicAttempt:
     """Run Algorithm 1 for one object.
 
     Args:
         name: the object's name (for the record).
-        motion: the clutter's motion from local detection (with ``t_2`` delayed for later objects).
+        motion: the target's motion: the clutter's from local detection (``t_2`` delayed for later
+            objects), or the target's own track.
         check_at: ``check_at(offset_m, q_ref_rad)`` re-checks the object's static grasps with the
             clutter translated by ``offset_m`` (3,) from ``p_0``.
         robot: moves and grasps.
         clock: the world clock (planning is charged under ``clock.compute``).
         config: Algorithm 1's settings.
+        excluded: indices of grasps not to take (e.g. one that just missed).
 
     Returns:
         The attempt; ``grasped`` is False with a ``reason`` when no future state met the time condition
@@ -224,7 +282,7 @@ def grasp_moving_object(
     cfg = config or DynamicPlannerConfig()
     attempt = DynamicAttempt(object=name, t_2_s=motion.t_2_s)
     try:
-        return _algorithm_1(attempt, motion, check_at, robot, clock, cfg)
+        return _algorithm_1(attempt, motion, check_at, robot, clock, cfg, set(excluded or ()))
     except ArmStoppedError as exc:
         # The arm hit something hard enough to stop (on the way to a pregrasp or into the grasp):
         # the attempt ends here, the caller recovers the arm.
@@ -236,26 +294,44 @@ def grasp_moving_object(
 
 def _algorithm_1(
     attempt: DynamicAttempt,
-    motion: ClutterMotion,
+    motion: MotionModel,
     check_at: Callable[[NDArray[np.float64], NDArray[np.float64]], FeasibleGrasps],
     robot: GraspActions,
     clock: Clock,
     cfg: DynamicPlannerConfig,
+    excluded: set[int],
 ) -> DynamicAttempt:
     n = cfg.first_n
     while (n - 2) * cfg.dt_s <= cfg.max_lookahead_s:
         t_n = motion.t_2_s + (n - 2) * cfg.dt_s
         offset = motion.offset_at(t_n)
         start = clock.now_s()
+        blocked = 0
         with clock.compute("dynamic_planning"):
             check = check_at(offset, robot.joint_positions())
+            feasible = check.feasible.copy()
+            feasible[[i for i in excluded if i < len(feasible)]] = False
             # Beside the clutter (after a first pregrasp move) only small moves are safe.
             limit = cfg.max_switch_rad if attempt.t_m_s > 0.0 else np.inf
-            best = choose_grasp(check, robot.joint_positions(), limit)
+            best = choose_grasp(
+                FeasibleGrasps(check.grasps, feasible, check.q_rad), robot.joint_positions(), limit
+            )
+            while best is not None and not robot.path_is_clear(
+                check.grasps.T_frame_grasp[best], check.q_rad[best]
+            ):
+                feasible[best] = False
+                blocked += 1
+                if blocked >= cfg.max_blocked_per_state:
+                    best = None
+                    break
+                best = choose_grasp(
+                    FeasibleGrasps(check.grasps, feasible, check.q_rad), robot.joint_positions(), limit
+                )
         t_p = clock.now_s() - start
         attempt.t_p_s += t_p
         t_m = 0.0
         accepted = False
+        rejected: str | None = None
         if best is not None:
             t_m = robot.move_to_pregrasp(
                 check.grasps.T_frame_grasp[best], check.q_rad[best], float(check.grasps.width_m[best])
@@ -263,19 +339,26 @@ def _algorithm_1(
             attempt.t_m_s += t_m
         t_c = clock.now_s() - motion.t_2_s
         if best is not None and t_c + cfg.approach_s < (n - 2) * cfg.dt_s:
-            accepted = True
             wait = (n - 2) * cfg.dt_s - (t_c + cfg.approach_s)
-            clock.wait(wait, "wait_for_object")
-            attempt.wait_s = wait
-            T_grasp = check.grasps.T_frame_grasp[best]
-            robot.approach_and_grasp(T_grasp, float(check.grasps.width_m[best]), cfg.approach_s)
-            attempt.grasped = True
-            attempt.n = n
-            attempt.t_n_s = t_n
-            attempt.grasp_index = best
-            attempt.T_world_grasp = T_grasp
-            attempt.width_m = float(check.grasps.width_m[best])
-        attempt.tries.append(StateTry(n, t_n, int(check.feasible.sum()), t_p, t_m, t_c, accepted))
+            decision = robot.wait_for_object(
+                wait, check.grasps.T_frame_grasp[best], float(check.grasps.width_m[best]), t_n
+            )
+            attempt.wait_s += wait
+            if decision.T_world_grasp is None:
+                rejected = decision.rejected or "rejected"
+                excluded.add(best)
+            else:
+                accepted = True
+                robot.approach_and_grasp(decision.T_world_grasp, decision.width_m, cfg.approach_s)
+                attempt.grasped = True
+                attempt.n = n
+                attempt.t_n_s = t_n
+                attempt.grasp_index = best
+                attempt.T_world_grasp = decision.T_world_grasp
+                attempt.width_m = decision.width_m
+        attempt.tries.append(
+            StateTry(n, t_n, int(feasible.sum()), t_p, t_m, t_c, accepted, rejected, blocked)
+        )
         if accepted:
             return attempt
         n += 1

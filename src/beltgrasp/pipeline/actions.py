@@ -11,6 +11,7 @@ from numpy.typing import NDArray
 
 from beltgrasp.errors import ArmStoppedError
 from beltgrasp.geometry.se3 import make_transform
+from beltgrasp.grasping.dynamic_planner import GraspDecision
 from beltgrasp.interfaces import World
 from beltgrasp.pipeline.config import PipelineConfig
 from beltgrasp.pipeline.stages import TaskCycleError, kinematics_for
@@ -21,7 +22,8 @@ log = logging.getLogger(__name__)
 
 
 class WorldGraspActions:
-    """Algorithm 1's robot actions on a World: pregrasp motions, approach, close (tracking the belt)."""
+    """Algorithm 1's robot actions on a World, as the paper executes them (open loop after ``t_2``):
+    pregrasp motions, a wait, the approach and the close (tracking the belt)."""
 
     def __init__(self, world: World, speed_m_s: float, config: PipelineConfig) -> None:
         self.world = world
@@ -32,6 +34,17 @@ class WorldGraspActions:
 
     def joint_positions(self) -> NDArray[np.float64]:
         return self.world.arm.joint_positions()
+
+    def path_is_clear(self, T_world_grasp: NDArray[np.float64], q_grasp_rad: NDArray[np.float64]) -> bool:
+        """The paper's execution does not check the joint move to a pregrasp."""
+        return True
+
+    def wait_for_object(
+        self, wait_s: float, T_world_grasp: NDArray[np.float64], width_m: float, t_close_s: float
+    ) -> GraspDecision:
+        """The paper's execution waits for the object and executes the planned grasp."""
+        self.world.clock.wait(wait_s, "wait_for_object")
+        return GraspDecision(T_world_grasp, width_m)
 
     def pregrasp_of(self, T_world_grasp: NDArray[np.float64]) -> NDArray[np.float64]:
         back = self.cfg.static.pregrasp_distance_m

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import logging
 from dataclasses import dataclass, field
+from typing import Literal
 
 from beltgrasp.grasping.antipodal_types import AntipodalConfig
 from beltgrasp.grasping.dynamic_planner import (
@@ -39,6 +40,10 @@ class ExecutionConfig:
     """How a grasp is executed once Algorithm 1 commits to it.
 
     Attributes:
+        mode: "closed" (ours: each object tracked, the target looked at again from the pregrasp,
+            the grasp corrected and checked against what is seen, the move to the pregrasp checked
+            against the clutter, a miss noticed and retried) or "paper" (the paper's execution: open
+            loop after ``t_2``).
         track_belt_while_closing: move the hand with the estimated belt speed while the jaws close.
         lift_m: straight lift after closing (at least; higher when the held object must clear the
             box's rim on the way over).
@@ -57,6 +62,7 @@ class ExecutionConfig:
             moving there swings the whole arm (measured: 2.9 rad on the base joint, through a bottle).
     """
 
+    mode: Literal["closed", "paper"] = "paper"
     track_belt_while_closing: bool = True
     lift_m: float = 0.15
     lift_s: float = 0.6
