@@ -28,6 +28,7 @@ from beltgrasp.experiments.judge import EpisodeJudge, classify
 from beltgrasp.experiments.metrics import default_targets
 from beltgrasp.experiments.records import (
     match_record,
+    posed_centre,
     plan_record,
     sequence_record,
     tcp_offset,
@@ -147,6 +148,12 @@ def run_episode(
         world = scene.world
         judge = EpisodeJudge(world)
         snapshots: dict[str, Any] = {}
+        seen: list[tuple[str, Any, float, float, list[Any]]] = []
+
+        def on_reregistered(name: str, T_world_model: Any, scale: float, stamp_s: float) -> None:
+            # Nothing has stepped since the frame: the truth now is the truth the camera saw.
+            poses = [world.object_pose(i) for i in range(len(world.placed_objects))]
+            seen.append((name, np.array(T_world_model), scale, stamp_s, poses))
 
         def on_grasped(k: int, record: dict[str, Any], phase: str) -> None:
             if phase == "closed":
@@ -157,6 +164,8 @@ def run_episode(
                     snapshots[f"attempt{k}_closed.png"] = world.render_lookat(tcp, 0.45, 135.0, -30.0)
                 if not record.get("grasped"):
                     judge.next_attempt()
+            elif phase == "retry":
+                judge.next_attempt()  # the miss was judged; the same target is tried again
             elif phase == "lifted":
                 judge.lifted(record)
                 if out_dir is not None:
@@ -167,16 +176,50 @@ def run_episode(
                 judge.placed(record)
                 judge.next_attempt()
 
-        cycle = run_task_cycle(world, scene.segmenter, scene.database, targets, settings.pipeline, on_grasped)
+        cycle = run_task_cycle(
+            world, scene.segmenter, scene.database, targets, settings.pipeline, on_grasped, on_reregistered
+        )
         world.belt.set_speed(0.0)
         frames = world.stop_video() if rec.record_video else []
-        attempts = [classify(r, target_instance(cycle, r.get("object"))) for r in cycle.attempts]
+        attempts = [_classify_target(r, target_instance(cycle, r.get("object"))) for r in cycle.attempts]
+        errors = _reregistration_errors(seen, cycle, scene)
+        for a in attempts:
+            a["reregistration_errors_m"] = [e for name, e in errors if name == a.get("object")]
         for _ in range(targets - len(attempts)):
             attempts.append(_unattempted(cycle))
         episode = _episode_json(scenario_id, speed_cm_s, seed, targets, attempts, cycle, scene)
         if out_dir is not None:
             _write_outputs(Path(out_dir), episode, frames, snapshots, world, rec.video_name)
     return episode
+
+
+def _classify_target(record: dict[str, Any], target: int | None) -> dict[str, Any]:
+    """A target's final try classified, its earlier tries (misses tried again) too; the target counts
+    once for ER, performed when any of its tries was."""
+    out = classify(record, target)
+    earlier = [classify(e, target) for e in record.get("earlier_tries") or []]
+    out["earlier_tries"] = earlier
+    out["performed"] = bool(out["performed"] or any(e["performed"] for e in earlier))
+    return out
+
+
+def _reregistration_errors(
+    seen: list[tuple[str, Any, float, float, list[Any]]], cycle: CycleResult, scene: EpisodeScene
+) -> list[tuple[str, float]]:
+    """(object, planar centre error in m) of every pregrasp re-registration against the truth at its frame."""
+    out = []
+    for name, T, scale, _stamp, poses in seen:
+        i = target_instance(cycle, name)
+        if i is None or name not in cycle.detection_of:
+            continue
+        match = cycle.matches[cycle.detection_of[name]]
+        if match.reference is None or match.reference not in scene.database:
+            continue
+        err = posed_centre(scene.database.get(match.reference).mesh, T, scale) - posed_centre(
+            scene.world.placed_objects[i].model.mesh, poses[i]
+        )
+        out.append((name, round(float(np.linalg.norm(err[:2])), 5)))
+    return out
 
 
 def _unattempted(cycle: CycleResult) -> dict[str, Any]:

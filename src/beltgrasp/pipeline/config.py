@@ -7,6 +7,11 @@ from dataclasses import dataclass, field
 from typing import Literal
 
 from beltgrasp.grasping.antipodal_types import AntipodalConfig
+from beltgrasp.grasping.motion_check import MotionCheckConfig
+from beltgrasp.grasping.verification import VerificationConfig
+from beltgrasp.matching.reregistration import ReregistrationConfig
+from beltgrasp.perception.object_tracking import ObjectTrackerConfig
+from beltgrasp.perception.pregrasp_view import PregraspViewConfig
 from beltgrasp.grasping.dynamic_planner import (
     DynamicPlannerConfig,
 )
@@ -74,6 +79,44 @@ class ExecutionConfig:
 
 
 @dataclass(frozen=True)
+class ClosedLoopConfig:
+    """The closed-loop execution's settings (``execution.mode = "closed"``).
+
+    Attributes:
+        observe_fps_hz: rate of the wrist camera's depth frames while the hand waits at a pregrasp.
+        max_frames: most frames cut and re-registered per wait (the newest's correction is used).
+        max_correction_m: a correction of the grasp's position beyond this (x-y) rejects it: the
+            object is not where it was planned for and the grasp is planned again.
+        max_correction_rad: the same for the grasp's rotation.
+        miss_width_fraction: jaws closed below this share of the planned width closed on nothing.
+        miss_min_width_m: ... or below this opening, whatever the planned width.
+        max_retries: tries of the same target after a miss (while the belt allows).
+        tracker: the objects' Kalman tracks.
+        view: cutting the target out of a pregrasp frame.
+        reregistration: re-registering the reference to it.
+        verification: checking a grasp against what is seen.
+        motion: checking a joint move against the clutter.
+    """
+
+    observe_fps_hz: float = 15.0
+    max_frames: int = 6
+    max_correction_m: float = 0.03
+    max_correction_rad: float = 0.35
+    miss_width_fraction: float = 0.4
+    miss_min_width_m: float = 0.004
+    max_retries: int = 1
+    tracker: ObjectTrackerConfig = field(default_factory=ObjectTrackerConfig)
+    view: PregraspViewConfig = field(default_factory=PregraspViewConfig)
+    reregistration: ReregistrationConfig = field(default_factory=ReregistrationConfig)
+    verification: VerificationConfig = field(default_factory=VerificationConfig)
+    motion: MotionCheckConfig = field(default_factory=MotionCheckConfig)
+
+    def __post_init__(self) -> None:
+        if self.observe_fps_hz <= 0.0 or self.max_frames < 1 or self.max_retries < 0:
+            raise ValueError("observe_fps_hz must be > 0, max_frames >= 1 and max_retries >= 0")
+
+
+@dataclass(frozen=True)
 class PipelineConfig:
     """Every stage's settings; a TOML file overrides any field (tables by stage).
 
@@ -95,6 +138,7 @@ class PipelineConfig:
     local_retries: int = 2
     dynamic: DynamicPlannerConfig = field(default_factory=DynamicPlannerConfig)
     execution: ExecutionConfig = field(default_factory=ExecutionConfig)
+    closed_loop: ClosedLoopConfig = field(default_factory=ClosedLoopConfig)
     model_surface_points: int = 500
 
     def __post_init__(self) -> None:

@@ -16,6 +16,7 @@ from beltgrasp.grasping.dynamic_planner import (
     ClutterMotion,
     DynamicAttempt,
     FeasibleGrasps,
+    MotionModel,
     grasp_moving_object,
 )
 from beltgrasp.grasping.feasibility import check_grasps_at
@@ -29,6 +30,7 @@ from beltgrasp.objects.database import ObjectDatabase
 from beltgrasp.perception.segmentation import Segmenter
 from beltgrasp.perception.speed import SpeedEstimate
 from beltgrasp.pipeline.actions import WorldGraspActions, lift_and_place, recover_from_stop
+from beltgrasp.pipeline.closed_loop import ClosedLoop, ClosedLoopActions, Reregistered
 from beltgrasp.pipeline.config import PipelineConfig
 from beltgrasp.pipeline.stages import (
     GlobalObservation,
@@ -42,7 +44,7 @@ from beltgrasp.pipeline.stages import (
     similarity_matching,
     static_planning,
 )
-from beltgrasp.robot.cartesian import UnreachableError
+from beltgrasp.robot.cartesian import UnreachableError, linear_path
 
 log = logging.getLogger(__name__)
 
@@ -100,6 +102,8 @@ def attempt_record(attempt: DynamicAttempt) -> dict[str, Any]:
                 "t_m_s": round(s.t_m_s, 4),
                 "t_c_s": round(s.t_c_s, 4),
                 "accepted": s.accepted,
+                "rejected": s.rejected,
+                "blocked": s.blocked,
             }
             for s in attempt.tries
         ],
@@ -115,23 +119,36 @@ def dynamic_grasping(
     targets: int,
     config: PipelineConfig,
     on_grasped: GraspObserver | None = None,
+    loop: ClosedLoop | None = None,
 ) -> list[dict[str, Any]]:
     """Step 5: Algorithm 1 for the first ``targets`` objects of the sequence, with pick and place.
 
+    With ``loop`` (the closed-loop execution) each target's motion is its track, its actions look
+    again from the pregrasp and check before closing, and a miss is tried again while the belt allows
+    (``config.closed_loop.max_retries``); without it, the paper's execution.
+
     ``on_grasped(index, record, phase)`` (optional) is called with phase "closed" when an attempt ends
-    (the jaws closed, or no grasp was executed), "lifted" after the lift and "placed" after the
-    release over the box, so an observer (the twin's episode judge) can judge it from ground truth.
+    (the jaws closed, or no grasp was executed), "retry" when a miss is about to be tried again,
+    "lifted" after the lift and "placed" after the release over the box, so an observer (the twin's
+    episode judge) can judge it from ground truth.
     """
     kin = kinematics_for(world)
-    actions = WorldGraspActions(world, motion.speed_m_s, config)
+    paper_actions = WorldGraspActions(world, motion.speed_m_s, config)
     sequence = [e for e in plan.sequence if len(e.grasps) > 0]
+    if loop is not None:
+        sequence = [e for e in sequence if e.name in loop.objects]
     records: list[dict[str, Any]] = []
     remaining: list[PlannedObject] = list(sequence)
+    retries = config.closed_loop.max_retries if loop is not None else 0
     for k, entry in enumerate(sequence[:targets]):
         neighbours = [e.object for e in remaining if e is not entry]
-        # Later objects: t_2 delayed by the time spent on the earlier ones (the clutter's position
-        # propagated with the speed); the first one starts from the measured t_2.
-        m = motion if k == 0 else motion.delayed(world.clock.now_s())
+        # Later objects: t_2 delayed by the time spent on the earlier ones; the first one starts from
+        # the measured t_2. The paper propagates the clutter with the speed, the loop with the track.
+        t_2 = motion.t_2_s if k == 0 else world.clock.now_s()
+        m: MotionModel = (
+            loop.motion_for(entry.name, t_2) if loop is not None else (motion if k == 0 else motion.delayed(t_2))
+        )
+        actions: WorldGraspActions = loop.actions_for(entry.name) if loop is not None else paper_actions
 
         def check_at(
             offset: NDArray[np.float64],
@@ -145,7 +162,7 @@ def dynamic_grasping(
             feasible = chk.feasible.copy()
             # The pregrasp must be reachable on the grasp's own IK branch (the planner checks the grasp).
             for i in np.flatnonzero(feasible):
-                q_pre = kin.ik_nearest(actions.pregrasp_of(chk.grasps.T_frame_grasp[i]), chk.q_rad[i])
+                q_pre = kin.ik_nearest(paper_actions.pregrasp_of(chk.grasps.T_frame_grasp[i]), chk.q_rad[i])
                 if (
                     q_pre is None
                     or np.max(np.abs(q_pre - chk.q_rad[i])) > config.execution.max_approach_turn_rad
@@ -153,25 +170,72 @@ def dynamic_grasping(
                     feasible[i] = False
             return FeasibleGrasps(chk.grasps, feasible, chk.q_rad)
 
-        try:
-            attempt = grasp_moving_object(entry.name, m, check_at, actions, world.clock, config.dynamic)
-        except UnreachableError as exc:
-            attempt = DynamicAttempt(object=entry.name, t_2_s=m.t_2_s, reason=f"unreachable: {exc}")
-        if attempt.protective_stop is not None:
-            recover_from_stop(world, config)
-        record = attempt_record(attempt)
-        record["sequence_rank"] = k
-        record["closed_width_m"] = round(world.gripper.width_m(), 5)
-        if on_grasped is not None:
-            on_grasped(k, record, "closed")
+        earlier: list[dict[str, Any]] = []
+        excluded: set[int] = set()
+        for try_no in range(retries + 1):
+            try:
+                attempt = grasp_moving_object(
+                    entry.name, m, check_at, actions, world.clock, config.dynamic, excluded
+                )
+            except UnreachableError as exc:
+                attempt = DynamicAttempt(object=entry.name, t_2_s=m.t_2_s, reason=f"unreachable: {exc}")
+            if attempt.protective_stop is not None:
+                recover_from_stop(world, config)
+            record = attempt_record(attempt)
+            record["sequence_rank"] = k
+            record["try"] = try_no
+            record["closed_width_m"] = round(world.gripper.width_m(), 5)
+            if loop is not None:
+                record["closed_loop"] = actions.log if isinstance(actions, ClosedLoopActions) else {}
+                record["miss_detected"] = attempt.grasped and is_miss(world, attempt, config)
+            if on_grasped is not None:
+                on_grasped(k, record, "closed")
+            if loop is None or not record.get("miss_detected") or try_no == retries:
+                break
+            # Closed on nothing: back off to the pregrasp and try the target again from here.
+            log.info("%s: the jaws closed on nothing (%.1f mm); trying again", entry.name, 1e3 * world.gripper.width_m())
+            back_off(world, actions, config)
+            if attempt.grasp_index is not None:
+                excluded.add(attempt.grasp_index)
+            earlier.append(record)
+            if on_grasped is not None:
+                on_grasped(k, record, "retry")
+            m = loop.motion_for(entry.name, world.clock.now_s())
+            actions = loop.actions_for(entry.name)
+        record["earlier_tries"] = earlier
         if attempt.grasped:
             lifted = None if on_grasped is None else functools.partial(on_grasped, k, record, "lifted")
             record["phase_times"] = lift_and_place(world, config, lifted)
             if on_grasped is not None:
                 on_grasped(k, record, "placed")
+        if loop is not None:
+            loop.placed.add(entry.name)  # placed or lost: no longer where its track says
         records.append(record)
         remaining = [e for e in remaining if e is not entry]
     return records
+
+
+def is_miss(world: World, attempt: DynamicAttempt, config: PipelineConfig) -> bool:
+    """The jaws closed well below the planned width (or fully): they closed on nothing."""
+    cl = config.closed_loop
+    width = world.gripper.width_m()
+    planned = attempt.width_m or 0.0
+    return width < max(cl.miss_min_width_m, cl.miss_width_fraction * planned)
+
+
+def back_off(world: World, actions: WorldGraspActions, config: PipelineConfig) -> None:
+    """Open to the pre-close width and back straight out along the approach to the pregrasp."""
+    kin = kinematics_for(world)
+    q = world.arm.joint_positions()
+    T = kin.tcp_pose(q)
+    world.gripper.open(world.gripper.spec.stroke_m, blocking=True)
+    T_pre = actions.pregrasp_of(T)
+    try:
+        world.arm.move(linear_path(kin, q, T_pre, config.dynamic.approach_s), "motion:back_off")
+    except UnreachableError:
+        T_up = T.copy()
+        T_up[2, 3] += config.execution.retreat_m
+        world.arm.move(linear_path(kin, q, T_up, config.dynamic.approach_s), "motion:back_off")
 
 
 def plan_cycle(
@@ -211,8 +275,12 @@ def run_task_cycle(
     targets: int,
     config: PipelineConfig | None = None,
     on_grasped: GraspObserver | None = None,
+    on_reregistered: Reregistered | None = None,
 ) -> CycleResult:
     """The paper's task cycle on ``world`` (its belt already running): global detection to placement.
+
+    ``on_reregistered`` (closed-loop execution) is told of every accepted re-registration at the
+    pregrasp, at the moment of its frame.
 
     Stages that fail end the cycle with ``error`` set and everything done so far kept.
     """
@@ -233,7 +301,22 @@ def run_task_cycle(
             speed_m_s=chosen.speed_m_s,
             lead_p0_x_m=lead_obs + float(result.plan.offset_m[0]),
         )
-        result.attempts = dynamic_grasping(world, result.plan, motion, targets, cfg, on_grasped)
+        loop = None
+        if cfg.execution.mode == "closed":
+            with world.clock.compute("closed_loop:tracks"):
+                loop = ClosedLoop.start(
+                    world,
+                    cfg,
+                    result.plan,
+                    result.matches,
+                    result.detection_of,
+                    database,
+                    result.observation.frame.stamp_s,
+                    chosen,
+                    lead_obs,
+                    on_reregistered,
+                )
+        result.attempts = dynamic_grasping(world, result.plan, motion, targets, cfg, on_grasped, loop)
     except (BeltgraspError, InputDataError) as exc:
         log.warning("task cycle stopped: %s", exc)
         result.error = f"{type(exc).__name__}: {exc}"

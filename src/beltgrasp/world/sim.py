@@ -505,6 +505,15 @@ class SimWorld:
         self.clock.advance(seconds, "settle", "wait")
 
     # -- state --------------------------------------------------------------------------------
+    def shift_object(self, index: int, delta_xyz_m: ArrayLike) -> None:
+        """Move an object by ``delta_xyz_m`` (3,) at once, its velocity kept (a disturbance: a push,
+        a slide on the belt). No time passes."""
+        body = self.model.body(int(self._object_body_ids[index]))
+        jnt = int(body.jntadr[0])
+        adr = int(self.model.jnt_qposadr[jnt])
+        self.data.qpos[adr : adr + 3] += np.asarray(delta_xyz_m, dtype=float).reshape(3)
+        mujoco.mj_forward(self.model, self.data)
+
     def object_pose(self, index_or_name: int | str) -> NDArray[np.float64]:
         """``T_world_object`` (4, 4) of an object now."""
         i = self.object_names.index(index_or_name) if isinstance(index_or_name, str) else index_or_name

@@ -1,0 +1,351 @@
+"""Closed-loop execution: track every object, look again from the pregrasp, check, then close.
+
+The paper's execution is open loop after ``t_2``: ``p_n = p_2 + v·Δt`` and nothing looks again. Here:
+
+1. **Tracks.** Every planned object gets a constant-velocity Kalman track of its planar pose
+   (:mod:`beltgrasp.perception.object_tracking`), started from its registered pose at the global view
+   and the belt-speed estimate, updated by the local view's leading edge at ``t_2``. Algorithm 1's
+   prediction for the target is its track's (:class:`TrackedMotion`).
+2. **A clear move.** Before the arm swings to a pregrasp, the joint motion is checked against every
+   object's predicted place along it (:mod:`beltgrasp.grasping.motion_check`); a blocked grasp gives
+   way to the next nearest.
+3. **Look again.** While the hand waits at the pregrasp, depth frames of the wrist camera are cut
+   around the target's predicted pose (:mod:`beltgrasp.perception.pregrasp_view`) and the reference
+   model is re-registered to them (:mod:`beltgrasp.matching.reregistration`); each result updates the
+   track.
+4. **Correct and check.** The grasp is moved with the target (x, y, yaw) to where the track puts it at
+   closing, and checked against what the camera saw (:mod:`beltgrasp.grasping.verification`): both jaws
+   on observed surface, the target between them, no neighbour in the fingers' sweep. A grasp that
+   fails is not executed; Algorithm 1 takes the next.
+5. **Notice a miss** (the cycle, :mod:`beltgrasp.pipeline.cycle`): jaws closed well below the planned
+   width closed on nothing; the hand backs off and the target is tried again while the belt allows.
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import trimesh
+from numpy.typing import NDArray
+
+from beltgrasp.geometry.se3 import invert
+from beltgrasp.grasping.dynamic_planner import GraspDecision
+from beltgrasp.grasping.motion_check import motion_is_clear
+from beltgrasp.grasping.static_types import PlannedObject, StaticPlan
+from beltgrasp.grasping.verification import verify_grasp
+from beltgrasp.interfaces import World
+from beltgrasp.matching.matcher import MatchResult
+from beltgrasp.matching.reregistration import reregister
+from beltgrasp.objects.database import ObjectDatabase
+from beltgrasp.perception.object_tracking import (
+    LeadingEdgeMeasurement,
+    ObjectTracks,
+    PoseMeasurement,
+    planar_symmetry,
+)
+from beltgrasp.perception.pregrasp_view import cut_out_target
+from beltgrasp.perception.speed import SpeedEstimate
+from beltgrasp.pipeline.actions import WorldGraspActions
+from beltgrasp.pipeline.config import PipelineConfig
+from beltgrasp.robot.trajectory import plan_point_to_point
+
+log = logging.getLogger(__name__)
+
+FloatArray = NDArray[np.float64]
+
+Reregistered = Callable[[str, FloatArray, float, float], None]
+"""``(object name, T_world_model, scale, stamp_s)``: told of every accepted re-registration, at once
+(nothing has moved since the frame), so the twin's judge can measure it against the truth."""
+
+
+@dataclass
+class TrackedObject:
+    """One planned object as the closed loop follows it.
+
+    Attributes:
+        name: its name in the plan.
+        mesh: the reference model's surface at the match's scale, in the model frame.
+        symmetry: the reference model's symmetry ("none", "cylinder", "sphere").
+        scale: the match's scale.
+        T_world_model_global: the registered pose (4, 4) at the global view.
+        points_world_global: observed and model points (n, 3) at the global view, world frame.
+        entry: the object's static plan (grasps at ``p_0``).
+    """
+
+    name: str
+    mesh: trimesh.Trimesh
+    symmetry: str
+    scale: float
+    T_world_model_global: FloatArray
+    points_world_global: FloatArray
+    entry: PlannedObject
+
+
+@dataclass(frozen=True)
+class TrackedMotion:
+    """Algorithm 1's motion model from a target's track (:class:`~beltgrasp.grasping.dynamic_planner.MotionModel`).
+
+    Attributes:
+        t_2_s: the time future states are counted from (``t_2``, or now for later objects).
+        tracks: the tracks.
+        name: the target's name.
+        xy_at_p0: the target's planar position in the static plan (at ``p_0``).
+    """
+
+    t_2_s: float
+    tracks: ObjectTracks
+    name: str
+    xy_at_p0: FloatArray
+
+    def offset_at(self, t_s: float) -> FloatArray:
+        """Translation (3,) from the target's place in the plan at ``p_0`` to its predicted one at ``t_s``."""
+        xy = self.tracks.get(self.name).predict(t_s).position_xy_m
+        return np.array([xy[0] - self.xy_at_p0[0], xy[1] - self.xy_at_p0[1], 0.0])
+
+
+@dataclass
+class ClosedLoop:
+    """The closed loop's state over one cycle: the tracks and what is known of each object.
+
+    Build it with :meth:`start` after local detection.
+    """
+
+    world: World
+    config: PipelineConfig
+    tracks: ObjectTracks
+    objects: dict[str, TrackedObject]
+    plan: StaticPlan
+    speed_m_s: float
+    on_reregistered: Reregistered | None = None
+    placed: set[str] = field(default_factory=set)
+
+    @classmethod
+    def start(
+        cls,
+        world: World,
+        config: PipelineConfig,
+        plan: StaticPlan,
+        matches: list[MatchResult],
+        detection_of: dict[str, int],
+        database: ObjectDatabase,
+        t_global_s: float,
+        speed: SpeedEstimate,
+        lead_global_x_m: float,
+        on_reregistered: Reregistered | None = None,
+    ) -> ClosedLoop:
+        """Tracks from the global view's registrations, the speed estimate and the leading edge at ``t_2``.
+
+        Args:
+            world: the cell.
+            config: the pipeline's settings.
+            plan: the static plan (its entries name the objects).
+            matches: the global view's matches (one per detection).
+            detection_of: each planned object's index into the detections (and ``matches``).
+            database: the database the references come from.
+            t_global_s: capture time of the global frame.
+            speed: the speed estimate (``t_2``, ``p_2``, ``v``).
+            lead_global_x_m: the clutter's frontmost observed x at the global view.
+            on_reregistered: told of every accepted re-registration.
+        """
+        cl = config.closed_loop
+        tracks = ObjectTracks(cl.tracker)
+        objects: dict[str, TrackedObject] = {}
+        for entry in plan.sequence:
+            match = matches[detection_of[entry.name]]
+            if match.T_world_model is None or match.reference is None:
+                continue
+            model = database.get(match.reference)
+            mesh = model.mesh.copy()
+            mesh.apply_scale(match.scale)
+            T = np.asarray(match.T_world_model, dtype=float)
+            symmetry = planar_symmetry(model.symmetry, T)
+            tracks.create(entry.name, t_global_s, T, speed.speed_m_s, symmetry, velocity_std_m_s=max(speed.std_m_s, 1e-4))
+            # The clutter rides the belt as one: the leading edge seen at t_2 places every object.
+            offset = lead_global_x_m - float(T[0, 3])
+            tracks.update(
+                entry.name,
+                speed.t_2_s,
+                LeadingEdgeMeasurement(float(speed.p_2_world[0]), offset, cl.tracker.leading_edge_x_std_m),
+            )
+            points = entry.object.collision_points_world - plan.offset_m  # back at the global view
+            objects[entry.name] = TrackedObject(entry.name, mesh, model.symmetry, match.scale, T, points, entry)
+        return cls(world, config, tracks, objects, plan, speed.speed_m_s, on_reregistered)
+
+    def motion_for(self, name: str, t_2_s: float) -> TrackedMotion:
+        """Algorithm 1's motion model for target ``name``, future states counted from ``t_2_s``."""
+        obj = self.objects[name]
+        xy_p0 = obj.T_world_model_global[:2, 3] + self.plan.offset_m[:2]
+        return TrackedMotion(t_2_s, self.tracks, name, xy_p0)
+
+    def displacement_at(self, name: str, t_s: float) -> FloatArray:
+        """How far (3,) object ``name`` has moved from the global view by ``t_s``, by its track (planar)."""
+        obj = self.objects[name]
+        xy = self.tracks.get(name).predict(t_s).position_xy_m
+        return np.array([xy[0] - obj.T_world_model_global[0, 3], xy[1] - obj.T_world_model_global[1, 3], 0.0])
+
+    def clutter_points_at(self, t_s: float, skip: str | None = None) -> FloatArray:
+        """Every object still on the belt at its predicted place at ``t_s``: points (n, 3), world."""
+        parts = [
+            o.points_world_global + self.displacement_at(n, t_s)
+            for n, o in self.objects.items()
+            if n not in self.placed and n != skip
+        ]
+        return np.vstack(parts) if parts else np.zeros((0, 3))
+
+    def predicted_pose(self, name: str, t_s: float) -> FloatArray:
+        """The target's predicted pose (4, 4) at ``t_s`` (planar from the track, the rest registered)."""
+        return self.tracks.get(name).predict(t_s).T_world_object()
+
+    def actions_for(self, name: str) -> ClosedLoopActions:
+        """The robot's actions for an attempt on ``name``."""
+        return ClosedLoopActions(self, name)
+
+
+class ClosedLoopActions(WorldGraspActions):
+    """Algorithm 1's robot actions with the loop closed (see the module docstring).
+
+    Attributes:
+        log: per attempt, what the loop saw and decided: re-registrations, the correction and the
+            check of the executed grasp (JSON-able).
+    """
+
+    def __init__(self, loop: ClosedLoop, name: str) -> None:
+        super().__init__(loop.world, loop.speed_m_s, loop.config)
+        self.loop = loop
+        self.name = name
+        self.log: dict[str, Any] = {"reregistrations": [], "blocked_moves": 0, "checks": []}
+
+    # -- the move to a pregrasp ------------------------------------------------------------------------
+    def path_is_clear(self, T_world_grasp: FloatArray, q_grasp_rad: FloatArray) -> bool:
+        """Whether the joint move from here to this grasp's pregrasp keeps clear of every object."""
+        q_pre = self.kin.ik_nearest(self.pregrasp_of(T_world_grasp), q_grasp_rad)
+        if q_pre is None:
+            return False
+        traj = plan_point_to_point(self.world.arm.joint_positions(), q_pre, self.world.arm.limits)
+        with self.world.clock.compute("closed_loop:motion_check"):
+            check = motion_is_clear(
+                traj,
+                self.kin,
+                self.world.gripper.spec,
+                self.world.gripper.width_m(),
+                self.loop.clutter_points_at,
+                self.world.clock.now_s(),
+                self.cfg.closed_loop.motion,
+            )
+        if not check.clear:
+            self.log["blocked_moves"] += 1
+            log.debug("%s: the move to a pregrasp would hit the clutter (%s)", self.name, check)
+        return bool(check.clear)
+
+    # -- the wait at the pregrasp: look, re-register, correct, check ---------------------------------
+    def wait_for_object(
+        self, wait_s: float, T_world_grasp: FloatArray, width_m: float, t_close_s: float
+    ) -> GraspDecision:
+        """Look at the target while waiting; the grasp corrected to where it will be, or a rejection."""
+        w = self.world
+        cl = self.cfg.closed_loop
+        obj = self.loop.objects[self.name]
+        t_end = w.clock.now_s() + max(wait_s, 0.0)
+        # The grasp relative to the target as planned for this state (the plan moved it with the
+        # target's predicted offset): corrected, it moves with the target's tracked pose.
+        T_model_grasp = invert(self._planned_model_pose(T_world_grasp, t_close_s)) @ T_world_grasp
+        last_view = None
+        frames = 0
+        for frame in self._depth_frames(max(wait_s, 0.0)):
+            T_pred = self.loop.predicted_pose(self.name, frame.stamp_s)
+            with w.clock.compute("closed_loop:reregistration"):
+                view = cut_out_target(
+                    frame,
+                    self.kin.tcp_pose(w.arm.joint_positions()),
+                    w.gripper.spec,
+                    w.gripper.width_m(),
+                    obj.mesh,
+                    T_pred,
+                    w.cell.belt.top_z_m,
+                    cl.view,
+                )
+                rr = reregister(obj.mesh, obj.symmetry, T_pred, view, cl.reregistration)
+                if rr.ok:
+                    m = PoseMeasurement.from_transform(
+                        rr.T_world_model,
+                        cl.tracker.pregrasp,
+                        self.loop.tracks.get(self.name).predict(frame.stamp_s).T_planar_object,
+                        use_yaw=obj.symmetry == "none",
+                    )
+                    self.loop.tracks.update(self.name, frame.stamp_s, m)
+            self.log["reregistrations"].append(rr.to_json())
+            if rr.ok and self.loop.on_reregistered is not None:
+                self.loop.on_reregistered(self.name, rr.T_world_model, obj.scale, frame.stamp_s)
+            last_view = view
+            frames += 1
+            if frames >= cl.max_frames:
+                break
+        w.clock.wait_until(t_end, "wait_for_object")
+        t_close = max(t_close_s, w.clock.now_s() + self.cfg.dynamic.approach_s)
+        T_corrected = self.loop.predicted_pose(self.name, t_close) @ T_model_grasp
+        return self._check(T_world_grasp, T_corrected, width_m, t_close, last_view)
+
+    def _planned_model_pose(self, T_world_grasp: FloatArray, t_close_s: float) -> FloatArray:
+        """Where the plan put the target for this grasp: its global pose moved like the grasp was."""
+        obj = self.loop.objects[self.name]
+        T = obj.T_world_model_global.copy()
+        T[:3, 3] += self.loop.plan.offset_m + self.loop.motion_for(self.name, 0.0).offset_at(t_close_s)
+        return T
+
+    def _check(
+        self,
+        T_planned: FloatArray,
+        T_corrected: FloatArray,
+        width_m: float,
+        t_close_s: float,
+        view: Any,
+    ) -> GraspDecision:
+        cl = self.cfg.closed_loop
+        shift = T_corrected[:3, 3] - T_planned[:3, 3]
+        turn = _rotation_angle(T_planned[:3, :3].T @ T_corrected[:3, :3])
+        entry: dict[str, Any] = {
+            "correction_m": np.round(shift, 4).tolist(),
+            "correction_rad": round(turn, 4),
+        }
+        if float(np.linalg.norm(shift[:2])) > cl.max_correction_m or turn > cl.max_correction_rad:
+            return self._reject("correction_too_large", entry)
+        if self.kin.ik_nearest(T_corrected, self.world.arm.joint_positions()) is None:
+            return self._reject("corrected_grasp_unreachable", entry)
+        if view is not None:
+            with self.world.clock.compute("closed_loop:verification"):
+                dt = t_close_s - view.stamp_s
+                target = view.target_points_world + (
+                    self.loop.displacement_at(self.name, t_close_s) - self.loop.displacement_at(self.name, view.stamp_s)
+                )
+                other = view.other_points_world + np.array([self.speed_m_s * dt, 0.0, 0.0])
+                verdict = verify_grasp(
+                    T_corrected, width_m, target, other, self.world.gripper.spec, cl.verification, self.world.cell.belt
+                )
+            entry["verification"] = verdict.to_json()
+            if not verdict.ok:
+                return self._reject(str(verdict.reason), entry)
+        self.log["executed"] = entry
+        return GraspDecision(T_corrected, width_m)
+
+    def _reject(self, reason: str, entry: dict[str, Any]) -> GraspDecision:
+        entry["rejected"] = reason
+        self.log["checks"].append(entry)
+        log.info("%s: grasp rejected at the pregrasp (%s)", self.name, reason)
+        return GraspDecision(None, 0.0, reason)
+
+    def _depth_frames(self, duration_s: float) -> Any:
+        cam = self.world.camera
+        fps = self.cfg.closed_loop.observe_fps_hz
+        try:
+            return cam.stream(duration_s, fps, with_ids=False, with_rgb=False)  # type: ignore[call-arg]
+        except TypeError:
+            return cam.stream(duration_s, fps)
+
+
+def _rotation_angle(R: FloatArray) -> float:
+    """Angle (rad) of a rotation matrix (3, 3)."""
+    return float(np.arccos(np.clip((np.trace(R) - 1.0) / 2.0, -1.0, 1.0)))
