@@ -16,21 +16,16 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from beltgrasp.errors import ConfigError, InputDataError
+from beltgrasp.geometry.planar import PlanarSymmetry, planar_pose, planar_symmetry, wrap_angle
 from beltgrasp.geometry.se3 import make_transform, rot_x, rot_z
-from beltgrasp.perception.object_tracking import (
+from beltgrasp.perception.object_track_config import (
     DeparturePolicy,
-    LeadingEdgeMeasurement,
     MeasurementStd,
-    ObjectTrack,
     ObjectTrackerConfig,
-    ObjectTracks,
-    PlanarSymmetry,
-    PoseMeasurement,
     TrackerNoise,
-    planar_pose,
-    planar_symmetry,
-    wrap_angle,
 )
+from beltgrasp.perception.object_track_types import LeadingEdgeMeasurement, PoseMeasurement
+from beltgrasp.perception.object_tracking import ObjectTrack
 
 CONFIG = ObjectTrackerConfig()
 RATE_HZ = 4.0
@@ -397,39 +392,6 @@ def test_predict_never_mutates_and_covariance_stays_spd(
         np.testing.assert_allclose(P, P.T, rtol=0, atol=1e-15)
         assert np.linalg.eigvalsh(P).min() > 0.0
         assert -math.pi <= track.estimate.yaw_rad < math.pi
-
-
-@settings(max_examples=100, deadline=None)
-@given(angle=st.floats(-50.0, 50.0), period=st.sampled_from([math.pi, 2 * math.pi]))
-def test_wrap_angle_is_the_equivalent_in_the_half_open_interval(angle: float, period: float) -> None:
-    wrapped = wrap_angle(angle, period)
-    assert -period / 2 <= wrapped < period / 2
-    turns = (angle - wrapped) / period
-    assert abs(turns - round(turns)) < 1e-9
-
-
-# --- the container -------------------------------------------------------------------------------
-
-
-def test_object_tracks_create_get_predict_update_remove() -> None:
-    tracks = ObjectTracks()
-    tracks.create("can", 0.0, make_transform(translation=(-0.3, 0.0, 0.03)), 0.11, "cylinder")
-    tracks.create(
-        "box", 0.0, make_transform(rot_z(0.2), (-0.4, 0.05, 0.02)), 0.11, "box", velocity_std_m_s=0.001
-    )
-    assert set(tracks) == {"can", "box"} and len(tracks) == 2 and "can" in tracks
-    predictions = tracks.predict_all(2.0)
-    assert predictions["can"].x_m == pytest.approx(-0.3 + 0.22, abs=1e-12)
-    assert predictions["box"].std[3] > 0.001  # process noise over 2 s
-    assert tracks.get("can").t_s == 0.0  # predicting moved nothing
-    result = tracks.update("can", 0.5, PoseMeasurement.from_std(-0.245, 0.0, None, POSE_STD))
-    assert not result.departed and tracks.get("can").t_s == 0.5
-    with pytest.raises(InputDataError, match="exists"):
-        tracks.create("can", 1.0, np.eye(4), 0.11)
-    tracks.create("can", 1.0, np.eye(4), 0.11, replace=True)
-    tracks.remove("box")
-    with pytest.raises(InputDataError, match=r"no track named 'box'.*\['can'\]"):
-        tracks.get("box")
 
 
 # --- bad input -----------------------------------------------------------------------------------
