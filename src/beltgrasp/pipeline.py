@@ -49,7 +49,8 @@ from beltgrasp.matching.prescreen import PrescreenConfig, make_prescreener
 from beltgrasp.objects.database import ObjectDatabase
 from beltgrasp.perception.clouds import CloudConfig, ObjectCloud, object_clouds
 from beltgrasp.perception.segmentation import Detection, Segmenter, filter_belt_roi, filter_contained
-from beltgrasp.perception.speed import ClutterNotObservedError, SpeedConfig, SpeedEstimate, estimate_speed
+from beltgrasp.perception.speed import estimate_speed
+from beltgrasp.perception.speed_types import ClutterNotObservedError, SpeedConfig, SpeedEstimate
 from beltgrasp.perception.tracking import ClutterTracker
 from beltgrasp.robot.camera_poses import diagonal_view, tcp_for_camera
 from beltgrasp.robot.cartesian import UnreachableError, linear_path

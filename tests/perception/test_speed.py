@@ -16,15 +16,11 @@ from hypothesis import strategies as st
 
 from beltgrasp.errors import InputDataError
 from beltgrasp.interfaces import RGBDFrame
-from beltgrasp.perception.speed import (
-    ClutterNotObservedError,
-    SpeedConfig,
-    SpeedEstimate,
-    estimate_speed,
-    speed_eq2,
-    speed_least_squares,
-)
+from beltgrasp.perception.speed import estimate_speed
+from beltgrasp.perception.speed_eq2 import speed_eq2
+from beltgrasp.perception.speed_fit import speed_least_squares
 from beltgrasp.perception.speed_plot import plot_speed_trials
+from beltgrasp.perception.speed_types import ClutterNotObservedError, SpeedConfig, SpeedEstimate
 from beltgrasp.perception.tracking import TrackerConfig, TrackObservation
 
 FPS_HZ = 30.0

@@ -12,7 +12,7 @@ from belt_scene import BeltScene, Box, intrinsics, scene_for
 from beltgrasp.errors import InputDataError
 from beltgrasp.geometry.se3 import rot_z
 from beltgrasp.interfaces import RGBDFrame
-from beltgrasp.perception.speed import leading_point_world
+from beltgrasp.perception.speed_key_times import leading_point_world
 from beltgrasp.perception.tracking import (
     ClutterTracker,
     TrackerConfig,

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
-from beltgrasp.perception.speed import SpeedEstimate
+from beltgrasp.perception.speed_types import SpeedEstimate
 
 
 def _cm_s(value: float | SpeedEstimate) -> float:
