@@ -12,7 +12,7 @@ from object_checks import assert_canonical, fraction_inside_hulls, is_convex
 
 from beltgrasp.errors import InputDataError
 from beltgrasp.objects.builtin import BuiltinDatabase, build_builtin, builtin_ids
-from beltgrasp.objects.ycb import load_mesh_file
+from beltgrasp.objects.meshes import load_mesh_file
 
 EXTENT_TOL_M = 0.005
 COVERAGE_TOL_M = 0.001

@@ -13,14 +13,10 @@ from object_checks import assert_canonical, fraction_inside_hulls, is_convex, wr
 
 from beltgrasp.errors import InputDataError
 from beltgrasp.objects.builtin import build_builtin
-from beltgrasp.objects.ycb import (
-    YcbDatabase,
-    find_ycb_root,
-    load_mesh_file,
-    merge_convex_pieces,
-    vhacd_hulls,
-    ycb_category,
-)
+from beltgrasp.objects.meshes import load_mesh_file
+from beltgrasp.objects.ycb import YcbDatabase, find_ycb_root
+from beltgrasp.objects.ycb_hulls import merge_convex_pieces, vhacd_hulls
+from beltgrasp.objects.ycb_tables import ycb_category
 
 EXTENT_TOL_M = 0.002
 SUBSET = ("002_master_chef_can", "011_banana", "024_bowl", "025_mug", "035_power_drill")

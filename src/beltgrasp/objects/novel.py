@@ -21,7 +21,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from beltgrasp.errors import ConfigError, InputDataError
-from beltgrasp.objects import builtin
+from beltgrasp.objects import shapes
 from beltgrasp.objects.database import ObjectDatabase
 from beltgrasp.objects.model import ObjectModel
 
@@ -78,25 +78,25 @@ _DENSITY_KG_M3: dict[str, float] = {
 NOVEL_CATEGORIES: tuple[str, ...] = tuple(_DEFAULT_EXTENTS)
 """Categories :func:`generate_novel` can build."""
 
-_Builder = Callable[[NDArray[np.float64], np.random.Generator], tuple[builtin.Parts, str]]
+_Builder = Callable[[NDArray[np.float64], np.random.Generator], tuple[shapes.Parts, str]]
 
 
-def _can(e: NDArray[np.float64], rng: np.random.Generator) -> tuple[builtin.Parts, str]:
-    return builtin.can_parts(0.25 * (e[0] + e[1]), e[2]), "cylinder"
+def _can(e: NDArray[np.float64], rng: np.random.Generator) -> tuple[shapes.Parts, str]:
+    return shapes.can_parts(0.25 * (e[0] + e[1]), e[2]), "cylinder"
 
 
-def _box(e: NDArray[np.float64], rng: np.random.Generator) -> tuple[builtin.Parts, str]:
-    return builtin.box_parts(e[0], e[1], e[2], edge_radius_m=0.002), "none"
+def _box(e: NDArray[np.float64], rng: np.random.Generator) -> tuple[shapes.Parts, str]:
+    return shapes.box_parts(e[0], e[1], e[2], edge_radius_m=0.002), "none"
 
 
-def _block(e: NDArray[np.float64], rng: np.random.Generator) -> tuple[builtin.Parts, str]:
-    return builtin.box_parts(e[0], e[1], e[2], edge_radius_m=0.003), "none"
+def _block(e: NDArray[np.float64], rng: np.random.Generator) -> tuple[shapes.Parts, str]:
+    return shapes.box_parts(e[0], e[1], e[2], edge_radius_m=0.003), "none"
 
 
-def _bottle(e: NDArray[np.float64], rng: np.random.Generator) -> tuple[builtin.Parts, str]:
+def _bottle(e: NDArray[np.float64], rng: np.random.Generator) -> tuple[shapes.Parts, str]:
     body_x, body_y, height = float(max(e[0], e[1])), float(min(e[0], e[1])), float(e[2])
     neck = float(np.clip(0.3 * body_y, 0.008, 0.025))
-    parts = builtin.bottle_parts(
+    parts = shapes.bottle_parts(
         body_x,
         body_y,
         height,
@@ -110,29 +110,29 @@ def _bottle(e: NDArray[np.float64], rng: np.random.Generator) -> tuple[builtin.P
     return parts, "none"
 
 
-def _cup(e: NDArray[np.float64], rng: np.random.Generator) -> tuple[builtin.Parts, str]:
+def _cup(e: NDArray[np.float64], rng: np.random.Generator) -> tuple[shapes.Parts, str]:
     with_handle = bool(rng.random() < 0.5)
     diameter = float(min(e[0], e[1]))
     r_top = 0.5 * diameter
     r_bottom = r_top * float(rng.uniform(0.75, 1.0))
     if with_handle:
         reach = r_top + float(np.clip(max(e[0], e[1]) - diameter, 0.02, 0.04))
-        return builtin.cup_parts(r_bottom, r_top, float(e[2]), handle_reach_m=reach), "none"
-    return builtin.cup_parts(r_bottom, r_top, float(e[2])), "cylinder"
+        return shapes.cup_parts(r_bottom, r_top, float(e[2]), handle_reach_m=reach), "none"
+    return shapes.cup_parts(r_bottom, r_top, float(e[2])), "cylinder"
 
 
-def _bowl(e: NDArray[np.float64], rng: np.random.Generator) -> tuple[builtin.Parts, str]:
+def _bowl(e: NDArray[np.float64], rng: np.random.Generator) -> tuple[shapes.Parts, str]:
     r_top = 0.25 * float(e[0] + e[1])
     r_bottom = r_top * float(rng.uniform(0.5, 0.7))
-    return builtin.shell_parts(r_bottom, r_top, float(e[2]), wall_m=0.004, bottom_m=0.005), "cylinder"
+    return shapes.shell_parts(r_bottom, r_top, float(e[2]), wall_m=0.004, bottom_m=0.005), "cylinder"
 
 
-def _fruit(e: NDArray[np.float64], rng: np.random.Generator) -> tuple[builtin.Parts, str]:
-    return builtin.ellipsoid_parts(float(e[0]), float(e[1]), float(e[2])), "none"
+def _fruit(e: NDArray[np.float64], rng: np.random.Generator) -> tuple[shapes.Parts, str]:
+    return shapes.ellipsoid_parts(float(e[0]), float(e[1]), float(e[2])), "none"
 
 
-def _ball(e: NDArray[np.float64], rng: np.random.Generator) -> tuple[builtin.Parts, str]:
-    return builtin.sphere_parts(float(np.mean(e))), "sphere"
+def _ball(e: NDArray[np.float64], rng: np.random.Generator) -> tuple[shapes.Parts, str]:
+    return shapes.sphere_parts(float(np.mean(e))), "sphere"
 
 
 _BUILDERS: dict[str, _Builder] = {
@@ -220,7 +220,7 @@ def generate_novel(
             ]
             model_id = f"novel_{category}_{digest}"
             r, g, b = colorsys.hsv_to_rgb(hue, 0.65, 0.85)
-            return builtin.model_from_parts(
+            return shapes.model_from_parts(
                 model_id,
                 model_id,
                 category,
@@ -237,7 +237,7 @@ def generate_novel(
     )
 
 
-def _extents_of(parts: builtin.Parts) -> NDArray[np.float64]:
+def _extents_of(parts: shapes.Parts) -> NDArray[np.float64]:
     """Extents (3,) [m] of the union of parts."""
     lo = np.min([p.bounds[0] for p in parts], axis=0)
     hi = np.max([p.bounds[1] for p in parts], axis=0)

@@ -36,7 +36,8 @@ from beltgrasp.cell import BeltConfig
 from beltgrasp.errors import InputDataError
 from beltgrasp.geometry.se3 import make_transform, rot_z
 from beltgrasp.objects.arrange import ArrangeConfig, arrange
-from beltgrasp.objects.builtin import BuiltinDatabase, canonicalize
+from beltgrasp.objects.builtin import BuiltinDatabase
+from beltgrasp.objects.meshes import canonicalize, load_mesh_file
 from beltgrasp.objects.model import ObjectModel, PlacedObject
 from beltgrasp.objects.novel import generate_novel
 
@@ -275,7 +276,7 @@ def _parse_pose(pose: Any, where: str) -> NDArray[np.float64] | None:
 
 def _user_model(mesh_path: Path, category: str, mass_kg: Any, where: str) -> tuple[ObjectModel, str | None]:
     """An object from a user mesh; a YCB item's scan keeps its V-HACD hulls and is excluded by id."""
-    from beltgrasp.objects.ycb import load_mesh_file, load_ycb_item
+    from beltgrasp.objects.ycb import load_ycb_item
 
     if mesh_path.name == "textured.obj" and mesh_path.parent.name == "google_16k":
         item = mesh_path.parent.parent
