@@ -50,7 +50,7 @@ from beltgrasp.grasping.cache import load_or_plan
 from beltgrasp.grasping.transfer import transfer_grasps
 from beltgrasp.matching.features import model_features
 from beltgrasp.matching.matcher import MatchConfig, MatchResult
-from beltgrasp.matching.prescreen import model_view_extents
+from beltgrasp.matching.prescreen_offline import model_view_extents
 from beltgrasp.matching.registration_types import RegistrationConfig
 from beltgrasp.objects import open_database
 from beltgrasp.objects.database import ObjectDatabase

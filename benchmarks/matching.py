@@ -38,7 +38,8 @@ from beltgrasp.grasping.grasps import GraspSet
 from beltgrasp.grasping.transfer import transfer_grasps
 from beltgrasp.matching.features import model_features
 from beltgrasp.matching.matcher import MatchConfig, match_objects
-from beltgrasp.matching.prescreen import NoPreScreener, OfflinePreScreener, model_view_extents
+from beltgrasp.matching.prescreen_interface import NoPreScreener
+from beltgrasp.matching.prescreen_offline import OfflinePreScreener, model_view_extents
 from beltgrasp.objects.model import ObjectModel
 from beltgrasp.objects.novel import leave_one_out
 from beltgrasp.objects.ycb import YcbDatabase

@@ -9,7 +9,7 @@ from beltgrasp.geometry.se3 import make_transform, rot_z
 from beltgrasp.grasping.grasps import GraspSet
 from beltgrasp.grasping.transfer import transfer_grasps
 from beltgrasp.matching.matcher import MatchConfig, match_objects
-from beltgrasp.matching.prescreen import NoPreScreener
+from beltgrasp.matching.prescreen_interface import NoPreScreener
 from beltgrasp.objects import open_database
 from beltgrasp.perception.segmentation import Detection
 

@@ -13,18 +13,11 @@ import numpy as np
 import pytest
 
 from beltgrasp.errors import ConfigError
-from beltgrasp.matching.prescreen import (
-    LLMConfig,
-    LLMPreScreener,
-    NoPreScreener,
-    OfflinePreScreener,
-    PreScreener,
-    category_distance,
-    extract_model_ids,
-    make_prescreener,
-    normalize_category,
-    size_fit,
-)
+from beltgrasp.matching.prescreen import make_prescreener
+from beltgrasp.matching.prescreen_categories import category_distance, normalize_category
+from beltgrasp.matching.prescreen_interface import NoPreScreener, PreScreener
+from beltgrasp.matching.prescreen_llm import LLMConfig, LLMPreScreener, extract_model_ids
+from beltgrasp.matching.prescreen_offline import OfflinePreScreener, size_fit
 from beltgrasp.objects import open_database
 from beltgrasp.objects.database import ObjectDatabase
 from beltgrasp.perception.clouds import ObjectCloud
@@ -163,7 +156,7 @@ def test_failures_fall_back_with_a_warning(
 ) -> None:
     server.reply = reply
     llm = _llm(database, server)
-    with caplog.at_level(logging.WARNING, logger="beltgrasp.matching.prescreen"):
+    with caplog.at_level(logging.WARNING, logger="beltgrasp.matching.prescreen_llm"):
         assert llm.candidates("can", 5) == ["fallback"]
     assert llm.last_source == "fallback"
     assert any("offline pre-screener" in r.getMessage() for r in caplog.records)
@@ -171,7 +164,7 @@ def test_failures_fall_back_with_a_warning(
 
 def test_non_json_body_falls_back(database: ObjectDatabase, server: _Server, isolated_cache, caplog) -> None:
     server.reply = (201, "<html>not json</html>")
-    with caplog.at_level(logging.WARNING, logger="beltgrasp.matching.prescreen"):
+    with caplog.at_level(logging.WARNING, logger="beltgrasp.matching.prescreen_llm"):
         assert _llm(database, server).candidates("box", 5) == ["fallback"]
     assert caplog.records
 
@@ -182,7 +175,7 @@ def test_hang_past_the_timeout_falls_back(
     server.reply = (200, "005_tomato_soup_can")
     server.hang_s = 3.0
     t0 = time.perf_counter()
-    with caplog.at_level(logging.WARNING, logger="beltgrasp.matching.prescreen"):
+    with caplog.at_level(logging.WARNING, logger="beltgrasp.matching.prescreen_llm"):
         assert _llm(database, server, timeout_s=1.0).candidates("can", 5) == ["fallback"]
     assert time.perf_counter() - t0 < 2.5
     assert any("did not answer" in r.getMessage() for r in caplog.records)

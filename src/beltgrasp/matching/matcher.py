@@ -2,11 +2,11 @@
 
 For each detection: build its cloud, ask the pre-screener for candidates, register each candidate
 (:mod:`beltgrasp.matching.registration`), keep the best by the two-sided score. A candidate whose
-visible extents say it is of another size than the object (:func:`~beltgrasp.matching.prescreen.size_fit`)
-is also registered at that scale, and the scaled fit replaces the plain one when it scores clearly
-better; the transferred grasps then scale with it. Trouble with one
-object (too few points, no candidate, every registration failed) is reported in that object's
-:class:`MatchResult` and the others are still matched.
+visible extents say it is of another size than the object
+(:func:`~beltgrasp.matching.prescreen_offline.size_fit`) is also registered at that scale, and the
+scaled fit replaces the plain one when it scores clearly better; the transferred grasps then scale with
+it. Trouble with one object (too few points, no candidate, every registration failed) is reported in
+that object's :class:`MatchResult` and the others are still matched.
 """
 
 from __future__ import annotations
@@ -24,7 +24,8 @@ from numpy.typing import NDArray
 from beltgrasp.errors import InputDataError
 from beltgrasp.geometry.se3 import transform_points
 from beltgrasp.interfaces import RGBDFrame
-from beltgrasp.matching.prescreen import OfflineConfig, PreScreener, size_fit
+from beltgrasp.matching.prescreen_interface import PreScreener
+from beltgrasp.matching.prescreen_offline import OfflineConfig, size_fit
 from beltgrasp.matching.registration import prepare_observation, register
 from beltgrasp.matching.registration_types import Observation, Registration, RegistrationConfig
 from beltgrasp.objects.database import ObjectDatabase
