@@ -2,8 +2,8 @@
 
 Process noise and initial uncertainty (:class:`TrackerNoise`), the noise of each kind of observation
 (:class:`MeasurementStd`), the gate and the explanation of departures (:class:`DeparturePolicy`), and
-the tracker's config that holds them (:class:`ObjectTrackerConfig`); the paper's cell's values as
-defaults. The filter itself: :mod:`beltgrasp.perception.object_tracking`.
+the tracker's config that holds them (:class:`ObjectTrackerConfig`). The filter itself:
+:mod:`beltgrasp.perception.object_tracking`.
 """
 
 from __future__ import annotations
