@@ -17,7 +17,7 @@ from beltgrasp.matching.matcher import (
 )
 from beltgrasp.matching.prescreen import PrescreenConfig
 from beltgrasp.perception.clouds import CloudConfig
-from beltgrasp.perception.speed import SpeedConfig
+from beltgrasp.perception.speed_types import SpeedConfig
 
 log = logging.getLogger(__name__)
 

@@ -31,7 +31,8 @@ from beltgrasp.matching.prescreen import make_prescreener
 from beltgrasp.objects.database import ObjectDatabase
 from beltgrasp.perception.clouds import ObjectCloud, object_clouds
 from beltgrasp.perception.segmentation import Detection, Segmenter, filter_belt_roi, filter_contained
-from beltgrasp.perception.speed import ClutterNotObservedError, SpeedEstimate, estimate_speed
+from beltgrasp.perception.speed import estimate_speed
+from beltgrasp.perception.speed_types import ClutterNotObservedError, SpeedEstimate
 from beltgrasp.perception.tracking import ClutterTracker
 from beltgrasp.pipeline.config import PipelineConfig
 from beltgrasp.robot.camera_poses import diagonal_view, tcp_for_camera
