@@ -28,7 +28,7 @@ from beltgrasp.matching.matcher import (
 )
 from beltgrasp.objects.database import ObjectDatabase
 from beltgrasp.perception.segmentation import Segmenter
-from beltgrasp.perception.speed import SpeedEstimate
+from beltgrasp.perception.speed_types import SpeedEstimate
 from beltgrasp.pipeline.actions import WorldGraspActions, lift_and_place, recover_from_stop
 from beltgrasp.pipeline.closed_loop import ClosedLoop, ClosedLoopActions, Reregistered
 from beltgrasp.pipeline.config import PipelineConfig
