@@ -41,14 +41,11 @@ from beltgrasp.interfaces import World
 from beltgrasp.matching.matcher import MatchResult
 from beltgrasp.matching.reregistration import reregister
 from beltgrasp.objects.database import ObjectDatabase
-from beltgrasp.perception.object_tracking import (
-    LeadingEdgeMeasurement,
-    ObjectTracks,
-    PoseMeasurement,
-    planar_symmetry,
-)
+from beltgrasp.geometry.planar import planar_symmetry
+from beltgrasp.perception.object_track_types import LeadingEdgeMeasurement, PoseMeasurement
+from beltgrasp.perception.object_tracks import ObjectTracks
 from beltgrasp.perception.pregrasp_view import cut_out_target
-from beltgrasp.perception.speed import SpeedEstimate
+from beltgrasp.perception.speed_types import SpeedEstimate
 from beltgrasp.pipeline.actions import WorldGraspActions
 from beltgrasp.pipeline.config import PipelineConfig
 from beltgrasp.robot.trajectory import plan_point_to_point

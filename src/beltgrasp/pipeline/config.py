@@ -10,7 +10,7 @@ from beltgrasp.grasping.antipodal_types import AntipodalConfig
 from beltgrasp.grasping.motion_check import MotionCheckConfig
 from beltgrasp.grasping.verification import VerificationConfig
 from beltgrasp.matching.reregistration import ReregistrationConfig
-from beltgrasp.perception.object_tracking import ObjectTrackerConfig
+from beltgrasp.perception.object_track_config import ObjectTrackerConfig
 from beltgrasp.perception.pregrasp_view import PregraspViewConfig
 from beltgrasp.grasping.dynamic_planner import (
     DynamicPlannerConfig,
