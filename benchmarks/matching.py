@@ -152,7 +152,7 @@ def main(argv: list[str] | None = None) -> int:
             records.append(rec)
             log.warning("%s not detected", model_id)
             continue
-        for name, pre in (("offline", OfflinePreScreener(rest)), ("none", NoPreScreener(rest))):
+        for name, pre in (("offline", OfflinePreScreener(rest, belt_z_m=0.0)), ("none", NoPreScreener(rest))):
             t = time.perf_counter()
             (r,) = match_objects(frame, dets[:1], rest, pre, config, belt_z_m=0.0)
             seconds = time.perf_counter() - t

@@ -183,7 +183,7 @@ def test_the_box_reaches_the_twin_the_carry_and_the_judge(tmp_path: Path, key: s
         assert p[2] == pytest.approx(box.floor_z_m, abs=0.01)
 
 
-def test_the_belt_height_reaches_registration_and_the_tracker(
+def test_the_belt_height_reaches_prescreen_registration_and_the_tracker(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     settings = _settings(tmp_path, "[cell.belt]\ntop_z_m = 0.05\n[clock]\ncompute_time_scale = 0.0\n")
@@ -194,6 +194,12 @@ def test_the_belt_height_reaches_registration_and_the_tracker(
         seen["registration"] = kwargs["belt_z_m"]
         return real_match(*args, **kwargs)
 
+    real_prescreener = stages.make_prescreener
+
+    def prescreener_spy(*args: Any, **kwargs: Any) -> Any:
+        seen["prescreen"] = kwargs["belt_z_m"]
+        return real_prescreener(*args, **kwargs)
+
     real_tracker = stages.ClutterTracker
 
     class TrackerSpy(real_tracker):  # type: ignore[misc, valid-type]
@@ -202,6 +208,7 @@ def test_the_belt_height_reaches_registration_and_the_tracker(
             super().__init__(*args, **kwargs)
 
     monkeypatch.setattr(stages, "match_objects", match_spy)
+    monkeypatch.setattr(stages, "make_prescreener", prescreener_spy)
     monkeypatch.setattr(stages, "ClutterTracker", TrackerSpy)
     from beltgrasp.experiments.episode import episode_world
 
@@ -217,7 +224,7 @@ def test_the_belt_height_reaches_registration_and_the_tracker(
             assert bottom[:, 2].min() == pytest.approx(0.05, abs=0.02)  # on it, not at z = 0
         with pytest.raises(stages.ClutterNotObservedError):
             pipeline.local_detection(scene.world, cycle.local, pcfg, cycle.observation.clouds)
-    assert seen == {"registration": 0.05, "tracker": 0.05}
+    assert seen == {"registration": 0.05, "prescreen": 0.05, "tracker": 0.05}
 
 
 def test_the_clutter_start_and_ramp_reach_the_twin(tmp_path: Path) -> None:

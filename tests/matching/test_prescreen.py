@@ -244,7 +244,7 @@ def _box_cloud(extents: tuple[float, float, float], rng: np.random.Generator) ->
 
 
 def test_offline_uses_size_and_category(database: ObjectDatabase, isolated_cache) -> None:
-    pre = OfflinePreScreener(database)
+    pre = OfflinePreScreener(database, belt_z_m=0.0)
     assert isinstance(pre, PreScreener)
     t0 = time.perf_counter()
     by_category = pre.candidates("can", 4)
@@ -264,19 +264,19 @@ def test_size_fit_finds_the_scale_of_a_similar_shape(database: ObjectDatabase, i
     the offline pre-screen still proposes the sugar box among its five."""
     sugar = database.get("004_sugar_box")
     cloud = _box_cloud((0.094 * 1.3, 0.049 * 1.3, 0.176 * 1.3), np.random.default_rng(1))
-    fit = size_fit(cloud, sugar)
+    fit = size_fit(cloud, sugar, belt_z_m=0.0)
     assert fit.scale == pytest.approx(1.3, rel=0.1)
     assert fit.size_distance == pytest.approx(abs(np.log(fit.scale)))
-    same = size_fit(_box_cloud((0.094, 0.049, 0.176), np.random.default_rng(1)), sugar)
+    same = size_fit(_box_cloud((0.094, 0.049, 0.176), np.random.default_rng(1)), sugar, belt_z_m=0.0)
     assert same.scale == pytest.approx(1.0, rel=0.1)
     assert fit.shape_distance == pytest.approx(same.shape_distance, abs=0.1)  # the scale is removed
-    assert "004_sugar_box" in OfflinePreScreener(database).candidates("box", 5, cloud)
+    assert "004_sugar_box" in OfflinePreScreener(database, belt_z_m=0.0).candidates("box", 5, cloud)
 
 
 def test_none_and_factory(database: ObjectDatabase) -> None:
     assert NoPreScreener(database).candidates("can", 5) == list(database.ids())
-    assert isinstance(make_prescreener("offline", database), OfflinePreScreener)
-    assert isinstance(make_prescreener("llm", database), LLMPreScreener)
-    assert isinstance(make_prescreener("none", database), NoPreScreener)
+    assert isinstance(make_prescreener("offline", database, belt_z_m=0.0), OfflinePreScreener)
+    assert isinstance(make_prescreener("llm", database, belt_z_m=0.0), LLMPreScreener)
+    assert isinstance(make_prescreener("none", database, belt_z_m=0.0), NoPreScreener)
     with pytest.raises(ConfigError):
-        make_prescreener("oracle", database)
+        make_prescreener("oracle", database, belt_z_m=0.0)

@@ -280,7 +280,11 @@ def _register_candidate(
     if not config.rescale:
         return plain
     scale = float(
-        np.clip(size_fit(cloud, model, config.extents).scale, 1.0 / config.max_rescale, config.max_rescale)
+        np.clip(
+            size_fit(cloud, model, config.extents, belt_z_m=observation.belt_z_m).scale,
+            1.0 / config.max_rescale,
+            config.max_rescale,
+        )
     )
     if abs(math.log(scale)) < math.log1p(config.min_rescale):
         return plain

@@ -51,18 +51,19 @@ PRESCREEN_KINDS = ("offline", "llm", "none")
 
 
 def make_prescreener(
-    kind: str, database: ObjectDatabase, config: PrescreenConfig | None = None
+    kind: str, database: ObjectDatabase, config: PrescreenConfig | None = None, *, belt_z_m: float
 ) -> PreScreener:
-    """A pre-screener by name ("offline", "llm" or "none").
+    """A pre-screener by name ("offline", "llm" or "none"), for objects standing on a belt at ``belt_z_m``.
 
     Raises:
         ConfigError: unknown kind.
     """
     config = config or PrescreenConfig()
     if kind == "offline":
-        return OfflinePreScreener(database, config.offline)
+        return OfflinePreScreener(database, config.offline, belt_z_m=belt_z_m)
     if kind == "llm":
-        return LLMPreScreener(database, config.llm, OfflinePreScreener(database, config.offline))
+        offline = OfflinePreScreener(database, config.offline, belt_z_m=belt_z_m)
+        return LLMPreScreener(database, config.llm, offline)
     if kind == "none":
         return NoPreScreener(database)
     raise ConfigError(f"unknown pre-screener '{kind}'; choose one of {', '.join(PRESCREEN_KINDS)}")

@@ -22,7 +22,6 @@ from dataclasses import dataclass
 
 from beltgrasp.errors import ServiceUnavailableError
 from beltgrasp.matching.prescreen_interface import PreScreener
-from beltgrasp.matching.prescreen_offline import OfflinePreScreener
 from beltgrasp.objects.database import ObjectDatabase
 from beltgrasp.paths import cache_dir
 from beltgrasp.perception.clouds import ObjectCloud
@@ -122,18 +121,19 @@ class LLMPreScreener:
     Args:
         database: the models to choose from.
         config: the endpoint.
-        fallback: used on any failure (default: an :class:`OfflinePreScreener` of ``database``).
+        fallback: used on any failure (:func:`beltgrasp.matching.prescreen.make_prescreener` gives
+            the offline pre-screener of the same database).
     """
 
     def __init__(
         self,
         database: ObjectDatabase,
-        config: LLMConfig | None = None,
-        fallback: PreScreener | None = None,
+        config: LLMConfig | None,
+        fallback: PreScreener,
     ) -> None:
         self.database = database
         self.config = config or LLMConfig()
-        self.fallback = fallback or OfflinePreScreener(database)
+        self.fallback = fallback
         self.last_source = ""
         """Where the last answer came from: "llm", "cache" or "fallback"."""
 

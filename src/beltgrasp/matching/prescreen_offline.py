@@ -62,7 +62,6 @@ class OfflineConfig:
             another size ranks above a different shape of the same size.
         max_scale_ratio: the largest size ratio the matcher rescales by; beyond it a model costs
             three times the excess on top.
-        belt_z_m: height of the belt's top surface (the visible height is measured from it).
         disk_cache: keep the precomputed extents on disk.
     """
 
@@ -72,7 +71,6 @@ class OfflineConfig:
     category_weight: float = 0.3
     size_weight: float = 1.0
     max_scale_ratio: float = 1.6
-    belt_z_m: float = 0.0
     disk_cache: bool = True
 
 
@@ -142,13 +140,16 @@ class SizeFit:
     size_distance: float
 
 
-def size_fit(cloud: ObjectCloud, model: ObjectModel, config: OfflineConfig | None = None) -> SizeFit:
+def size_fit(
+    cloud: ObjectCloud, model: ObjectModel, config: OfflineConfig | None = None, *, belt_z_m: float
+) -> SizeFit:
     """Compare the object's visible extents with the model's seen from the same elevation.
 
     Of the precomputed view azimuths, the one with the smallest scale-free shape distance is used.
+    The visible height is measured from the belt the object stands on (``belt_z_m``, the cell's).
     """
     c = config or OfflineConfig()
-    observed = np.log(np.maximum(visible_extents(cloud.points_world, c.belt_z_m), 1e-3))
+    observed = np.log(np.maximum(visible_extents(cloud.points_world, belt_z_m), 1e-3))
     centre = cloud.points_world.mean(axis=0)
     view = cloud.camera_position_world - centre
     elevation = math.degrees(math.atan2(view[2], float(np.linalg.norm(view[:2]))))
@@ -171,15 +172,19 @@ class OfflinePreScreener:
     Args:
         database: the models to choose from.
         config: settings.
+        belt_z_m: height of the belt the objects stand on (the cell's): visible heights start there.
     """
 
-    def __init__(self, database: ObjectDatabase, config: OfflineConfig | None = None) -> None:
+    def __init__(
+        self, database: ObjectDatabase, config: OfflineConfig | None = None, *, belt_z_m: float
+    ) -> None:
         self.database = database
         self.config = config or OfflineConfig()
+        self.belt_z_m = float(belt_z_m)
 
     def _shape_cost(self, cloud: ObjectCloud, model_id: str) -> float:
         c = self.config
-        fit = size_fit(cloud, self.database.get(model_id), c)
+        fit = size_fit(cloud, self.database.get(model_id), c, belt_z_m=self.belt_z_m)
         excess = max(0.0, fit.size_distance - math.log(c.max_scale_ratio))
         return fit.shape_distance + c.size_weight * fit.size_distance + 3.0 * excess
 

@@ -98,7 +98,9 @@ def similarity_matching(
 ) -> list[MatchResult]:
     """Step 2: pre-screen candidates and register them to each object's cloud."""
     with world.clock.compute("matching"):
-        prescreener = make_prescreener(config.prescreen.kind, database, config.prescreen)
+        prescreener = make_prescreener(
+            config.prescreen.kind, database, config.prescreen, belt_z_m=world.cell.belt.top_z_m
+        )
         results = match_objects(
             observation.frame,
             observation.clouds,
