@@ -106,7 +106,7 @@ def _cmd_scenarios_sheet(args: argparse.Namespace) -> int:
     cfg = settings_from(args).workcell
     ids = scenario_ids()
     scenarios = [load_scenario(i, cfg) for i in tqdm(ids, desc="arranging and settling", unit="scenario")]
-    contact_sheet(scenarios, Path(args.out))
+    contact_sheet(scenarios, Path(args.out), cfg.belt)
     log.info("wrote %s (%d scenarios)", args.out, len(scenarios))
     return 0
 

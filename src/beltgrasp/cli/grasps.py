@@ -7,7 +7,7 @@ import json
 import logging
 from dataclasses import replace
 
-from beltgrasp.grasping.antipodal_types import AntipodalConfig
+from beltgrasp.cli.common import config_arg, settings_from
 from beltgrasp.grasping.database_grasps import (
     DEFAULT_WORKERS,
     database_spec,
@@ -20,6 +20,7 @@ log = logging.getLogger(__name__)
 
 
 def _add_database_args(sp: argparse.ArgumentParser) -> None:
+    config_arg(sp)
     sp.add_argument("--database", default="builtin", help="object database: 'builtin' or a YCB folder")
     sp.add_argument(
         "--ycb-root", default=None, help="a YCB folder (<root>/<name>/google_16k); overrides --database"
@@ -29,12 +30,17 @@ def _add_database_args(sp: argparse.ArgumentParser) -> None:
     )
 
 
+def _gripper(args: argparse.Namespace) -> str:
+    """``--gripper``, else the config's ``[cell] gripper``."""
+    return str(args.gripper or settings_from(args).cell.gripper)
+
+
 def _cmd_plan(args: argparse.Namespace) -> int:
-    cfg = AntipodalConfig()
+    cfg = settings_from(args).pipeline.antipodal
     if args.friction_cone_deg is not None:
         cfg = replace(cfg, friction_cone_deg=args.friction_cone_deg)
     res = plan_database(
-        args.database, args.ycb_root, args.gripper, cfg, args.workers, args.cache_dir, args.model or None
+        args.database, args.ycb_root, _gripper(args), cfg, args.workers, args.cache_dir, args.model or None
     )
     if args.json:
         print(json.dumps(res, indent=1))
@@ -47,7 +53,9 @@ def _cmd_plan(args: argparse.Namespace) -> int:
 
 
 def _cmd_show(args: argparse.Namespace) -> int:
-    res = show_model(args.model, args.out, args.database, args.ycb_root, args.gripper, args.n, args.cache_dir)
+    res = show_model(
+        args.model, args.out, args.database, args.ycb_root, _gripper(args), args.n, args.cache_dir
+    )
     log.info("drew %d of %d grasps of %s to %s", res["n_drawn"], res["n_grasps"], res["model"], res["out"])
     return 0
 
@@ -55,8 +63,15 @@ def _cmd_show(args: argparse.Namespace) -> int:
 def _cmd_validate(args: argparse.Namespace) -> int:
     from beltgrasp.experiments.grasp_validation import validate_model
 
+    settings = settings_from(args)
     res = validate_model(
-        args.model, args.n, database_spec(args.database, args.ycb_root), args.cache_dir, args.details
+        args.model,
+        args.n,
+        database_spec(args.database, args.ycb_root),
+        args.cache_dir,
+        args.details,
+        settings.workcell,
+        settings.pipeline,
     )
     if args.json:
         print(json.dumps(res))
@@ -66,7 +81,7 @@ def _cmd_validate(args: argparse.Namespace) -> int:
 
 
 def _cmd_stats(args: argparse.Namespace) -> int:
-    res = grasp_stats(args.database, args.ycb_root, args.gripper, args.workers, args.cache_dir)
+    res = grasp_stats(args.database, args.ycb_root, _gripper(args), args.workers, args.cache_dir)
     if args.json:
         print(json.dumps(res))
     else:
@@ -87,7 +102,7 @@ def register(
 
     sp = sub.add_parser("plan", help="plan (or load from the cache) the grasps of every model")
     _add_database_args(sp)
-    sp.add_argument("--gripper", default="robotiq_2f140", help="gripper preset (default robotiq_2f140)")
+    sp.add_argument("--gripper", default=None, help="gripper preset (default: the config's [cell] gripper)")
     sp.add_argument("--workers", type=int, default=DEFAULT_WORKERS, help="processes (default 2)")
     sp.add_argument("--model", action="append", default=[], help="only this model (repeatable)")
     sp.add_argument("--friction-cone-deg", type=float, default=None, help="friction cone half-angle")
@@ -98,7 +113,7 @@ def register(
     sp.add_argument("model", help="model id, e.g. 005_tomato_soup_can")
     sp.add_argument("--out", required=True, help="output PNG file")
     sp.add_argument("--n", type=int, default=30, help="grasps to draw, best first (default 30)")
-    sp.add_argument("--gripper", default="robotiq_2f140", help="gripper preset (default robotiq_2f140)")
+    sp.add_argument("--gripper", default=None, help="gripper preset (default: the config's [cell] gripper)")
     _add_database_args(sp)
     sp.set_defaults(func=_cmd_show)
 
@@ -116,7 +131,7 @@ def register(
 
     sp = sub.add_parser("stats", help="number of grasps per model")
     sp.add_argument("--json", action="store_true", help="print {model id: number of grasps}")
-    sp.add_argument("--gripper", default="robotiq_2f140", help="gripper preset (default robotiq_2f140)")
+    sp.add_argument("--gripper", default=None, help="gripper preset (default: the config's [cell] gripper)")
     sp.add_argument("--workers", type=int, default=DEFAULT_WORKERS, help="processes (default 2)")
     _add_database_args(sp)
     sp.set_defaults(func=_cmd_stats)

@@ -256,9 +256,9 @@ def _plan_trial(
     return reason, 0.0, down
 
 
-def _pipeline_config(cfg: ValidationConfig) -> PipelineConfig:
+def _pipeline_config(cfg: ValidationConfig, base: PipelineConfig | None = None) -> PipelineConfig:
     """The pipeline's settings with the rig's pre-close clearance (half the extra opening each side)."""
-    base = PipelineConfig()
+    base = base or PipelineConfig()
     static = dataclasses.replace(base.static, pre_close_clearance_m=cfg.open_clearance_m / 2.0)
     return dataclasses.replace(base, static=static)
 
@@ -270,8 +270,9 @@ def execute_grasp(
     yaw_rad: float,
     cell: WorkcellConfig | None = None,
     config: ValidationConfig | None = None,
+    pipeline: PipelineConfig | None = None,
 ) -> tuple[str, float, float]:
-    """Run one grasp in a fresh simulated cell.
+    """Run one grasp in a fresh simulated cell (the approach and close by ``pipeline``'s actions).
 
     Args:
         model: the object, placed alone on the belt.
@@ -299,7 +300,7 @@ def execute_grasp(
             q_via = _waypoints(w.kinematics, w.arm.joint_positions(), T_grasp, cfg)
             w.arm.move_to(q_via)
             w.arm.move(linear_path(w.kinematics, w.arm.joint_positions(), T_pre, cfg.via_duration_s))
-            actions = WorldGraspActions(w, 0.0, _pipeline_config(cfg))
+            actions = WorldGraspActions(w, 0.0, _pipeline_config(cfg, pipeline))
             actions.approach_and_grasp(T_grasp, width_m, cfg.approach_duration_s)
             closed = w.gripper.width_m()
             pushed = float(np.linalg.norm(w.object_pose(0)[:3, 3] - T_world_object[:3, 3]))
@@ -331,6 +332,7 @@ def validate_grasps(
     gripper: GripperSpec | None = None,
     cell: WorkcellConfig | None = None,
     config: ValidationConfig | None = None,
+    pipeline: PipelineConfig | None = None,
 ) -> ValidationResult:
     """Execute up to ``n`` of the grasps, in the order given (best first), skipping unexecutable ones.
 
@@ -362,7 +364,7 @@ def validate_grasps(
         if reason:
             trials.append(GraspTrial(i, quality, reason, yaw_deg=math.degrees(yaw), approach_down=down))
             continue
-        outcome, rise, closed = execute_grasp(model, T, width, yaw, cell, cfg)
+        outcome, rise, closed = execute_grasp(model, T, width, yaw, cell, cfg, pipeline)
         if outcome != "unreachable":
             executed += 1
         trials.append(GraspTrial(i, quality, outcome, rise, closed, math.degrees(yaw), down))
@@ -380,6 +382,7 @@ def validate_model(
     cache_root: str | Path | None = None,
     details: bool = False,
     cell: WorkcellConfig | None = None,
+    pipeline: PipelineConfig | None = None,
 ) -> dict[str, object]:
     """Execute the model's top-ranked executable grasps in the twin (object alone on the belt).
 
@@ -392,8 +395,10 @@ def validate_model(
     model = open_database(database).get(model_id)
     cell = cell or WorkcellConfig()
     hand = gripper_preset(cell.cell.gripper)
-    grasps = load_or_plan(model, hand, None, Path(cache_root) if cache_root else None).grasps
-    result = validate_grasps(model, grasps, n, hand, cell)
+    grasps = load_or_plan(
+        model, hand, (pipeline or PipelineConfig()).antipodal, Path(cache_root) if cache_root else None
+    ).grasps
+    result = validate_grasps(model, grasps, n, hand, cell, pipeline=pipeline)
     full = result.to_dict()
     summary: dict[str, object] = {k: full[k] for k in ("model", "n", "held", "fraction_held")}
     if details:

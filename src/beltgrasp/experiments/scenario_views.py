@@ -9,6 +9,7 @@ from typing import Any
 
 import numpy as np
 
+from beltgrasp.cell import BeltConfig
 from beltgrasp.geometry.se3 import transform_points
 from beltgrasp.objects.scenarios import Scenario
 
@@ -42,16 +43,16 @@ def draw_top_view(ax: Any, scenario: Scenario, belt_center_y_m: float, belt_widt
     ax.set_yticks([])
 
 
-def contact_sheet(scenarios: Sequence[Scenario], path: Path, columns: int = 10) -> Path:
-    """A grid of top views, one per scenario, titled with its id."""
+def contact_sheet(
+    scenarios: Sequence[Scenario], path: Path, belt: BeltConfig | None = None, columns: int = 10
+) -> Path:
+    """A grid of top views, one per scenario, titled with its id, on ``belt`` (the cell's)."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from beltgrasp.world.config import BeltConfig
-
-    belt = BeltConfig()
+    belt = belt or BeltConfig()
     rows = int(np.ceil(len(scenarios) / columns))
     fig, axes = plt.subplots(rows, columns, figsize=(columns * 1.9, rows * 1.55), squeeze=False)
     for ax in axes.ravel():
