@@ -85,10 +85,17 @@ def hand_boxes(gripper: GripperSpec) -> HandBoxes:
     )
 
 
-def _swept(
+def swept_boxes(
     hand: HandBoxes, open_w: FloatArray, back_m: float, margin_m: float
 ) -> tuple[FloatArray, FloatArray]:
-    """Box centres (n, B, 3) and half sizes (B, 3) at openings ``open_w`` (n,), swept back by ``back_m``."""
+    """The hand's boxes at openings ``open_w`` (n,), swept back along the approach by ``back_m``.
+
+    Each box is grown along the TCP's z to cover its path from the pregrasp (``back_m`` behind) to
+    the grasp, and on every side by ``margin_m``.
+
+    Returns:
+        Box centres (n, B, 3) in each TCP frame and half sizes (B, 3).
+    """
     c = np.broadcast_to(hand.c0, (len(open_w), *hand.c0.shape)).copy()
     c[:, :, 1] += hand.side[None, :] * open_w[:, None] / 2.0
     c[:, :, 2] -= back_m / 2.0
@@ -101,14 +108,27 @@ def _swept(
 _CORNERS = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)], dtype=float)
 
 
-def _hand_hits(
+def lowest_z(T: FloatArray, centres: FloatArray, half: FloatArray) -> FloatArray:
+    """Lowest world z (n,) of any box corner.
+
+    Args:
+        T: TCP poses (n, 4, 4).
+        centres: box centres (n, B, 3) in each TCP frame.
+        half: box half sizes (B, 3).
+    """
+    corners = centres[:, :, None, :] + _CORNERS[None, None] * half[None, :, None, :]  # (n, B, 8, 3)
+    z = np.einsum("nbcj,nj->nbc", corners, T[:, 2, :3]) + T[:, 2, 3][:, None, None]
+    return np.asarray(z.reshape(len(T), -1).min(axis=1))
+
+
+def points_in_hand(
     points: FloatArray,
     T: FloatArray,
     centres: FloatArray,
     half: FloatArray,
     closing: tuple[FloatArray, FloatArray, FloatArray] | None = None,
-) -> tuple[BoolArray, NDArray[np.int64]]:
-    """Which grasps have a point in a gripper box, and how many points lie in the closing region.
+) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
+    """How many points lie in a gripper box, and how many in the closing region, per grasp.
 
     Args:
         points: points (m, 3), world frame.
@@ -116,16 +136,17 @@ def _hand_hits(
         centres: box centres (n, B, 3) in each TCP frame.
         half: box half sizes (B, 3).
         closing: closing region as (centre (3,), half sizes along x and z (2,), half openings (n,)),
-            or None.
+            in the TCP frame and inside the boxes' common bound, or None.
 
     Returns:
-        hit (n,) and the closing-region count (n,) (zeros when ``closing`` is None).
+        The count of points in some box (n,) and the closing-region count (n,) (zeros when
+        ``closing`` is None).
     """
     n, m = len(T), len(points)
-    hit = np.zeros(n, dtype=bool)
+    n_hit = np.zeros(n, dtype=np.int64)
     count = np.zeros(n, dtype=np.int64)
     if m == 0 or n == 0:
-        return hit, count
+        return n_hit, count
     R, t = T[:, :3, :3], T[:, :3, 3]
     # Every point in every TCP frame, one coordinate at a time (each a single matrix product,
     # (m, n)), tested against the bound of all boxes; only the (point, grasp) pairs inside it
@@ -142,10 +163,10 @@ def _hand_hits(
         coords.append(ck)
     pj, gi = np.nonzero(near)
     if len(gi) == 0:
-        return hit, count
+        return n_hit, count
     p = np.stack([c[pj, gi] for c in coords], axis=1)  # (K, 3)
     inside = np.all(np.abs(p[:, None, :] - centres[gi]) <= half[None], axis=2).any(axis=1)
-    hit[gi[inside]] = True
+    n_hit = np.bincount(gi[inside], minlength=n).astype(np.int64)
     if closing is not None:
         c, hxz, hy = closing
         in_c = (
@@ -154,7 +175,19 @@ def _hand_hits(
             & (np.abs(p[:, 2] - c[2]) <= hxz[1])
         )
         count = np.bincount(gi[in_c], minlength=n).astype(np.int64)
-    return hit, count
+    return n_hit, count
+
+
+def _hand_hits(
+    points: FloatArray,
+    T: FloatArray,
+    centres: FloatArray,
+    half: FloatArray,
+    closing: tuple[FloatArray, FloatArray, FloatArray] | None = None,
+) -> tuple[BoolArray, NDArray[np.int64]]:
+    """Which grasps have a point in a gripper box (n,), and the closing-region count (n,)."""
+    n_hit, count = points_in_hand(points, T, centres, half, closing)
+    return n_hit > 0, count
 
 
 def _voxel_thin(points: FloatArray, voxel_m: float) -> FloatArray:
@@ -216,10 +249,8 @@ def lift_off_belt(
     hand = hand_boxes(gripper)
     T = grasps.T_frame_grasp
     open_w = np.minimum(grasps.width_m + 2.0 * cfg.pre_close_clearance_m, gripper.stroke_m)
-    c, h = _swept(hand, open_w, cfg.pregrasp_distance_m, 0.0)
-    corners = c[:, :, None, :] + _CORNERS[None, None] * h[None, :, None, :]
-    z = np.einsum("nbcj,nj->nbc", corners, T[:, 2, :3]) + T[:, 2, 3][:, None, None]
-    deficit = belt.top_z_m + cfg.belt_margin_m - z.reshape(n, -1).min(axis=1)
+    c, h = swept_boxes(hand, open_w, cfg.pregrasp_distance_m, 0.0)
+    deficit = belt.top_z_m + cfg.belt_margin_m - lowest_z(T, c, h)
     a_z = T[:, 2, 2]
     rise = np.where(a_z < -0.2, -a_z, np.inf)  # moving back by s raises the hand by s·|a_z|
     s = np.where(deficit > 0.0, deficit / rise + 1e-6, 0.0)
@@ -259,10 +290,8 @@ def geometric_reasons(
         fail(scene.areas.in_collision_area(pre), "pregrasp_in_collision_area")
     # The cheap tests first (above); then the belt, the target's points and the neighbours'
     # points, each only on the grasps still alive.
-    c_t, h_t = _swept(hand, open_w, d, 0.0)
-    corners = c_t[:, :, None, :] + _CORNERS[None, None] * h_t[None, :, None, :]  # (n, B, 8, 3)
-    z = np.einsum("nbcj,nj->nbc", corners, T[:, 2, :3]) + T[:, 2, 3][:, None, None]
-    fail(z.reshape(n, -1).min(axis=1) < scene.belt.top_z_m + cfg.belt_margin_m, "belt_collision")
+    c_t, h_t = swept_boxes(hand, open_w, d, 0.0)
+    fail(lowest_z(T, c_t, h_t) < scene.belt.top_z_m + cfg.belt_margin_m, "belt_collision")
     # Target: boxes at the pre-close opening, swept from the pregrasp, no margin (the cloud is the
     # surface itself); the closing region at the same opening.
     alive = np.flatnonzero(reason < 0)
@@ -282,7 +311,7 @@ def geometric_reasons(
         fail(sub, "target_not_in_closing_region")
     alive = np.flatnonzero(reason < 0)
     if len(scene.neighbour_points) and len(alive):
-        c_n, h_n = _swept(hand, open_w[alive], d, cfg.collision_margin_m)
+        c_n, h_n = swept_boxes(hand, open_w[alive], d, cfg.collision_margin_m)
         hit_n, _ = _hand_hits(scene.neighbour_points, T[alive], c_n, h_n)
         sub = np.zeros(n, dtype=bool)
         sub[alive[hit_n]] = True

@@ -28,16 +28,16 @@ _UR5E_A = np.array([0.0, -0.425, -0.3922, 0.0, 0.0, 0.0])
 _UR5E_ALPHA = np.array([math.pi / 2, 0.0, 0.0, math.pi / 2, -math.pi / 2, 0.0])
 
 
-def link_points(q_rad: ArrayLike) -> FloatArray:
-    """Points on the UR5e's links (N, 11, 3) in the base frame for configurations (N, 6).
+def link_frames(q_rad: ArrayLike) -> FloatArray:
+    """DH frames 1-6 (N, 6, 4, 4) of the UR5e in the base frame for configurations (N, 6).
 
-    The DH frame origins 1-6 (shoulder to flange) and the midpoints of the five segments between
-    them; frame 6 is the flange (agrees with :meth:`UR5eKinematics.flange_pose` for an identity base).
+    Frame ``i`` (1-based) has its z along joint ``i + 1``'s axis; frame 6 is the flange (agrees with
+    :meth:`UR5eKinematics.flange_pose` for an identity base, position and orientation).
     """
     q = np.asarray(q_rad, dtype=float).reshape(-1, 6)
     N = len(q)
     T = np.broadcast_to(np.eye(4), (N, 4, 4)).copy()
-    origins = []
+    frames = []
     for i in range(6):
         ct, st = np.cos(q[:, i]), np.sin(q[:, i])
         ca, sa = math.cos(_UR5E_ALPHA[i]), math.sin(_UR5E_ALPHA[i])
@@ -47,8 +47,17 @@ def link_points(q_rad: ArrayLike) -> FloatArray:
         A[:, 2, 1], A[:, 2, 2], A[:, 2, 3] = sa, ca, _UR5E_D[i]
         A[:, 3, 3] = 1.0
         T = T @ A
-        origins.append(T[:, :3, 3].copy())
-    o = np.stack(origins, axis=1)  # (N, 6, 3)
+        frames.append(T)
+    return np.stack(frames, axis=1)
+
+
+def link_points(q_rad: ArrayLike) -> FloatArray:
+    """Points on the UR5e's links (N, 11, 3) in the base frame for configurations (N, 6).
+
+    The DH frame origins 1-6 (shoulder to flange) and the midpoints of the five segments between
+    them; frame 6 is the flange (agrees with :meth:`UR5eKinematics.flange_pose` for an identity base).
+    """
+    o = link_frames(q_rad)[:, :, :3, 3]  # (N, 6, 3)
     mids = (o[:, :-1] + o[:, 1:]) / 2.0
     return np.concatenate([o, mids], axis=1)
 
