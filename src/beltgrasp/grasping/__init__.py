@@ -1,1 +1,2 @@
-"""Grasping: antipodal pre-planning and its cache, the static planner, the dynamic planner."""
+"""Grasping: antipodal pre-planning and its cache, the static and dynamic planners, the pre-close
+verification of a grasp and the motion check of the arm against the clutter."""
