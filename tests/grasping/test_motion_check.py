@@ -296,7 +296,7 @@ def test_two_second_move_against_2000_moving_points_is_fast() -> None:
         res = motion_is_clear(traj, KIN, GRIPPER, 0.08, points_at, belt=BeltConfig())
         runs.append(time.perf_counter() - t0)
     assert isinstance(res, MotionCheck) and not res.clear and res.hit_link == "hand"
-    assert min(runs) < 0.050  # ~5 ms on an idle core, ~12 ms with both cores busy
+    assert min(runs) < 0.050  # measured 9-15 ms with both cores busy running a sweep
 
 
 def test_bad_config_and_input_raise() -> None:
