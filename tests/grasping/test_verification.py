@@ -200,13 +200,13 @@ def test_invariant_to_a_rigid_motion_of_grasp_and_points() -> None:
         np.testing.assert_array_equal(moved.n_between_jaws, ref.n_between_jaws)
 
 
-def test_config_from_the_planner_and_validation() -> None:
-    planner = StaticPlannerConfig(
-        pregrasp_distance_m=0.1, pre_close_clearance_m=0.015, collision_margin_m=0.004
-    )
-    cfg = VerificationConfig.from_planner(planner, min_points_between_jaws=12)
-    assert (cfg.pregrasp_distance_m, cfg.pre_close_clearance_m, cfg.neighbour_margin_m) == (0.1, 0.015, 0.004)
-    assert cfg.belt_margin_m == planner.belt_margin_m and cfg.min_points_between_jaws == 12
+def test_the_sweep_is_the_planners_and_the_config_is_validated() -> None:
+    # A neighbour 2 cm beside the finger's path: the planner's wider pre-close opening puts the
+    # finger into it (the opening is the planner's, not a copy of it here).
+    pts = neighbour_at(0.565)
+    assert verify_grasp(CENTRED, 0.06, CUBE_POINTS, pts, GRIPPER).ok
+    wide = StaticPlannerConfig(pre_close_clearance_m=0.03)
+    assert verify_grasp(CENTRED, 0.06, CUBE_POINTS, pts, GRIPPER, planner=wide).reason == "sweep_hits_neighbour"
     with pytest.raises(ConfigError, match="max_contact_distance_m"):
         VerificationConfig(max_contact_distance_m=0.0)
     with pytest.raises(ConfigError, match="neighbour_margin_m"):

@@ -153,8 +153,11 @@ class GraspActions(Protocol):
         """Current joint angles (6,)."""
         ...
 
-    def path_is_clear(self, T_world_grasp: NDArray[np.float64], q_grasp_rad: NDArray[np.float64]) -> bool:
-        """Whether the move from here to this grasp's pregrasp keeps clear of the clutter."""
+    def path_is_clear(
+        self, T_world_grasp: NDArray[np.float64], q_grasp_rad: NDArray[np.float64], width_m: float
+    ) -> bool:
+        """Whether the move from here to this grasp's pregrasp (the hand opening for ``width_m``)
+        keeps clear of the clutter."""
         ...
 
     def wait_for_object(

@@ -75,19 +75,15 @@ class VerificationConfig:
             to the nearest observed target point at a depth the jaws span.
         min_points_between_jaws: observed target points that must lie between the open jaws.
         neighbour_margin_m: growth of the swept hand's boxes against the other objects' points.
-        pregrasp_distance_m: back-off of the pregrasp along the approach axis (the sweep's length);
-            the meaning of :attr:`StaticPlannerConfig.pregrasp_distance_m`.
-        pre_close_clearance_m: extra opening on each side of the grasp width while approaching; the
-            meaning of :attr:`StaticPlannerConfig.pre_close_clearance_m`.
-        belt_margin_m: every box of the swept hand must stay this far above the belt.
+
+    The sweep's length (the pregrasp back-off), the pre-close opening and the belt margin are the
+    static planner's (:class:`StaticPlannerConfig`), given to :func:`verify_grasps`: one source for
+    the facts both use.
     """
 
     max_contact_distance_m: float = 0.015
     min_points_between_jaws: int = 8
     neighbour_margin_m: float = 0.005
-    pregrasp_distance_m: float = 0.08
-    pre_close_clearance_m: float = 0.01
-    belt_margin_m: float = 0.003
 
     def __post_init__(self) -> None:
         if not self.max_contact_distance_m > 0.0:
@@ -98,24 +94,8 @@ class VerificationConfig:
             v = getattr(self, f.name)
             if not np.isfinite(v):
                 raise ConfigError(f"{f.name} must be finite, got {v}")
-            if f.name != "belt_margin_m" and v < 0:
+            if v < 0:
                 raise ConfigError(f"{f.name} must be non-negative, got {v}")
-
-    @classmethod
-    def from_planner(cls, planner: StaticPlannerConfig, **changes: Any) -> VerificationConfig:
-        """The defaults with the planner's pregrasp distance, pre-close clearance and margins.
-
-        Args:
-            planner: the static planner's settings (one source for the facts both use).
-            changes: further fields to set, by name.
-        """
-        base = cls(
-            neighbour_margin_m=planner.collision_margin_m,
-            pregrasp_distance_m=planner.pregrasp_distance_m,
-            pre_close_clearance_m=planner.pre_close_clearance_m,
-            belt_margin_m=planner.belt_margin_m,
-        )
-        return replace(base, **changes)
 
 
 @dataclass(frozen=True, eq=False)
@@ -233,6 +213,7 @@ def verify_grasps(
     gripper: GripperSpec,
     config: VerificationConfig | None = None,
     belt: BeltConfig | None = None,
+    planner: StaticPlannerConfig | None = None,
 ) -> GraspVerifications:
     """Verify k grasps against the points seen from the pregrasp (vectorised; checks of the module docstring).
 
@@ -245,6 +226,7 @@ def verify_grasps(
         gripper: the hand.
         config: the thresholds.
         belt: the cell's belt, or None to skip the belt check.
+        planner: the static planner's settings (pregrasp back-off, pre-close clearance, belt margin).
 
     Returns:
         The verification of each grasp, in order.
@@ -253,6 +235,7 @@ def verify_grasps(
         InputDataError: a pose, width or point array has the wrong shape or holds NaN.
     """
     cfg = config or VerificationConfig()
+    plan = planner or StaticPlannerConfig()
     T = np.asarray(T_world_grasp, dtype=float).reshape(-1, 4, 4)
     w = np.asarray(width_m, dtype=float).reshape(-1)
     if len(w) != len(T):
@@ -273,8 +256,8 @@ def verify_grasps(
             z.astype(bool), z, np.zeros((0, 2)), np.zeros((0, 2, 3)), z, z, z, np.zeros(0)
         )
     hand = hand_boxes(gripper)
-    open_w = np.minimum(w + 2.0 * cfg.pre_close_clearance_m, gripper.stroke_m)
-    d = cfg.pregrasp_distance_m
+    open_w = np.minimum(w + 2.0 * plan.pre_close_clearance_m, gripper.stroke_m)
+    d = plan.pregrasp_distance_m
     c_t, h_t = swept_boxes(hand, open_w, d, 0.0)
     lowest = lowest_z(T, c_t, h_t)
     dist = _contact_distances(T, w, target, gripper)
@@ -289,7 +272,7 @@ def verify_grasps(
 
     fail(w > gripper.stroke_m, "too_wide")
     if belt is not None:
-        fail(lowest < belt.top_z_m + cfg.belt_margin_m, "below_belt")
+        fail(lowest < belt.top_z_m + plan.belt_margin_m, "below_belt")
     fail((dist > cfg.max_contact_distance_m).any(axis=1), "jaw_off_target")
     fail(n_between < cfg.min_points_between_jaws, "target_not_between_jaws")
     fail(n_target > 0, "fingers_hit_target")
@@ -305,10 +288,11 @@ def verify_grasp(
     gripper: GripperSpec,
     config: VerificationConfig | None = None,
     belt: BeltConfig | None = None,
+    planner: StaticPlannerConfig | None = None,
 ) -> Verification:
     """Verify one grasp (pose (4, 4), width) against the points seen from its pregrasp.
 
     See :func:`verify_grasps` for the arguments.
     """
     T = np.asarray(T_world_grasp, dtype=float).reshape(1, 4, 4)
-    return verify_grasps(T, [width_m], target_points_world, other_points_world, gripper, config, belt)[0]
+    return verify_grasps(T, [width_m], target_points_world, other_points_world, gripper, config, belt, planner)[0]

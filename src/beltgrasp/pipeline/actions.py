@@ -35,7 +35,9 @@ class WorldGraspActions:
     def joint_positions(self) -> NDArray[np.float64]:
         return self.world.arm.joint_positions()
 
-    def path_is_clear(self, T_world_grasp: NDArray[np.float64], q_grasp_rad: NDArray[np.float64]) -> bool:
+    def path_is_clear(
+        self, T_world_grasp: NDArray[np.float64], q_grasp_rad: NDArray[np.float64], width_m: float
+    ) -> bool:
         """The paper's execution does not check the joint move to a pregrasp."""
         return True
 

@@ -48,6 +48,7 @@ from beltgrasp.perception.pregrasp_view import cut_out_target
 from beltgrasp.perception.speed_types import SpeedEstimate
 from beltgrasp.pipeline.actions import WorldGraspActions
 from beltgrasp.pipeline.config import PipelineConfig
+from beltgrasp.robot.camera_poses import camera_housing_box
 from beltgrasp.robot.trajectory import plan_point_to_point
 
 log = logging.getLogger(__name__)
@@ -160,7 +161,14 @@ class ClosedLoop:
             mesh.apply_scale(match.scale)
             T = np.asarray(match.T_world_model, dtype=float)
             symmetry = planar_symmetry(model.symmetry, T)
-            tracks.create(entry.name, t_global_s, T, speed.speed_m_s, symmetry, velocity_std_m_s=max(speed.std_m_s, 1e-4))
+            tracks.create(
+                entry.name,
+                t_global_s,
+                T,
+                speed.speed_m_s,
+                symmetry,
+                velocity_std_m_s=max(speed.std_m_s, 1e-4),
+            )
             # The clutter rides the belt as one: the leading edge seen at t_2 places every object.
             offset = lead_global_x_m - float(T[0, 3])
             tracks.update(
@@ -169,7 +177,9 @@ class ClosedLoop:
                 LeadingEdgeMeasurement(float(speed.p_2_world[0]), offset, cl.tracker.leading_edge_x_std_m),
             )
             points = entry.object.collision_points_world - plan.offset_m  # back at the global view
-            objects[entry.name] = TrackedObject(entry.name, mesh, model.symmetry, match.scale, T, points, entry)
+            objects[entry.name] = TrackedObject(
+                entry.name, mesh, model.symmetry, match.scale, T, points, entry
+            )
         return cls(world, config, tracks, objects, plan, speed.speed_m_s, on_reregistered)
 
     def motion_for(self, name: str, t_2_s: float) -> TrackedMotion:
@@ -183,6 +193,10 @@ class ClosedLoop:
         obj = self.objects[name]
         xy = self.tracks.get(name).predict(t_s).position_xy_m
         return np.array([xy[0] - obj.T_world_model_global[0, 3], xy[1] - obj.T_world_model_global[1, 3], 0.0])
+
+    def object_points_at(self, name: str, t_s: float) -> FloatArray:
+        """Object ``name``'s points (n, 3) at its predicted place at ``t_s``, world."""
+        return self.objects[name].points_world_global + self.displacement_at(name, t_s)
 
     def clutter_points_at(self, t_s: float, skip: str | None = None) -> FloatArray:
         """Every object still on the belt at its predicted place at ``t_s``: points (n, 3), world."""
@@ -217,7 +231,7 @@ class ClosedLoopActions(WorldGraspActions):
         self.log: dict[str, Any] = {"reregistrations": [], "blocked_moves": 0, "checks": []}
 
     # -- the move to a pregrasp ------------------------------------------------------------------------
-    def path_is_clear(self, T_world_grasp: FloatArray, q_grasp_rad: FloatArray) -> bool:
+    def path_is_clear(self, T_world_grasp: FloatArray, q_grasp_rad: FloatArray, width_m: float) -> bool:
         """Whether the joint move from here to this grasp's pregrasp keeps clear of every object."""
         q_pre = self.kin.ik_nearest(self.pregrasp_of(T_world_grasp), q_grasp_rad)
         if q_pre is None:
@@ -228,14 +242,22 @@ class ClosedLoopActions(WorldGraspActions):
                 traj,
                 self.kin,
                 self.world.gripper.spec,
-                self.world.gripper.width_m(),
-                self.loop.clutter_points_at,
+                max(self.world.gripper.width_m(), self.pre_close_width(width_m)),
+                lambda t: self.loop.clutter_points_at(t, skip=self.name),
                 self.world.clock.now_s(),
                 self.cfg.closed_loop.motion,
+                target_points_at=lambda t: self.loop.object_points_at(self.name, t),
+                belt=self.world.cell.belt,
+                flange_boxes=(camera_housing_box(self.world.camera.T_flange_camera),),
             )
         if not check.clear:
             self.log["blocked_moves"] += 1
-            log.debug("%s: the move to a pregrasp would hit the clutter (%s)", self.name, check)
+            log.debug(
+                "%s: the move to a pregrasp would hit the %s with the %s",
+                self.name,
+                check.hit_obstacle,
+                check.hit_link,
+            )
         return bool(check.clear)
 
     # -- the wait at the pregrasp: look, re-register, correct, check ---------------------------------
@@ -316,11 +338,18 @@ class ClosedLoopActions(WorldGraspActions):
             with self.world.clock.compute("closed_loop:verification"):
                 dt = t_close_s - view.stamp_s
                 target = view.target_points_world + (
-                    self.loop.displacement_at(self.name, t_close_s) - self.loop.displacement_at(self.name, view.stamp_s)
+                    self.loop.displacement_at(self.name, t_close_s)
+                    - self.loop.displacement_at(self.name, view.stamp_s)
                 )
                 other = view.other_points_world + np.array([self.speed_m_s * dt, 0.0, 0.0])
                 verdict = verify_grasp(
-                    T_corrected, width_m, target, other, self.world.gripper.spec, cl.verification, self.world.cell.belt
+                    T_corrected,
+                    width_m,
+                    target,
+                    other,
+                    self.world.gripper.spec,
+                    cl.verification,
+                    self.world.cell.belt,
                 )
             entry["verification"] = verdict.to_json()
             if not verdict.ok:

@@ -146,7 +146,9 @@ def dynamic_grasping(
         # the measured t_2. The paper propagates the clutter with the speed, the loop with the track.
         t_2 = motion.t_2_s if k == 0 else world.clock.now_s()
         m: MotionModel = (
-            loop.motion_for(entry.name, t_2) if loop is not None else (motion if k == 0 else motion.delayed(t_2))
+            loop.motion_for(entry.name, t_2)
+            if loop is not None
+            else (motion if k == 0 else motion.delayed(t_2))
         )
         actions: WorldGraspActions = loop.actions_for(entry.name) if loop is not None else paper_actions
 
@@ -193,7 +195,11 @@ def dynamic_grasping(
             if loop is None or not record.get("miss_detected") or try_no == retries:
                 break
             # Closed on nothing: back off to the pregrasp and try the target again from here.
-            log.info("%s: the jaws closed on nothing (%.1f mm); trying again", entry.name, 1e3 * world.gripper.width_m())
+            log.info(
+                "%s: the jaws closed on nothing (%.1f mm); trying again",
+                entry.name,
+                1e3 * world.gripper.width_m(),
+            )
             back_off(world, actions, config)
             if attempt.grasp_index is not None:
                 excluded.add(attempt.grasp_index)

@@ -8,7 +8,19 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from beltgrasp.geometry.se3 import invert, look_at, make_transform
+from beltgrasp.geometry.se3 import invert, look_at, make_transform, translation
+from beltgrasp.robot.gripper import Box
+
+D435_HOUSING_HALF_M = (0.0125, 0.045, 0.0125)
+"""Half sizes of the D435's body (90 x 25 x 25 mm) along the flange's x, y and z."""
+D435_HOUSING_BEHIND_M = 0.014
+"""How far the body's centre sits behind the optical centre, along the flange's z (the approach)."""
+
+
+def camera_housing_box(T_flange_camera: ArrayLike) -> Box:
+    """The wrist camera's body as a box in the flange frame (the twin collides with it; so does the real one)."""
+    centre = np.asarray(T_flange_camera, dtype=float)[:3, 3] + np.array([0.0, 0.0, -D435_HOUSING_BEHIND_M])
+    return Box("camera_housing", translation(centre), np.array(D435_HOUSING_HALF_M))
 
 
 def tcp_for_camera(

@@ -22,6 +22,7 @@ from beltgrasp.errors import InputDataError
 from beltgrasp.geometry.se3 import invert, look_at, quat_wxyz_from_matrix
 from beltgrasp.objects.model import ObjectModel, PlacedObject
 from beltgrasp.paths import cache_dir
+from beltgrasp.robot.camera_poses import D435_HOUSING_BEHIND_M, D435_HOUSING_HALF_M
 from beltgrasp.robot.gripper import GripperSpec, gripper_preset
 from beltgrasp.world import contacts
 from beltgrasp.world.config import WorkcellConfig
@@ -244,8 +245,8 @@ def _add_arm(spec: mujoco.MjSpec, cfg: WorkcellConfig, gripper: GripperSpec) -> 
     housing = cam_body.add_geom(
         name="camera_housing",
         type=mujoco.mjtGeom.mjGEOM_BOX,
-        size=[0.0125, 0.045, 0.0125],
-        pos=[0.0, 0.0, -0.014],
+        size=list(D435_HOUSING_HALF_M),
+        pos=[0.0, 0.0, -D435_HOUSING_BEHIND_M],
         rgba=[0.12, 0.12, 0.13, 1.0],
         mass=0.07,
     )
