@@ -29,7 +29,6 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
-import trimesh
 from numpy.typing import NDArray
 
 from beltgrasp.geometry.se3 import invert
@@ -41,10 +40,11 @@ from beltgrasp.interfaces import World
 from beltgrasp.matching.matcher import MatchResult
 from beltgrasp.matching.reregistration import reregister
 from beltgrasp.objects.database import ObjectDatabase
+from beltgrasp.objects.model import ObjectModel
 from beltgrasp.geometry.planar import planar_symmetry
 from beltgrasp.perception.object_track_types import LeadingEdgeMeasurement, PoseMeasurement
 from beltgrasp.perception.object_tracks import ObjectTracks
-from beltgrasp.perception.pregrasp_view import cut_out_target
+from beltgrasp.perception.pregrasp_view import cut_out_target, predicted_box, tcp_at_capture
 from beltgrasp.perception.speed_types import SpeedEstimate
 from beltgrasp.pipeline.actions import WorldGraspActions
 from beltgrasp.pipeline.config import PipelineConfig
@@ -66,8 +66,7 @@ class TrackedObject:
 
     Attributes:
         name: its name in the plan.
-        mesh: the reference model's surface at the match's scale, in the model frame.
-        symmetry: the reference model's symmetry ("none", "cylinder", "sphere").
+        model: the reference model (its canonical frame; scaled by ``scale`` on the object).
         scale: the match's scale.
         T_world_model_global: the registered pose (4, 4) at the global view.
         points_world_global: observed and model points (n, 3) at the global view, world frame.
@@ -75,8 +74,7 @@ class TrackedObject:
     """
 
     name: str
-    mesh: trimesh.Trimesh
-    symmetry: str
+    model: ObjectModel
     scale: float
     T_world_model_global: FloatArray
     points_world_global: FloatArray
@@ -157,8 +155,6 @@ class ClosedLoop:
             if match.T_world_model is None or match.reference is None:
                 continue
             model = database.get(match.reference)
-            mesh = model.mesh.copy()
-            mesh.apply_scale(match.scale)
             T = np.asarray(match.T_world_model, dtype=float)
             symmetry = planar_symmetry(model.symmetry, T)
             tracks.create(
@@ -177,9 +173,7 @@ class ClosedLoop:
                 LeadingEdgeMeasurement(float(speed.p_2_world[0]), offset, cl.tracker.leading_edge_x_std_m),
             )
             points = entry.object.collision_points_world - plan.offset_m  # back at the global view
-            objects[entry.name] = TrackedObject(
-                entry.name, mesh, model.symmetry, match.scale, T, points, entry
-            )
+            objects[entry.name] = TrackedObject(entry.name, model, match.scale, T, points, entry)
         return cls(world, config, tracks, objects, plan, speed.speed_m_s, on_reregistered)
 
     def motion_for(self, name: str, t_2_s: float) -> TrackedMotion:
@@ -279,24 +273,39 @@ class ClosedLoopActions(WorldGraspActions):
             with w.clock.compute("closed_loop:reregistration"):
                 view = cut_out_target(
                     frame,
-                    self.kin.tcp_pose(w.arm.joint_positions()),
+                    tcp_at_capture(frame, w.camera.T_flange_camera, w.gripper.spec),
                     w.gripper.spec,
                     w.gripper.width_m(),
-                    obj.mesh,
-                    T_pred,
+                    predicted_box(T_pred, obj.model.mesh.bounds, obj.scale),
                     w.cell.belt.top_z_m,
                     cl.view,
                 )
-                rr = reregister(obj.mesh, obj.symmetry, T_pred, view, cl.reregistration)
+                rr = reregister(obj.model, obj.scale, T_pred, view, cl.reregistration)
                 if rr.ok:
+                    track = self.loop.tracks.get(self.name)
                     m = PoseMeasurement.from_transform(
                         rr.T_world_model,
                         cl.tracker.pregrasp,
-                        self.loop.tracks.get(self.name).predict(frame.stamp_s).T_planar_object,
-                        use_yaw=obj.symmetry == "none",
+                        track.predict(frame.stamp_s).T_planar_object,
+                        use_yaw=track.symmetry in ("none", "box"),
                     )
                     self.loop.tracks.update(self.name, frame.stamp_s, m)
-            self.log["reregistrations"].append(rr.to_json())
+            self.log["reregistrations"].append(
+                {
+                    "stamp_s": round(frame.stamp_s, 4),
+                    "ok": rr.ok,
+                    "reason": rr.reason,
+                    "fitness": round(rr.fitness, 3),
+                    "rmse_m": round(rr.rmse_m, 5),
+                    "correction": [
+                        round(rr.correction.dx_m, 4),
+                        round(rr.correction.dy_m, 4),
+                        round(rr.correction.dyaw_rad, 4),
+                    ],
+                    "points": rr.n_points,
+                    "seconds": round(rr.seconds, 4),
+                }
+            )
             if rr.ok and self.loop.on_reregistered is not None:
                 self.loop.on_reregistered(self.name, rr.T_world_model, obj.scale, frame.stamp_s)
             last_view = view
