@@ -49,3 +49,16 @@ def test_agrees_with_the_exact_caster_on_a_model() -> None:
     np.testing.assert_allclose(hits.t_hit[hits.hit], exact_t[hits.hit], atol=FLOAT32_TOL_M)
     # Normals of small triangles from single-precision vertices: measured within 1.6e-4.
     np.testing.assert_allclose(hits.normals[hits.hit], exact_n[hits.hit], atol=1e-3)
+
+
+def test_closest_points_on_a_box_face_and_edge() -> None:
+    scene = MeshRayScene.of_mesh(trimesh.creation.box((0.2, 0.1, 0.4)))
+    near = scene.closest([[0.01, 0.02, 0.5], [0.15, 0.0, 0.25], [0.0, 0.0, 0.0]])
+    # Above the top face: straight down onto it, inside a triangle.
+    np.testing.assert_allclose(near.points[0], [0.01, 0.02, 0.2], atol=FLOAT32_TOL_M)
+    np.testing.assert_allclose(near.normals[0], [0.0, 0.0, 1.0], atol=FLOAT32_TOL_M)
+    # Beyond the top +x edge: onto the edge, which is on no triangle's inside.
+    np.testing.assert_allclose(near.points[1], [0.1, 0.0, 0.2], atol=FLOAT32_TOL_M)
+    assert near.on_face.tolist()[:2] == [True, False]
+    # From inside: the nearest face (y = ±0.05).
+    assert abs(abs(near.points[2, 1]) - 0.05) < FLOAT32_TOL_M

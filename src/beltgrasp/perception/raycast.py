@@ -3,7 +3,8 @@
 One caster, :class:`MeshRayScene`, serves every camera-ray query of the system: the expected depth of
 a posed mesh in a camera (:func:`raycast_depth`: the simulator
 segmenter's full silhouettes, the pre-screen's views, test frames) and the recall of registration's
-two-sided score (:mod:`beltgrasp.matching.scoring`, which keeps one scene per model). It wraps
+two-sided score (:mod:`beltgrasp.matching.scoring`, which keeps one scene per model). Its closest-point
+queries serve re-registration from the pregrasp (:mod:`beltgrasp.matching.reregistration`). It wraps
 Open3D's ``RaycastingScene``: the mesh and the rays in single precision, all rays in one call.
 
 Antipodal pre-planning keeps its exact caster (:mod:`beltgrasp.grasping.ray_casting`, MuJoCo's
@@ -90,6 +91,41 @@ class MeshRayScene:
             t_hit=ans["t_hit"].numpy().astype(float),
             normals=ans["primitive_normals"].numpy().astype(float),
         )
+
+    def closest(self, points: ArrayLike) -> ClosestPoints:
+        """The closest points on the mesh to query points (n, 3) (in the mesh's frame), exact.
+
+        About 1 µs per query on the built-in meshes (Open3D's BVH, single precision).
+        """
+        return _closest(self._scene, points)
+
+
+@dataclass(frozen=True, eq=False)
+class ClosestPoints:
+    """Closest points on a mesh to a batch of query points (n, 3).
+
+    Attributes:
+        points: the closest surface points (n, 3), in the frame of the mesh.
+        normals: unit normals (n, 3) of their triangles (by winding: outward for a closed mesh).
+        on_face: (n,) the closest point lies inside its triangle, not on one of its edges or corners
+            (there, the direction from the surface to the query is the surface normal).
+    """
+
+    points: FloatArray
+    normals: FloatArray
+    on_face: NDArray[np.bool_]
+
+
+def _closest(scene: o3d.t.geometry.RaycastingScene, query: ArrayLike) -> ClosestPoints:
+    q = np.ascontiguousarray(np.asarray(query, dtype=float).reshape(-1, 3), dtype=np.float32)
+    ans = scene.compute_closest_points(o3d.core.Tensor.from_numpy(q))
+    uv = ans["primitive_uvs"].numpy()
+    eps = 1e-5
+    return ClosestPoints(
+        points=ans["points"].numpy().astype(float),
+        normals=ans["primitive_normals"].numpy().astype(float),
+        on_face=(uv[:, 0] > eps) & (uv[:, 1] > eps) & (uv[:, 0] + uv[:, 1] < 1.0 - eps),
+    )
 
 
 def pixel_directions(
