@@ -206,7 +206,9 @@ def test_the_sweep_is_the_planners_and_the_config_is_validated() -> None:
     pts = neighbour_at(0.565)
     assert verify_grasp(CENTRED, 0.06, CUBE_POINTS, pts, GRIPPER).ok
     wide = StaticPlannerConfig(pre_close_clearance_m=0.03)
-    assert verify_grasp(CENTRED, 0.06, CUBE_POINTS, pts, GRIPPER, planner=wide).reason == "sweep_hits_neighbour"
+    assert (
+        verify_grasp(CENTRED, 0.06, CUBE_POINTS, pts, GRIPPER, planner=wide).reason == "sweep_hits_neighbour"
+    )
     with pytest.raises(ConfigError, match="max_contact_distance_m"):
         VerificationConfig(max_contact_distance_m=0.0)
     with pytest.raises(ConfigError, match="neighbour_margin_m"):

@@ -28,8 +28,8 @@ from beltgrasp.experiments.judge import EpisodeJudge, classify
 from beltgrasp.experiments.metrics import default_targets
 from beltgrasp.experiments.records import (
     match_record,
-    posed_centre,
     plan_record,
+    posed_centre,
     sequence_record,
     tcp_offset,
     timeline_record,

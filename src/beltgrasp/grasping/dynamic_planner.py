@@ -320,7 +320,7 @@ def _algorithm_1(
                 FeasibleGrasps(check.grasps, feasible, check.q_rad), robot.joint_positions(), limit
             )
             while best is not None and not robot.path_is_clear(
-                check.grasps.T_frame_grasp[best], check.q_rad[best]
+                check.grasps.T_frame_grasp[best], check.q_rad[best], float(check.grasps.width_m[best])
             ):
                 feasible[best] = False
                 blocked += 1

@@ -39,8 +39,7 @@ all. So:
 
 from __future__ import annotations
 
-from dataclasses import dataclass, fields, replace
-from typing import Any
+from dataclasses import dataclass, fields
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -295,4 +294,6 @@ def verify_grasp(
     See :func:`verify_grasps` for the arguments.
     """
     T = np.asarray(T_world_grasp, dtype=float).reshape(1, 4, 4)
-    return verify_grasps(T, [width_m], target_points_world, other_points_world, gripper, config, belt, planner)[0]
+    return verify_grasps(
+        T, [width_m], target_points_world, other_points_world, gripper, config, belt, planner
+    )[0]

@@ -31,6 +31,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from beltgrasp.geometry.planar import planar_symmetry
 from beltgrasp.geometry.se3 import invert
 from beltgrasp.grasping.dynamic_planner import GraspDecision
 from beltgrasp.grasping.motion_check import motion_is_clear
@@ -41,7 +42,6 @@ from beltgrasp.matching.matcher import MatchResult
 from beltgrasp.matching.reregistration import reregister
 from beltgrasp.objects.database import ObjectDatabase
 from beltgrasp.objects.model import ObjectModel
-from beltgrasp.geometry.planar import planar_symmetry
 from beltgrasp.perception.object_track_types import LeadingEdgeMeasurement, PoseMeasurement
 from beltgrasp.perception.object_tracks import ObjectTracks
 from beltgrasp.perception.pregrasp_view import cut_out_target, predicted_box, tcp_at_capture
@@ -83,7 +83,7 @@ class TrackedObject:
 
 @dataclass(frozen=True)
 class TrackedMotion:
-    """Algorithm 1's motion model from a target's track (:class:`~beltgrasp.grasping.dynamic_planner.MotionModel`).
+    """Algorithm 1's motion model from a target's track (a ``dynamic_planner.MotionModel``).
 
     Attributes:
         t_2_s: the time future states are counted from (``t_2``, or now for later objects).
@@ -267,8 +267,7 @@ class ClosedLoopActions(WorldGraspActions):
         # target's predicted offset): corrected, it moves with the target's tracked pose.
         T_model_grasp = invert(self._planned_model_pose(T_world_grasp, t_close_s)) @ T_world_grasp
         last_view = None
-        frames = 0
-        for frame in self._depth_frames(max(wait_s, 0.0)):
+        for frames, frame in enumerate(self._depth_frames(max(wait_s, 0.0)), start=1):
             T_pred = self.loop.predicted_pose(self.name, frame.stamp_s)
             with w.clock.compute("closed_loop:reregistration"):
                 view = cut_out_target(
@@ -309,7 +308,6 @@ class ClosedLoopActions(WorldGraspActions):
             if rr.ok and self.loop.on_reregistered is not None:
                 self.loop.on_reregistered(self.name, rr.T_world_model, obj.scale, frame.stamp_s)
             last_view = view
-            frames += 1
             if frames >= cl.max_frames:
                 break
         w.clock.wait_until(t_end, "wait_for_object")
@@ -359,8 +357,17 @@ class ClosedLoopActions(WorldGraspActions):
                     self.world.gripper.spec,
                     cl.verification,
                     self.world.cell.belt,
+                    self.cfg.static,
                 )
-            entry["verification"] = verdict.to_json()
+            entry["verification"] = {
+                "ok": verdict.ok,
+                "reason": verdict.reason,
+                "contact_distance_m": [
+                    round(float(d), 4) if np.isfinite(d) else None for d in verdict.contact_distance_m
+                ],
+                "n_between_jaws": int(verdict.n_between_jaws),
+                "n_other_in_hand": int(verdict.n_other_in_hand),
+            }
             if not verdict.ok:
                 return self._reject(str(verdict.reason), entry)
         self.log["executed"] = entry

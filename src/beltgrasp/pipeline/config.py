@@ -7,21 +7,21 @@ from dataclasses import dataclass, field
 from typing import Literal
 
 from beltgrasp.grasping.antipodal_types import AntipodalConfig
-from beltgrasp.grasping.motion_check import MotionCheckConfig
-from beltgrasp.grasping.verification import VerificationConfig
-from beltgrasp.matching.reregistration import ReregistrationConfig
-from beltgrasp.perception.object_track_config import ObjectTrackerConfig
-from beltgrasp.perception.pregrasp_view import PregraspViewConfig
 from beltgrasp.grasping.dynamic_planner import (
     DynamicPlannerConfig,
 )
+from beltgrasp.grasping.motion_check import MotionCheckConfig
 from beltgrasp.grasping.observation import ObservationConfig
 from beltgrasp.grasping.static_types import StaticPlannerConfig
+from beltgrasp.grasping.verification import VerificationConfig
 from beltgrasp.matching.matcher import (
     MatchConfig,
 )
 from beltgrasp.matching.prescreen import PrescreenConfig
+from beltgrasp.matching.reregistration import ReregistrationConfig
 from beltgrasp.perception.clouds import CloudConfig
+from beltgrasp.perception.object_track_config import ObjectTrackerConfig
+from beltgrasp.perception.pregrasp_view import PregraspViewConfig
 from beltgrasp.perception.speed_types import SpeedConfig
 
 log = logging.getLogger(__name__)
@@ -67,7 +67,7 @@ class ExecutionConfig:
             moving there swings the whole arm (measured: 2.9 rad on the base joint, through a bottle).
     """
 
-    mode: Literal["closed", "paper"] = "paper"
+    mode: Literal["closed", "paper"] = "closed"
     track_belt_while_closing: bool = True
     lift_m: float = 0.15
     lift_s: float = 0.6

@@ -18,7 +18,7 @@ D435_HOUSING_BEHIND_M = 0.014
 
 
 def camera_housing_box(T_flange_camera: ArrayLike) -> Box:
-    """The wrist camera's body as a box in the flange frame (the twin collides with it; so does the real one)."""
+    """The wrist camera's body as a box (the flange frame): the arm carries it into the clutter too."""
     centre = np.asarray(T_flange_camera, dtype=float)[:3, 3] + np.array([0.0, 0.0, -D435_HOUSING_BEHIND_M])
     return Box("camera_housing", translation(centre), np.array(D435_HOUSING_HALF_M))
 
