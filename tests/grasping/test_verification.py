@@ -226,3 +226,18 @@ def test_bad_input_raises_and_no_grasps_is_fine() -> None:
     assert len(empty) == 0 and empty.first_ok() is None
     with pytest.raises(InputDataError, match="widths"):
         verify_grasps(np.stack([CENTRED, CENTRED]), [0.06], CUBE_POINTS, NO_POINTS, GRIPPER)
+
+
+def test_a_jaw_the_camera_could_not_see_is_not_held_against_the_points() -> None:
+    # Half the cube out of view: only its -y half was observed. The +y jaw has no point near it.
+    seen_half = CUBE_POINTS[CUBE_POINTS[:, 1] < CENTRE[1]]
+    blind = verify_grasp(CENTRED, 0.06, seen_half, NO_POINTS, GRIPPER)
+    assert blind.reason == "jaw_off_target" and blind.contact_distance_m[0] > 0.02
+    trusted = verify_grasp(CENTRED, 0.06, seen_half, NO_POINTS, GRIPPER, contact_seen=[False, True])
+    assert trusted.ok
+    # A seen jaw off the target still fails.
+    shifted = top_grasp(CENTRE[0], CENTRE[1] - 0.03, CUBE[2] / 2)
+    seen_both = [True, True]
+    assert verify_grasp(shifted, 0.06, CUBE_POINTS, NO_POINTS, GRIPPER, contact_seen=seen_both).reason == (
+        "jaw_off_target"
+    )

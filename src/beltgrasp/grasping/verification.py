@@ -213,6 +213,7 @@ def verify_grasps(
     config: VerificationConfig | None = None,
     belt: BeltConfig | None = None,
     planner: StaticPlannerConfig | None = None,
+    contact_seen: ArrayLike | None = None,
 ) -> GraspVerifications:
     """Verify k grasps against the points seen from the pregrasp (vectorised; checks of the module docstring).
 
@@ -226,6 +227,9 @@ def verify_grasps(
         config: the thresholds.
         belt: the cell's belt, or None to skip the belt check.
         planner: the static planner's settings (pregrasp back-off, pre-close clearance, belt margin).
+        contact_seen: mask (k, 2) of the contacts the camera could see (in its image); a contact it
+            could not is not held against the observed points (nothing says it is off the target).
+            None: all were.
 
     Returns:
         The verification of each grasp, in order.
@@ -272,7 +276,12 @@ def verify_grasps(
     fail(w > gripper.stroke_m, "too_wide")
     if belt is not None:
         fail(lowest < belt.top_z_m + plan.belt_margin_m, "below_belt")
-    fail((dist > cfg.max_contact_distance_m).any(axis=1), "jaw_off_target")
+    seen = (
+        np.ones((k, 2), dtype=bool)
+        if contact_seen is None
+        else np.asarray(contact_seen, dtype=bool).reshape(k, 2)
+    )
+    fail(((dist > cfg.max_contact_distance_m) & seen).any(axis=1), "jaw_off_target")
     fail(n_between < cfg.min_points_between_jaws, "target_not_between_jaws")
     fail(n_target > 0, "fingers_hit_target")
     fail(n_other > 0, "sweep_hits_neighbour")
@@ -288,12 +297,14 @@ def verify_grasp(
     config: VerificationConfig | None = None,
     belt: BeltConfig | None = None,
     planner: StaticPlannerConfig | None = None,
+    contact_seen: ArrayLike | None = None,
 ) -> Verification:
     """Verify one grasp (pose (4, 4), width) against the points seen from its pregrasp.
 
     See :func:`verify_grasps` for the arguments.
     """
     T = np.asarray(T_world_grasp, dtype=float).reshape(1, 4, 4)
+    seen = None if contact_seen is None else np.asarray(contact_seen, dtype=bool).reshape(1, 2)
     return verify_grasps(
-        T, [width_m], target_points_world, other_points_world, gripper, config, belt, planner
+        T, [width_m], target_points_world, other_points_world, gripper, config, belt, planner, seen
     )[0]

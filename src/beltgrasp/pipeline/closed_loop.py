@@ -23,6 +23,7 @@ The paper's execution is open loop after ``t_2``: ``p_n = p_2 + v·Δt`` and not
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -188,6 +189,13 @@ class ClosedLoop:
         xy = self.tracks.get(name).predict(t_s).position_xy_m
         return np.array([xy[0] - obj.T_world_model_global[0, 3], xy[1] - obj.T_world_model_global[1, 3], 0.0])
 
+    def clutter_top_z_m(self, t_s: float) -> float:
+        """The highest point of the objects still on the belt (their height does not change)."""
+        tops = [
+            float(o.points_world_global[:, 2].max()) for n, o in self.objects.items() if n not in self.placed
+        ]
+        return max(tops) if tops else self.world.cell.belt.top_z_m
+
     def object_points_at(self, name: str, t_s: float) -> FloatArray:
         """Object ``name``'s points (n, 3) at its predicted place at ``t_s``, world."""
         return self.objects[name].points_world_global + self.displacement_at(name, t_s)
@@ -223,6 +231,30 @@ class ClosedLoopActions(WorldGraspActions):
         self.loop = loop
         self.name = name
         self.log: dict[str, Any] = {"reregistrations": [], "blocked_moves": 0, "checks": []}
+
+    # -- where to wait ---------------------------------------------------------------------------------
+    def backoff_m(self, T_world_grasp: FloatArray) -> float:
+        """How far back along the approach the hand waits: the planner's back-off, or further for a grasp
+        from above, so that the fingertips clear the top of the clutter passing under the waiting hand
+        (a tall object grasped at mid-height would otherwise run into the fingers)."""
+        d = self.cfg.static.pregrasp_distance_m
+        a_z = float(T_world_grasp[2, 2])
+        if a_z > -0.3:
+            return d
+        spec = self.world.gripper.spec
+        lowest_at_grasp = float(T_world_grasp[2, 3]) + a_z * spec.fingertip_z_m
+        top = self.loop.clutter_top_z_m(self.world.clock.now_s())
+        need = (top + self.cfg.closed_loop.hover_clearance_m - lowest_at_grasp) / -a_z
+        return float(min(max(d, need), self.cfg.closed_loop.max_backoff_m))
+
+    def pregrasp_of(self, T_world_grasp: FloatArray) -> FloatArray:
+        """The pose to wait at: backed off along the approach (:meth:`backoff_m`) and upstream by the
+        belt's travel during the approach, so the descent runs with the object: straight down its
+        approach axis in the object's frame, not onto it from the side."""
+        T = np.array(T_world_grasp, dtype=float)
+        T[:3, 3] -= self.backoff_m(T_world_grasp) * T[:3, 2]
+        T[0, 3] -= self.speed_m_s * self.cfg.dynamic.approach_s
+        return T
 
     # -- the move to a pregrasp ------------------------------------------------------------------------
     def path_is_clear(self, T_world_grasp: FloatArray, q_grasp_rad: FloatArray, width_m: float) -> bool:
@@ -267,7 +299,12 @@ class ClosedLoopActions(WorldGraspActions):
         # target's predicted offset): corrected, it moves with the target's tracked pose.
         T_model_grasp = invert(self._planned_model_pose(T_world_grasp, t_close_s)) @ T_world_grasp
         last_view = None
-        for frames, frame in enumerate(self._depth_frames(max(wait_s, 0.0)), start=1):
+        # Look in the last part of the wait: the object arrives at the grasp at the end of the
+        # approach, so the latest frames see it nearest to where the jaws will close (and the
+        # earliest may not see it at all: it is still upstream, out of the camera's view).
+        window_s = min(max(wait_s, 0.0), cl.observe_window_s)
+        w.clock.wait(max(wait_s, 0.0) - window_s, "wait_for_object")
+        for frames, frame in enumerate(self._depth_frames(window_s), start=1):
             T_pred = self.loop.predicted_pose(self.name, frame.stamp_s)
             with w.clock.compute("closed_loop:reregistration"):
                 view = cut_out_target(
@@ -282,11 +319,17 @@ class ClosedLoopActions(WorldGraspActions):
                 rr = reregister(obj.model, obj.scale, T_pred, view, cl.reregistration)
                 if rr.ok:
                     track = self.loop.tracks.get(self.name)
+                    # A large turn from a partial view of a near-symmetric shape (a can matched to a
+                    # brick) is not trusted: the position is, the yaw is left to the track.
+                    yaw_ok = (
+                        track.symmetry in ("none", "box")
+                        and abs(rr.correction.dyaw_rad) <= cl.max_yaw_step_rad
+                    )
                     m = PoseMeasurement.from_transform(
                         rr.T_world_model,
                         cl.tracker.pregrasp,
                         track.predict(frame.stamp_s).T_planar_object,
-                        use_yaw=track.symmetry in ("none", "box"),
+                        use_yaw=yaw_ok,
                     )
                     self.loop.tracks.update(self.name, frame.stamp_s, m)
             self.log["reregistrations"].append(
@@ -349,6 +392,7 @@ class ClosedLoopActions(WorldGraspActions):
                     - self.loop.displacement_at(self.name, view.stamp_s)
                 )
                 other = view.other_points_world + np.array([self.speed_m_s * dt, 0.0, 0.0])
+                planner = dataclasses.replace(self.cfg.static, pregrasp_distance_m=self.backoff_m(T_planned))
                 verdict = verify_grasp(
                     T_corrected,
                     width_m,
@@ -357,7 +401,8 @@ class ClosedLoopActions(WorldGraspActions):
                     self.world.gripper.spec,
                     cl.verification,
                     self.world.cell.belt,
-                    self.cfg.static,
+                    planner,
+                    contacts_in_view(T_corrected, width_m, view, t_close_s, self.loop, self.name),
                 )
             entry["verification"] = {
                 "ok": verdict.ok,
@@ -386,6 +431,31 @@ class ClosedLoopActions(WorldGraspActions):
             return cam.stream(duration_s, fps, with_ids=False, with_rgb=False)  # type: ignore[call-arg]
         except TypeError:
             return cam.stream(duration_s, fps)
+
+
+def contacts_in_view(
+    T_world_grasp: FloatArray, width_m: float, view: Any, t_close_s: float, loop: ClosedLoop, name: str
+) -> NDArray[np.bool_]:
+    """Mask (2,) of the grasp's two contacts that fell inside the frame the view was cut from.
+
+    The contacts are moved back from the time of closing to the frame's time with the target's track,
+    projected into that frame's camera and kept 10 px inside its edges: the camera sits beside the
+    TCP, so from a pregrasp it often sees only the near half of the target.
+    """
+    offsets = np.array([0.5, -0.5])[:, None] * width_m * T_world_grasp[:3, 1][None, :]
+    contacts = T_world_grasp[:3, 3][None, :] + offsets
+    contacts = contacts - (loop.displacement_at(name, t_close_s) - loop.displacement_at(name, view.stamp_s))
+    T_camera_world = invert(np.asarray(view.T_world_camera, dtype=float))
+    p = contacts @ T_camera_world[:3, :3].T + T_camera_world[:3, 3]
+    K = view.intrinsics
+    margin = 10.0
+    out = np.zeros(2, dtype=bool)
+    for i, (x, y, z) in enumerate(p):
+        if z <= 1e-3:
+            continue
+        u, v = K.fx_px * x / z + K.cx_px, K.fy_px * y / z + K.cy_px
+        out[i] = margin <= u <= K.width_px - margin and margin <= v <= K.height_px - margin
+    return out
 
 
 def _rotation_angle(R: FloatArray) -> float:

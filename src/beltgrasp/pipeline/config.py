@@ -84,7 +84,14 @@ class ClosedLoopConfig:
 
     Attributes:
         observe_fps_hz: rate of the wrist camera's depth frames while the hand waits at a pregrasp.
+        observe_window_s: the frames come from the last this-long of the wait (the object nearest
+            the grasp; the earliest frames may not see it yet).
         max_frames: most frames cut and re-registered per wait (the newest's correction is used).
+        max_yaw_step_rad: a re-registration that turns the target more than this is trusted for
+            its position only (a partial view of a near-symmetric shape turns freely).
+        hover_clearance_m: a hand waiting above the clutter keeps its fingertips this far above
+            the clutter's top (the objects pass under it).
+        max_backoff_m: the longest back-off along the approach a waiting hand takes.
         max_correction_m: a correction of the grasp's position beyond this (x-y) rejects it: the
             object is not where it was planned for and the grasp is planned again.
         max_correction_rad: the same for the grasp's rotation.
@@ -99,7 +106,11 @@ class ClosedLoopConfig:
     """
 
     observe_fps_hz: float = 15.0
+    observe_window_s: float = 0.3
     max_frames: int = 6
+    max_yaw_step_rad: float = 0.2
+    hover_clearance_m: float = 0.015
+    max_backoff_m: float = 0.2
     max_correction_m: float = 0.03
     max_correction_rad: float = 0.35
     miss_width_fraction: float = 0.4

@@ -164,7 +164,7 @@ def dynamic_grasping(
             feasible = chk.feasible.copy()
             # The pregrasp must be reachable on the grasp's own IK branch (the planner checks the grasp).
             for i in np.flatnonzero(feasible):
-                q_pre = kin.ik_nearest(paper_actions.pregrasp_of(chk.grasps.T_frame_grasp[i]), chk.q_rad[i])
+                q_pre = kin.ik_nearest(actions.pregrasp_of(chk.grasps.T_frame_grasp[i]), chk.q_rad[i])
                 if (
                     q_pre is None
                     or np.max(np.abs(q_pre - chk.q_rad[i])) > config.execution.max_approach_turn_rad
