@@ -75,6 +75,8 @@ class ScriptedRobot:
     def joint_positions(self) -> np.ndarray:
         return self.q
 
+    checks_motions = False
+
     def path_is_clear(self, T_world_grasp: np.ndarray, q_grasp_rad: np.ndarray, width_m: float) -> bool:
         return not any(abs(T_world_grasp[0, 3] - x) < 1e-9 for x in self.blocked_x_m)
 

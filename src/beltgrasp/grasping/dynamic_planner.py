@@ -153,6 +153,11 @@ class GraspActions(Protocol):
         """Current joint angles (6,)."""
         ...
 
+    @property
+    def checks_motions(self) -> bool:
+        """Whether :meth:`path_is_clear` really checks the move against the clutter."""
+        ...
+
     def path_is_clear(
         self, T_world_grasp: NDArray[np.float64], q_grasp_rad: NDArray[np.float64], width_m: float
     ) -> bool:
@@ -314,8 +319,9 @@ def _algorithm_1(
             check = check_at(offset, robot.joint_positions())
             feasible = check.feasible.copy()
             feasible[[i for i in excluded if i < len(feasible)]] = False
-            # Beside the clutter (after a first pregrasp move) only small moves are safe.
-            limit = cfg.max_switch_rad if attempt.t_m_s > 0.0 else np.inf
+            # Beside the clutter (after a first pregrasp move) only small moves are safe, unless the
+            # robot checks each move against the clutter itself.
+            limit = cfg.max_switch_rad if attempt.t_m_s > 0.0 and not robot.checks_motions else np.inf
             best = choose_grasp(
                 FeasibleGrasps(check.grasps, feasible, check.q_rad), robot.joint_positions(), limit
             )

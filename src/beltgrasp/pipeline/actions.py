@@ -35,6 +35,9 @@ class WorldGraspActions:
     def joint_positions(self) -> NDArray[np.float64]:
         return self.world.arm.joint_positions()
 
+    checks_motions = False
+    """The paper's execution does not check moves against the clutter."""
+
     def path_is_clear(
         self, T_world_grasp: NDArray[np.float64], q_grasp_rad: NDArray[np.float64], width_m: float
     ) -> bool:

@@ -232,6 +232,9 @@ class ClosedLoopActions(WorldGraspActions):
         self.name = name
         self.log: dict[str, Any] = {"reregistrations": [], "blocked_moves": 0, "checks": []}
 
+    checks_motions = True
+    """Every move to a pregrasp is checked against the clutter's predicted places."""
+
     # -- where to wait ---------------------------------------------------------------------------------
     def backoff_m(self, T_world_grasp: FloatArray) -> float:
         """How far back along the approach the hand waits: the planner's back-off, or further for a grasp

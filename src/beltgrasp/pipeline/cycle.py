@@ -157,6 +157,7 @@ def dynamic_grasping(
             q_ref: NDArray[np.float64],
             e: PlannedObject = entry,
             nb: list[PlanningObject] = neighbours,
+            a: WorldGraspActions = actions,
         ) -> FeasibleGrasps:
             chk = check_grasps_at(
                 e, offset, kin, q_ref, nb, config.static, world.gripper.spec, belt=world.cell.belt
@@ -164,7 +165,7 @@ def dynamic_grasping(
             feasible = chk.feasible.copy()
             # The pregrasp must be reachable on the grasp's own IK branch (the planner checks the grasp).
             for i in np.flatnonzero(feasible):
-                q_pre = kin.ik_nearest(actions.pregrasp_of(chk.grasps.T_frame_grasp[i]), chk.q_rad[i])
+                q_pre = kin.ik_nearest(a.pregrasp_of(chk.grasps.T_frame_grasp[i]), chk.q_rad[i])
                 if (
                     q_pre is None
                     or np.max(np.abs(q_pre - chk.q_rad[i])) > config.execution.max_approach_turn_rad
