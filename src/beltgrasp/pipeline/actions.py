@@ -16,7 +16,7 @@ from beltgrasp.interfaces import World
 from beltgrasp.pipeline.config import PipelineConfig
 from beltgrasp.pipeline.stages import TaskCycleError, kinematics_for
 from beltgrasp.robot.cartesian import UnreachableError, linear_path
-from beltgrasp.robot.trajectory import plan_point_to_point
+from beltgrasp.robot.trajectory import JointTrajectory, plan_point_to_point
 
 log = logging.getLogger(__name__)
 
@@ -37,6 +37,9 @@ class WorldGraspActions:
 
     checks_motions = False
     """The paper's execution does not check moves against the clutter."""
+
+    open_while_approaching = False
+    """The paper's execution sets the opening before it approaches."""
 
     def path_is_clear(
         self, T_world_grasp: NDArray[np.float64], q_grasp_rad: NDArray[np.float64], width_m: float
@@ -74,6 +77,11 @@ class WorldGraspActions:
         self.world.arm.move(traj, "motion:to_pregrasp")
         return traj.duration_s
 
+    def approach_path(self, T_world_grasp: NDArray[np.float64], approach_s: float) -> JointTrajectory:
+        """The straight approach from here to the grasp (``approach_s`` long, or longer where the
+        joint limits stretch it)."""
+        return linear_path(self.kin, self.world.arm.joint_positions(), T_world_grasp, approach_s)
+
     def approach_and_grasp(
         self, T_world_grasp: NDArray[np.float64], width_m: float, approach_s: float
     ) -> None:
@@ -81,8 +89,10 @@ class WorldGraspActions:
         spec = w.gripper.spec
         open_w = self.pre_close_width(width_m)
         if abs(w.gripper.width_m() - open_w) > 0.003:
-            w.gripper.open(open_w)
-        path = linear_path(self.kin, w.arm.joint_positions(), T_world_grasp, approach_s)
+            # The closed loop opens while it descends (its timing is planned to the closing); the
+            # paper's execution opens first.
+            w.gripper.open(open_w, blocking=not self.open_while_approaching)
+        path = self.approach_path(T_world_grasp, approach_s)
         w.arm.move(path, "motion:approach")
         follow_end_s = None
         if self.cfg.execution.track_belt_while_closing and self.speed_m_s > 0.0:

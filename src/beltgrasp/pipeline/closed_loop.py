@@ -50,7 +50,8 @@ from beltgrasp.perception.speed_types import SpeedEstimate
 from beltgrasp.pipeline.actions import WorldGraspActions
 from beltgrasp.pipeline.config import PipelineConfig
 from beltgrasp.robot.camera_poses import camera_housing_box
-from beltgrasp.robot.trajectory import plan_point_to_point
+from beltgrasp.robot.cartesian import UnreachableError
+from beltgrasp.robot.trajectory import JointTrajectory, plan_point_to_point
 
 log = logging.getLogger(__name__)
 
@@ -231,9 +232,14 @@ class ClosedLoopActions(WorldGraspActions):
         self.loop = loop
         self.name = name
         self.log: dict[str, Any] = {"reregistrations": [], "blocked_moves": 0, "checks": []}
+        self._approach: tuple[FloatArray, JointTrajectory] | None = None
 
     checks_motions = True
     """Every move to a pregrasp is checked against the clutter's predicted places."""
+
+    open_while_approaching = True
+    """The opening (widened for the object as seen) is set during the approach, which is timed to
+    end as the target arrives."""
 
     # -- where to wait ---------------------------------------------------------------------------------
     def backoff_m(self, T_world_grasp: FloatArray) -> float:
@@ -357,9 +363,26 @@ class ClosedLoopActions(WorldGraspActions):
             if frames >= cl.max_frames:
                 break
         w.clock.wait_until(t_end, "wait_for_object")
+        # Close where the target will be when the approach ends: the approach is planned first,
+        # since the joint limits can stretch it beyond approach_s (a long descent from a high wait).
         t_close = max(t_close_s, w.clock.now_s() + self.cfg.dynamic.approach_s)
         T_corrected = self.loop.predicted_pose(self.name, t_close) @ T_model_grasp
+        try:
+            path = self.approach_path(T_corrected, self.cfg.dynamic.approach_s)
+            if path.duration_s > t_close - w.clock.now_s() + 1e-3:
+                t_close = w.clock.now_s() + path.duration_s
+                T_corrected = self.loop.predicted_pose(self.name, t_close) @ T_model_grasp
+                path = self.approach_path(T_corrected, path.duration_s)
+        except UnreachableError:
+            return self._reject("approach_unreachable", {})
+        self._approach = (T_corrected, path)
         return self._check(T_world_grasp, T_corrected, width_m, t_close, last_view)
+
+    def approach_path(self, T_world_grasp: FloatArray, approach_s: float) -> JointTrajectory:
+        """The approach planned at the decision, when it is the one asked for; else a new one."""
+        if self._approach is not None and np.allclose(self._approach[0], T_world_grasp):
+            return self._approach[1]
+        return super().approach_path(T_world_grasp, approach_s)
 
     def _planned_model_pose(self, T_world_grasp: FloatArray, t_close_s: float) -> FloatArray:
         """Where the plan put the target for this grasp: its global pose moved like the grasp was."""
@@ -395,6 +418,14 @@ class ClosedLoopActions(WorldGraspActions):
                     - self.loop.displacement_at(self.name, view.stamp_s)
                 )
                 other = view.other_points_world + np.array([self.speed_m_s * dt, 0.0, 0.0])
+                # The jaws open for the object as seen: a reference narrower than the object (a
+                # scaled model of another shape) would put the pads on its edges.
+                seen_w = seen_width_m(T_corrected, target, self.world.gripper.spec)
+                if seen_w > width_m:
+                    entry["width_seen_m"] = round(seen_w, 4)
+                    width_m = seen_w
+                if width_m + 2.0 * self.cfg.static.pre_close_clearance_m > self.world.gripper.spec.stroke_m:
+                    return self._reject("wider_than_the_stroke", entry)
                 planner = dataclasses.replace(self.cfg.static, pregrasp_distance_m=self.backoff_m(T_planned))
                 verdict = verify_grasp(
                     T_corrected,
@@ -434,6 +465,22 @@ class ClosedLoopActions(WorldGraspActions):
             return cam.stream(duration_s, fps, with_ids=False, with_rgb=False)  # type: ignore[call-arg]
         except TypeError:
             return cam.stream(duration_s, fps)
+
+
+def seen_width_m(T_world_grasp: FloatArray, target_points_world: FloatArray, gripper: Any) -> float:
+    """The opening (m) the target's observed points ask for between the jaws, centred on the TCP:
+    twice the farthest point from the jaw plane, of the points the fingers would pass (at a depth
+    the fingers span, within their width across)."""
+    if len(target_points_world) == 0:
+        return 0.0
+    T_tcp_world = invert(T_world_grasp)
+    p = target_points_world @ T_tcp_world[:3, :3].T + T_tcp_world[:3, 3]
+    between = (
+        (p[:, 2] >= gripper.palm_end_z_m)
+        & (p[:, 2] <= gripper.fingertip_z_m)
+        & (np.abs(p[:, 0]) <= gripper.finger_width_m / 2.0 + 0.005)
+    )
+    return float(2.0 * np.abs(p[between, 1]).max()) if between.any() else 0.0
 
 
 def contacts_in_view(
