@@ -109,12 +109,19 @@ class WorldGraspActions:
 
 
 def lift_and_place(
-    world: World, config: PipelineConfig, on_lifted: Callable[[], None] | None = None
+    world: World,
+    config: PipelineConfig,
+    on_lifted: Callable[[], None] | None = None,
+    times: dict[str, float] | None = None,
 ) -> dict[str, float]:
-    """Lift straight up, carry to the box, open; returns the phase end times (world clock)."""
+    """Lift straight up, carry to the box, open; returns the phase end times (world clock).
+
+    ``times`` (optional) is filled as the phases end, so a caller keeps them when a phase fails
+    (a protective stop on the way to the box).
+    """
     kin = kinematics_for(world)
     ex = config.execution
-    times: dict[str, float] = {}
+    times = times if times is not None else {}
     belt, box = world.cell.belt, world.cell.box
     T = kin.tcp_pose(world.arm.joint_positions())
     # The object hangs below the TCP by the TCP's height above the belt at closing.

@@ -11,7 +11,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from beltgrasp.errors import BeltgraspError, InputDataError
+from beltgrasp.errors import ArmStoppedError, BeltgraspError, InputDataError
 from beltgrasp.grasping.dynamic_planner import (
     ClutterMotion,
     DynamicAttempt,
@@ -212,7 +212,15 @@ def dynamic_grasping(
         record["earlier_tries"] = earlier
         if attempt.grasped:
             lifted = None if on_grasped is None else functools.partial(on_grasped, k, record, "lifted")
-            record["phase_times"] = lift_and_place(world, config, lifted)
+            record["phase_times"] = {}
+            try:
+                lift_and_place(world, config, lifted, record["phase_times"])
+            except ArmStoppedError as exc:
+                # Something was hit on the way to the box: stop, back off, let go; the judge
+                # classifies what became of the object.
+                log.warning("%s: %s", entry.name, exc)
+                record["protective_stop_in_transit"] = dict(exc.details)
+                recover_from_stop(world, config)
             if on_grasped is not None:
                 on_grasped(k, record, "placed")
         if loop is not None:

@@ -193,15 +193,18 @@ class SimArm:
     def _check_forces(self) -> None:
         """The protective stop: a robot-object contact force above the limit stops the arm.
 
-        The pads' contacts do not count while the jaws squeeze what they hold: that force is the
-        grip, internal to the hand, not an external push the arm's force sensing would feel.
+        The pads' contacts do not count while the jaws squeeze, nor any contact with an object they
+        hold: that force is the grip and the held load, internal to the hand, not an external push
+        the arm's force sensing would feel.
         """
         if self._contacts is None or self.fault is not None or self.protective_stop_force_n <= 0.0:
             return
         if self._w.data.time < self._grace_until_s:
             return
-        include_pads = not self._w.gripper.is_squeezing()
-        worst = max(self._contacts.current(include_pads), key=lambda c: c[2], default=None)
+        squeezing = self._w.gripper.is_squeezing()
+        held = set(self._w.held_instances()) if squeezing else set()
+        contacts = [c for c in self._contacts.current(not squeezing) if c[0] not in held]
+        worst = max(contacts, key=lambda c: c[2], default=None)
         if worst is None or worst[2] <= self.protective_stop_force_n:
             return
         instance, part, force = worst
