@@ -14,7 +14,7 @@ import contextlib
 import json
 import logging
 import math
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -23,6 +23,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from beltgrasp.errors import InputDataError
+from beltgrasp.experiments.disturbances import Push, install
 from beltgrasp.experiments.images import write_video
 from beltgrasp.experiments.judge import EpisodeJudge, classify
 from beltgrasp.experiments.metrics import default_targets
@@ -133,8 +134,11 @@ def run_episode(
     targets: int | None = None,
     seed: int = 0,
     settings: Settings | None = None,
+    disturbances: Sequence[Push] = (),
 ) -> dict[str, Any]:
     """Run one episode; writes ``episode.json``, the video and ``timeline.png`` when ``out_dir`` is given.
+
+    ``disturbances`` act on the clutter during the episode (the pipeline is not told of them).
 
     Raises:
         InputDataError: an unknown scenario, a speed that is not above 0, targets below 0.
@@ -146,6 +150,7 @@ def run_episode(
     rec = settings.episode
     with episode_world(scenario_id, speed_cm_s, database, settings, seed, rec.record_video) as scene:
         world = scene.world
+        applied = install(world, disturbances)
         judge = EpisodeJudge(world)
         snapshots: dict[str, Any] = {}
         seen: list[tuple[str, Any, float, float, list[Any]]] = []
@@ -188,6 +193,12 @@ def run_episode(
         for _ in range(targets - len(attempts)):
             attempts.append(_unattempted(cycle))
         episode = _episode_json(scenario_id, speed_cm_s, seed, targets, attempts, cycle, scene)
+        episode["execution"] = settings.pipeline.execution.mode
+        if disturbances:
+            episode["disturbances"] = [
+                {"at_s": round(t, 4), "instance": d.instance, "delta_xyz_m": list(d.delta_xyz_m)}
+                for t, d in applied
+            ]
         if out_dir is not None:
             _write_outputs(Path(out_dir), episode, frames, snapshots, world, rec.video_name)
     return episode

@@ -314,50 +314,9 @@ class ClosedLoopActions(WorldGraspActions):
         window_s = min(max(wait_s, 0.0), cl.observe_window_s)
         w.clock.wait(max(wait_s, 0.0) - window_s, "wait_for_object")
         for frames, frame in enumerate(self._depth_frames(window_s), start=1):
-            T_pred = self.loop.predicted_pose(self.name, frame.stamp_s)
             with w.clock.compute("closed_loop:reregistration"):
-                view = cut_out_target(
-                    frame,
-                    tcp_at_capture(frame, w.camera.T_flange_camera, w.gripper.spec),
-                    w.gripper.spec,
-                    w.gripper.width_m(),
-                    predicted_box(T_pred, obj.model.mesh.bounds, obj.scale),
-                    w.cell.belt.top_z_m,
-                    cl.view,
-                )
-                rr = reregister(obj.model, obj.scale, T_pred, view, cl.reregistration)
-                if rr.ok:
-                    track = self.loop.tracks.get(self.name)
-                    # A large turn from a partial view of a near-symmetric shape (a can matched to a
-                    # brick) is not trusted: the position is, the yaw is left to the track.
-                    yaw_ok = (
-                        track.symmetry in ("none", "box")
-                        and abs(rr.correction.dyaw_rad) <= cl.max_yaw_step_rad
-                    )
-                    m = PoseMeasurement.from_transform(
-                        rr.T_world_model,
-                        cl.tracker.pregrasp,
-                        track.predict(frame.stamp_s).T_planar_object,
-                        use_yaw=yaw_ok,
-                    )
-                    self.loop.tracks.update(self.name, frame.stamp_s, m)
-            self.log["reregistrations"].append(
-                {
-                    "stamp_s": round(frame.stamp_s, 4),
-                    "ok": rr.ok,
-                    "reason": rr.reason,
-                    "fitness": round(rr.fitness, 3),
-                    "rmse_m": round(rr.rmse_m, 5),
-                    "correction": [
-                        round(rr.correction.dx_m, 4),
-                        round(rr.correction.dy_m, 4),
-                        round(rr.correction.dyaw_rad, 4),
-                    ],
-                    "points": rr.n_points,
-                    "seconds": round(rr.seconds, 4),
-                }
-            )
-            if rr.ok and self.loop.on_reregistered is not None:
+                view, rr = self._look(frame, obj)
+            if rr is not None and rr.ok and self.loop.on_reregistered is not None:
                 self.loop.on_reregistered(self.name, rr.T_world_model, obj.scale, frame.stamp_s)
             last_view = view
             if frames >= cl.max_frames:
@@ -383,6 +342,69 @@ class ClosedLoopActions(WorldGraspActions):
         if self._approach is not None and np.allclose(self._approach[0], T_world_grasp):
             return self._approach[1]
         return super().approach_path(T_world_grasp, approach_s)
+
+    def _look(self, frame: Any, obj: TrackedObject) -> tuple[Any, Any]:
+        """One frame: cut the target out around its predicted pose, re-register, update the track.
+
+        When that fails (the target is not where it was predicted: pushed, or the belt changed
+        speed) the target is looked for again in a wider gate, from its observed piece's centre.
+        Returns the view the check is made on and the re-registration (None when nothing was usable).
+        """
+        w = self.world
+        cl = self.cfg.closed_loop
+        track = self.loop.tracks.get(self.name)
+        T_pred = self.loop.predicted_pose(self.name, frame.stamp_s)
+        tcp = tcp_at_capture(frame, w.camera.T_flange_camera, w.gripper.spec)
+        box = predicted_box(T_pred, obj.model.mesh.bounds, obj.scale)
+        view = cut_out_target(
+            frame, tcp, w.gripper.spec, w.gripper.width_m(), box, w.cell.belt.top_z_m, cl.view
+        )
+        rr = reregister(obj.model, obj.scale, T_pred, view, cl.reregistration) if view.usable else None
+        how = "predicted"
+        if rr is None or not rr.ok:
+            wide = dataclasses.replace(cl.view, margin_m=cl.reacquire_margin_m)
+            view_w = cut_out_target(
+                frame, tcp, w.gripper.spec, w.gripper.width_m(), box, w.cell.belt.top_z_m, wide
+            )
+            if view_w.usable:
+                T_start = T_pred.copy()
+                T_start[:2, 3] += view_w.target_points_world[:, :2].mean(axis=0) - box.T_parent_box[:2, 3]
+                relaxed = dataclasses.replace(cl.reregistration, max_correction_m=cl.reacquire_margin_m)
+                rr_w = reregister(obj.model, obj.scale, T_start, view_w, relaxed)
+                shift = float(np.linalg.norm(rr_w.T_world_model[:2, 3] - T_pred[:2, 3]))
+                if rr_w.ok and shift <= cl.reacquire_max_m:
+                    view, rr, how = view_w, rr_w, "reacquired"
+        if rr is not None and rr.ok:
+            # A large turn from a partial view of a near-symmetric shape (a can matched to a brick)
+            # is not trusted: the position is, the yaw is left to the track.
+            dyaw = _yaw_between(T_pred, rr.T_world_model)
+            yaw_ok = track.symmetry in ("none", "box") and abs(dyaw) <= cl.max_yaw_step_rad
+            m = PoseMeasurement.from_transform(
+                rr.T_world_model,
+                cl.tracker.pregrasp,
+                track.predict(frame.stamp_s).T_planar_object,
+                use_yaw=yaw_ok,
+            )
+            self.loop.tracks.update(self.name, frame.stamp_s, m)
+        entry: dict[str, Any] = {"stamp_s": round(frame.stamp_s, 4), "points": view.n_target, "how": how}
+        if rr is not None:
+            entry.update(
+                {
+                    "ok": rr.ok,
+                    "reason": rr.reason,
+                    "fitness": round(rr.fitness, 3),
+                    "rmse_m": round(rr.rmse_m, 5),
+                    "correction": np.round(
+                        [*(rr.T_world_model[:2, 3] - T_pred[:2, 3]), _yaw_between(T_pred, rr.T_world_model)],
+                        4,
+                    ).tolist(),
+                    "seconds": round(rr.seconds, 4),
+                }
+            )
+        else:
+            entry.update({"ok": False, "reason": "too few target points in view"})
+        self.log["reregistrations"].append(entry)
+        return view, rr
 
     def _planned_model_pose(self, T_world_grasp: FloatArray, t_close_s: float) -> FloatArray:
         """Where the plan put the target for this grasp: its global pose moved like the grasp was."""
@@ -506,6 +528,12 @@ def contacts_in_view(
         u, v = K.fx_px * x / z + K.cx_px, K.fy_px * y / z + K.cy_px
         out[i] = margin <= u <= K.width_px - margin and margin <= v <= K.height_px - margin
     return out
+
+
+def _yaw_between(T_a: FloatArray, T_b: FloatArray) -> float:
+    """Turn (rad) about world z from pose ``T_a`` to ``T_b`` (4, 4), in [-π, π)."""
+    R = T_b[:3, :3] @ T_a[:3, :3].T
+    return float(np.arctan2(R[1, 0], R[0, 0]))
 
 
 def _rotation_angle(R: FloatArray) -> float:

@@ -89,6 +89,9 @@ class ClosedLoopConfig:
         max_frames: most frames cut and re-registered per wait (the newest's correction is used).
         max_yaw_step_rad: a re-registration that turns the target more than this is trusted for
             its position only (a partial view of a near-symmetric shape turns freely).
+        reacquire_margin_m: when the target is not found where predicted, it is looked for in a gate
+            grown by this, from its observed piece's centre.
+        reacquire_max_m: ... and accepted at most this far (x-y) from the prediction.
         hover_clearance_m: a hand waiting above the clutter keeps its fingertips this far above
             the clutter's top (the objects pass under it).
         max_backoff_m: the longest back-off along the approach a waiting hand takes.
@@ -109,6 +112,8 @@ class ClosedLoopConfig:
     observe_window_s: float = 0.3
     max_frames: int = 6
     max_yaw_step_rad: float = 0.2
+    reacquire_margin_m: float = 0.06
+    reacquire_max_m: float = 0.07
     hover_clearance_m: float = 0.015
     max_backoff_m: float = 0.2
     max_correction_m: float = 0.03
