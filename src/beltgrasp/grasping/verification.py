@@ -74,6 +74,9 @@ class VerificationConfig:
             to the nearest observed target point at a depth the jaws span.
         min_points_between_jaws: observed target points that must lie between the open jaws.
         neighbour_margin_m: growth of the swept hand's boxes against the other objects' points.
+        belt_slack_m: how far into the planner's belt margin a corrected grasp may sink. The planner
+            lifts grasps that reach into the belt to exactly the margin; a planar correction keeps
+            their height only to rounding, and the margin is a clearance, not contact.
 
     The sweep's length (the pregrasp back-off), the pre-close opening and the belt margin are the
     static planner's (:class:`StaticPlannerConfig`), given to :func:`verify_grasps`: one source for
@@ -83,6 +86,7 @@ class VerificationConfig:
     max_contact_distance_m: float = 0.015
     min_points_between_jaws: int = 8
     neighbour_margin_m: float = 0.005
+    belt_slack_m: float = 0.0005
 
     def __post_init__(self) -> None:
         if not self.max_contact_distance_m > 0.0:
@@ -275,7 +279,7 @@ def verify_grasps(
 
     fail(w > gripper.stroke_m, "too_wide")
     if belt is not None:
-        fail(lowest < belt.top_z_m + plan.belt_margin_m, "below_belt")
+        fail(lowest < belt.top_z_m + plan.belt_margin_m - cfg.belt_slack_m, "below_belt")
     seen = (
         np.ones((k, 2), dtype=bool)
         if contact_seen is None

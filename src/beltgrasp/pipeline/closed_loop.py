@@ -361,6 +361,7 @@ class ClosedLoopActions(WorldGraspActions):
         )
         rr = reregister(obj.model, obj.scale, T_pred, view, cl.reregistration) if view.usable else None
         how = "predicted"
+        reacquired: dict[str, Any] = {}
         if rr is None or not rr.ok:
             wide = dataclasses.replace(cl.view, margin_m=cl.reacquire_margin_m)
             view_w = cut_out_target(
@@ -372,8 +373,11 @@ class ClosedLoopActions(WorldGraspActions):
                 relaxed = dataclasses.replace(cl.reregistration, max_correction_m=cl.reacquire_margin_m)
                 rr_w = reregister(obj.model, obj.scale, T_start, view_w, relaxed)
                 shift = float(np.linalg.norm(rr_w.T_world_model[:2, 3] - T_pred[:2, 3]))
+                reacquired = {"ok": rr_w.ok, "reason": rr_w.reason, "shift_m": round(shift, 4)}
                 if rr_w.ok and shift <= cl.reacquire_max_m:
                     view, rr, how = view_w, rr_w, "reacquired"
+            else:
+                reacquired = {"ok": False, "reason": f"{view_w.n_target} points in the wide gate"}
         if rr is not None and rr.ok:
             # A large turn from a partial view of a near-symmetric shape (a can matched to a brick)
             # is not trusted: the position is, the yaw is left to the track.
@@ -387,6 +391,8 @@ class ClosedLoopActions(WorldGraspActions):
             )
             self.loop.tracks.update(self.name, frame.stamp_s, m)
         entry: dict[str, Any] = {"stamp_s": round(frame.stamp_s, 4), "points": view.n_target, "how": how}
+        if reacquired:
+            entry["reacquire"] = reacquired
         if rr is not None:
             entry.update(
                 {
