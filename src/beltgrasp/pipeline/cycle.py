@@ -30,7 +30,7 @@ from beltgrasp.objects.database import ObjectDatabase
 from beltgrasp.perception.segmentation import Segmenter
 from beltgrasp.perception.speed_types import SpeedEstimate
 from beltgrasp.pipeline.actions import WorldGraspActions, lift_and_place, recover_from_stop
-from beltgrasp.pipeline.closed_loop import ClosedLoop, ClosedLoopActions, Reregistered
+from beltgrasp.pipeline.closed_loop import ClosedLoopActions
 from beltgrasp.pipeline.config import PipelineConfig
 from beltgrasp.pipeline.stages import (
     GlobalObservation,
@@ -44,6 +44,7 @@ from beltgrasp.pipeline.stages import (
     similarity_matching,
     static_planning,
 )
+from beltgrasp.pipeline.tracked_clutter import Reregistered, TrackedClutter
 from beltgrasp.robot.cartesian import UnreachableError, linear_path
 
 log = logging.getLogger(__name__)
@@ -119,7 +120,7 @@ def dynamic_grasping(
     targets: int,
     config: PipelineConfig,
     on_grasped: GraspObserver | None = None,
-    loop: ClosedLoop | None = None,
+    loop: TrackedClutter | None = None,
 ) -> list[dict[str, Any]]:
     """Step 5: Algorithm 1 for the first ``targets`` objects of the sequence, with pick and place.
 
@@ -150,7 +151,9 @@ def dynamic_grasping(
             if loop is not None
             else (motion if k == 0 else motion.delayed(t_2))
         )
-        actions: WorldGraspActions = loop.actions_for(entry.name) if loop is not None else paper_actions
+        actions: WorldGraspActions = (
+            ClosedLoopActions(loop, entry.name) if loop is not None else paper_actions
+        )
 
         def check_at(
             offset: NDArray[np.float64],
@@ -208,7 +211,7 @@ def dynamic_grasping(
             if on_grasped is not None:
                 on_grasped(k, record, "retry")
             m = loop.motion_for(entry.name, world.clock.now_s())
-            actions = loop.actions_for(entry.name)
+            actions = ClosedLoopActions(loop, entry.name)
         record["earlier_tries"] = earlier
         if attempt.grasped:
             lifted = None if on_grasped is None else functools.partial(on_grasped, k, record, "lifted")
@@ -319,7 +322,7 @@ def run_task_cycle(
         loop = None
         if cfg.execution.mode == "closed":
             with world.clock.compute("closed_loop:tracks"):
-                loop = ClosedLoop.start(
+                loop = TrackedClutter.start(
                     world,
                     cfg,
                     result.plan,
