@@ -87,4 +87,3 @@ def test_jaws_closing_on_nothing_are_noticed_and_the_target_tried_again(
     assert first["closed_width_m"] < 0.01
     # The target is tried again (it counts once for ER, performed by the missed try).
     assert attempt["try"] == 1 and attempt["performed"]
-
