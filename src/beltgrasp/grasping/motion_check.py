@@ -79,7 +79,10 @@ class MotionCheckConfig:
             :attr:`~beltgrasp.grasping.static_types.StaticPlannerConfig.link_radius_m`: the real
             links are 3.8-4 cm; the rest is margin).
         upper_arm_radius_m: radius of the upper arm's and elbow's capsules (5-5.5 cm real).
-        hand_margin_m: growth of the hand's boxes against the clutter (not against the target).
+        hand_margin_m: growth of the hand's boxes against the clutter.
+        target_margin_m: growth of the hand's boxes against the target: 0 for an approach, which
+            brings the open jaws around it by design; more for a move to a pregrasp, which must
+            stay clear of it by the prediction's error.
         belt_margin_m: the links' capsules and the hand's boxes must stay this far above the belt.
         clearance_horizon_m: clearances are exact up to this; points farther than it from every
             link may be skipped, so a motion's :attr:`MotionCheck.min_clearance_m` may read inf.
@@ -96,6 +99,7 @@ class MotionCheckConfig:
     link_radius_m: float = 0.045
     upper_arm_radius_m: float = 0.06
     hand_margin_m: float = 0.005
+    target_margin_m: float = 0.0
     belt_margin_m: float = 0.0
     clearance_horizon_m: float = 0.05
     links: tuple[str, ...] = LINK_NAMES
@@ -111,6 +115,7 @@ class MotionCheckConfig:
             "link_radius_m",
             "upper_arm_radius_m",
             "hand_margin_m",
+            "target_margin_m",
             "belt_margin_m",
             "clearance_horizon_m",
         ):
@@ -579,9 +584,10 @@ def motion_is_clear(
         start_time_s: world time at which the motion starts.
         config: sampling, radii and margins.
         target_points_at: the points of the object the motion ends grasping, or None. They are
-            checked against the links like the clutter, but against the hand without its margin:
-            an approach brings the open jaws around them by design (within the pre-close
-            clearance), and :func:`~beltgrasp.grasping.verification.verify_grasps` owns that test.
+            checked against the links like the clutter, and against the hand with the config's
+            ``target_margin_m`` (0 by default: an approach brings the open jaws around them by
+            design, within the pre-close clearance, and
+            :func:`~beltgrasp.grasping.verification.verify_grasps` owns that test).
         belt: the cell's belt, or None to skip the belt.
         flange_boxes: more boxes checked as part of the hand, in the flange frame (a wrist camera's
             housing; a turned box counts as its axis-aligned bound in the TCP frame).
@@ -614,7 +620,7 @@ def motion_is_clear(
         caps_b = {n: (a[sl], b[sl]) for n, (a, b) in caps.items()}
         for obstacle, fn, margin in (
             ("clutter", points_at, cfg.hand_margin_m),
-            ("target", target_points_at, 0.0),
+            ("target", target_points_at, cfg.target_margin_m),
         ):
             if fn is None:
                 continue

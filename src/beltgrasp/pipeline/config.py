@@ -105,7 +105,9 @@ class ClosedLoopConfig:
         view: cutting the target out of a pregrasp frame.
         reregistration: re-registering the reference to it.
         verification: checking a grasp against what is seen.
-        motion: checking a joint move against the clutter.
+        motion: checking a move to a pregrasp against the clutter: the hand keeps 1 cm from the
+            neighbours and 2 cm from the target (the predictions err by several millimetres, and a
+            hand that touches an object on its way stops the arm).
     """
 
     observe_fps_hz: float = 15.0
@@ -125,7 +127,9 @@ class ClosedLoopConfig:
     view: PregraspViewConfig = field(default_factory=PregraspViewConfig)
     reregistration: ReregistrationConfig = field(default_factory=ReregistrationConfig)
     verification: VerificationConfig = field(default_factory=VerificationConfig)
-    motion: MotionCheckConfig = field(default_factory=MotionCheckConfig)
+    motion: MotionCheckConfig = field(
+        default_factory=lambda: MotionCheckConfig(hand_margin_m=0.01, target_margin_m=0.02)
+    )
 
     def __post_init__(self) -> None:
         if self.observe_fps_hz <= 0.0 or self.max_frames < 1 or self.max_retries < 0:
