@@ -155,6 +155,9 @@ class ClosedLoopActions(WorldGraspActions):
         # since the joint limits can stretch it beyond approach_s (a long descent from a high wait).
         t_close = max(t_close_s, w.clock.now_s() + self.cfg.dynamic.approach_s)
         T_corrected = self.loop.predicted_pose(self.name, t_close) @ T_model_grasp
+        if last_view is not None:
+            T_model_grasp = T_model_grasp @ self._centring(T_corrected, width_m, t_close, last_view)
+            T_corrected = self.loop.predicted_pose(self.name, t_close) @ T_model_grasp
         try:
             path = self.approach_path(T_corrected, self.cfg.dynamic.approach_s)
             if path.duration_s > t_close - w.clock.now_s() + 1e-3:
@@ -270,10 +273,7 @@ class ClosedLoopActions(WorldGraspActions):
         if view is not None:
             with self.world.clock.compute("closed_loop:verification"):
                 dt = t_close_s - view.stamp_s
-                target = view.target_points_world + (
-                    self.loop.displacement_at(self.name, t_close_s)
-                    - self.loop.displacement_at(self.name, view.stamp_s)
-                )
+                target = self._target_seen(view, t_close_s)
                 other = view.other_points_world + np.array([self.speed_m_s * dt, 0.0, 0.0])
                 # The jaws open for the object as seen: a reference narrower than the object (a
                 # scaled model of another shape) would put the pads on its edges.
@@ -309,6 +309,37 @@ class ClosedLoopActions(WorldGraspActions):
         self.log["executed"] = entry
         return GraspDecision(T_corrected, width_m)
 
+    def _centring(self, T_world_grasp: FloatArray, width_m: float, t_close_s: float, view: Any) -> FloatArray:
+        """A move (4, 4, TCP frame) along the jaw axis that centres the jaws on the target as seen.
+
+        The jaws close symmetrically about the TCP: a grasp off the object's middle (a reference of
+        another shape, a registration a few millimetres off) pushes it aside as the first pad
+        touches. Only when both contacts were in view (a half-seen object's middle is not its
+        middle) and the move is at most ``max_centring_m``.
+        """
+        move = np.eye(4)
+        cl = self.cfg.closed_loop
+        if cl.max_centring_m <= 0.0:
+            return move
+        if not contacts_in_view(T_world_grasp, width_m, view, t_close_s, self.loop, self.name).all():
+            return move
+        target = view.target_points_world + (
+            self.loop.displacement_at(self.name, t_close_s)
+            - self.loop.displacement_at(self.name, view.stamp_s)
+        )
+        offset = seen_middle_m(T_world_grasp, target, self.world.gripper.spec)
+        if offset is not None and 1e-4 < abs(offset) <= cl.max_centring_m:
+            move[1, 3] = offset
+            self.log["centring_m"] = round(offset, 4)
+        return move
+
+    def _target_seen(self, view: Any, t_s: float) -> FloatArray:
+        """The target's points in ``view`` moved with its track to where they will be at ``t_s``."""
+        loop = self.loop
+        return view.target_points_world + (
+            loop.displacement_at(self.name, t_s) - loop.displacement_at(self.name, view.stamp_s)
+        )
+
     def _reject(self, reason: str, entry: dict[str, Any]) -> GraspDecision:
         entry["rejected"] = reason
         self.log["checks"].append(entry)
@@ -324,12 +355,13 @@ class ClosedLoopActions(WorldGraspActions):
             return cam.stream(duration_s, fps)
 
 
-def seen_width_m(T_world_grasp: FloatArray, target_points_world: FloatArray, gripper: Any) -> float:
-    """The opening (m) the target's observed points ask for between the jaws, centred on the TCP:
-    twice the farthest point from the jaw plane, of the points the fingers would pass (at a depth
-    the fingers span, within their width across)."""
+def _between_the_fingers(
+    T_world_grasp: FloatArray, target_points_world: FloatArray, gripper: Any
+) -> FloatArray:
+    """Jaw-axis coordinates (k,) of the target's points the fingers would pass (at a depth the
+    fingers span, within their width across), TCP frame."""
     if len(target_points_world) == 0:
-        return 0.0
+        return np.zeros(0)
     T_tcp_world = invert(T_world_grasp)
     p = target_points_world @ T_tcp_world[:3, :3].T + T_tcp_world[:3, 3]
     between = (
@@ -337,7 +369,21 @@ def seen_width_m(T_world_grasp: FloatArray, target_points_world: FloatArray, gri
         & (p[:, 2] <= gripper.fingertip_z_m)
         & (np.abs(p[:, 0]) <= gripper.finger_width_m / 2.0 + 0.005)
     )
-    return float(2.0 * np.abs(p[between, 1]).max()) if between.any() else 0.0
+    return p[between, 1]
+
+
+def seen_width_m(T_world_grasp: FloatArray, target_points_world: FloatArray, gripper: Any) -> float:
+    """The opening (m) the target's observed points ask for between the jaws, centred on the TCP:
+    twice the farthest point from the jaw plane, of the points the fingers would pass."""
+    y = _between_the_fingers(T_world_grasp, target_points_world, gripper)
+    return float(2.0 * np.abs(y).max()) if len(y) else 0.0
+
+
+def seen_middle_m(T_world_grasp: FloatArray, target_points_world: FloatArray, gripper: Any) -> float | None:
+    """Where (m, along the jaw axis from the TCP) the middle of the target's observed points between
+    the fingers lies, or None when none are."""
+    y = _between_the_fingers(T_world_grasp, target_points_world, gripper)
+    return float((y.max() + y.min()) / 2.0) if len(y) else None
 
 
 def contacts_in_view(

@@ -98,6 +98,8 @@ class ClosedLoopConfig:
         max_correction_m: a correction of the grasp's position beyond this (x-y) rejects it: the
             object is not where it was planned for and the grasp is planned again.
         max_correction_rad: the same for the grasp's rotation.
+        max_centring_m: the grasp is moved along its jaw axis onto the middle of the target as seen
+            between the fingers, by at most this (0: never).
         miss_width_fraction: jaws closed below this share of the planned width closed on nothing.
         miss_min_width_m: ... or below this opening, whatever the planned width.
         max_retries: tries of the same target after a miss (while the belt allows).
@@ -120,6 +122,7 @@ class ClosedLoopConfig:
     max_backoff_m: float = 0.2
     max_correction_m: float = 0.03
     max_correction_rad: float = 0.35
+    max_centring_m: float = 0.02
     miss_width_fraction: float = 0.4
     miss_min_width_m: float = 0.004
     max_retries: int = 1
