@@ -19,6 +19,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from beltgrasp.cell import Cell
+from beltgrasp.errors import ArmStoppedError
 from beltgrasp.geometry.camera import PinholeIntrinsics
 from beltgrasp.robot.gripper import GripperSpec
 from beltgrasp.robot.trajectory import JointLimits, JointTrajectory
@@ -156,6 +157,12 @@ class Arm(Protocol):
 
     def clear_fault(self) -> None:
         """Unlock a protective stop so the arm accepts motions again."""
+        ...
+
+    @property
+    def fault(self) -> ArmStoppedError | None:
+        """The protective stop that holds the arm (it may come while the arm stands still, pushed
+        by what the belt brings), or None."""
         ...
 
 

@@ -77,7 +77,9 @@ class ScriptedRobot:
 
     checks_motions = False
 
-    def path_is_clear(self, T_world_grasp: np.ndarray, q_grasp_rad: np.ndarray, width_m: float) -> bool:
+    def path_is_clear(
+        self, T_world_grasp: np.ndarray, q_grasp_rad: np.ndarray, width_m: float, t_close_s: float
+    ) -> bool:
         return not any(abs(T_world_grasp[0, 3] - x) < 1e-9 for x in self.blocked_x_m)
 
     def wait_for_object(

@@ -159,10 +159,14 @@ class GraspActions(Protocol):
         ...
 
     def path_is_clear(
-        self, T_world_grasp: NDArray[np.float64], q_grasp_rad: NDArray[np.float64], width_m: float
+        self,
+        T_world_grasp: NDArray[np.float64],
+        q_grasp_rad: NDArray[np.float64],
+        width_m: float,
+        t_close_s: float,
     ) -> bool:
-        """Whether the move from here to this grasp's pregrasp (the hand opening for ``width_m``)
-        keeps clear of the clutter."""
+        """Whether the move from here to this grasp's pregrasp (the hand opening for ``width_m``),
+        and the wait there until the approach that closes at ``t_close_s``, keep clear of the clutter."""
         ...
 
     def wait_for_object(
@@ -326,7 +330,7 @@ def _algorithm_1(
                 FeasibleGrasps(check.grasps, feasible, check.q_rad), robot.joint_positions(), limit
             )
             while best is not None and not robot.path_is_clear(
-                check.grasps.T_frame_grasp[best], check.q_rad[best], float(check.grasps.width_m[best])
+                check.grasps.T_frame_grasp[best], check.q_rad[best], float(check.grasps.width_m[best]), t_n
             ):
                 feasible[best] = False
                 blocked += 1

@@ -42,7 +42,11 @@ class WorldGraspActions:
     """The paper's execution sets the opening before it approaches."""
 
     def path_is_clear(
-        self, T_world_grasp: NDArray[np.float64], q_grasp_rad: NDArray[np.float64], width_m: float
+        self,
+        T_world_grasp: NDArray[np.float64],
+        q_grasp_rad: NDArray[np.float64],
+        width_m: float,
+        t_close_s: float,
     ) -> bool:
         """The paper's execution does not check the joint move to a pregrasp."""
         return True
@@ -52,7 +56,19 @@ class WorldGraspActions:
     ) -> GraspDecision:
         """The paper's execution waits for the object and executes the planned grasp."""
         self.world.clock.wait(wait_s, "wait_for_object")
+        self.raise_if_stopped()
         return GraspDecision(T_world_grasp, width_m)
+
+    def raise_if_stopped(self) -> None:
+        """Raise the protective stop that came while the arm stood still (the belt pushed an
+        object into the waiting hand): the attempt ends as a collision, as one during a motion does.
+
+        Raises:
+            ArmStoppedError: the arm is stopped.
+        """
+        fault = self.world.arm.fault
+        if fault is not None:
+            raise fault
 
     def pregrasp_of(self, T_world_grasp: NDArray[np.float64]) -> NDArray[np.float64]:
         back = self.cfg.static.pregrasp_distance_m

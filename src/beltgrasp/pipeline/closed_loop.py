@@ -60,7 +60,12 @@ class ClosedLoopActions(WorldGraspActions):
         super().__init__(loop.world, loop.speed_m_s, loop.config)
         self.loop = loop
         self.name = name
-        self.log: dict[str, Any] = {"reregistrations": [], "blocked_moves": 0, "checks": []}
+        self.log: dict[str, Any] = {
+            "reregistrations": [],
+            "blocked_moves": 0,
+            "blocked_by": {},
+            "checks": [],
+        }
         self._approach: tuple[FloatArray, JointTrajectory] | None = None
 
     checks_motions = True
@@ -95,27 +100,34 @@ class ClosedLoopActions(WorldGraspActions):
         return T
 
     # -- the move to a pregrasp ------------------------------------------------------------------------
-    def path_is_clear(self, T_world_grasp: FloatArray, q_grasp_rad: FloatArray, width_m: float) -> bool:
-        """Whether the joint move from here to this grasp's pregrasp keeps clear of every object."""
+    def path_is_clear(
+        self, T_world_grasp: FloatArray, q_grasp_rad: FloatArray, width_m: float, t_close_s: float
+    ) -> bool:
+        """Whether the joint move from here to this grasp's pregrasp, and the wait there until the
+        approach, keep clear of every object (the belt brings them to the waiting hand)."""
         q_pre = self.kin.ik_nearest(self.pregrasp_of(T_world_grasp), q_grasp_rad)
         if q_pre is None:
             return False
-        traj = plan_point_to_point(self.world.arm.joint_positions(), q_pre, self.world.arm.limits)
-        with self.world.clock.compute("closed_loop:motion_check"):
+        w = self.world
+        move = plan_point_to_point(w.arm.joint_positions(), q_pre, w.arm.limits)
+        hold_s = t_close_s - self.cfg.dynamic.approach_s - (w.clock.now_s() + move.duration_s)
+        with w.clock.compute("closed_loop:motion_check"):
             check = motion_is_clear(
-                traj,
+                _then_hold(move, hold_s),
                 self.kin,
-                self.world.gripper.spec,
-                max(self.world.gripper.width_m(), self.pre_close_width(width_m)),
+                w.gripper.spec,
+                max(w.gripper.width_m(), self.pre_close_width(width_m)),
                 lambda t: self.loop.clutter_points_at(t, skip=self.name),
-                self.world.clock.now_s(),
+                w.clock.now_s(),
                 self.cfg.closed_loop.motion,
                 target_points_at=lambda t: self.loop.object_points_at(self.name, t),
-                belt=self.world.cell.belt,
-                flange_boxes=(camera_housing_box(self.world.camera.T_flange_camera),),
+                belt=w.cell.belt,
+                flange_boxes=(camera_housing_box(w.camera.T_flange_camera),),
             )
         if not check.clear:
             self.log["blocked_moves"] += 1
+            what = f"{check.hit_link}/{check.hit_box or '-'} on the {check.hit_obstacle}"
+            self.log["blocked_by"][what] = self.log["blocked_by"].get(what, 0) + 1
             log.debug(
                 "%s: the move to a pregrasp would hit the %s with the %s",
                 self.name,
@@ -151,6 +163,7 @@ class ClosedLoopActions(WorldGraspActions):
             if frames >= cl.max_frames:
                 break
         w.clock.wait_until(t_end, "wait_for_object")
+        self.raise_if_stopped()
         # Close where the target will be when the approach ends: the approach is planned first,
         # since the joint limits can stretch it beyond approach_s (a long descent from a high wait).
         t_close = max(t_close_s, w.clock.now_s() + self.cfg.dynamic.approach_s)
@@ -409,6 +422,15 @@ def contacts_in_view(
         u, v = K.fx_px * x / z + K.cx_px, K.fy_px * y / z + K.cy_px
         out[i] = margin <= u <= K.width_px - margin and margin <= v <= K.height_px - margin
     return out
+
+
+def _then_hold(move: JointTrajectory, hold_s: float) -> JointTrajectory:
+    """``move`` followed by standing still at its end for ``hold_s`` (nothing when not positive)."""
+    if hold_s <= 1e-3:
+        return move
+    return JointTrajectory(
+        np.append(move.times_s, move.duration_s + hold_s), np.vstack([move.positions_rad, move.end])
+    )
 
 
 def _yaw_between(T_a: FloatArray, T_b: FloatArray) -> float:

@@ -100,7 +100,9 @@ class ClosedLoopConfig:
         max_correction_rad: the same for the grasp's rotation.
         max_centring_m: the grasp is moved along its jaw axis onto the middle of the target as seen
             between the fingers, by at most this (0: never).
-        miss_width_fraction: jaws closed below this share of the planned width closed on nothing.
+        miss_width_fraction: jaws closed below this share of the planned width closed on nothing
+            (low: a reference of another size puts the planned width well off the object's, and a
+            box held across its narrow side is no miss).
         miss_min_width_m: ... or below this opening, whatever the planned width.
         max_retries: tries of the same target after a miss (while the belt allows).
         tracker: the objects' Kalman tracks.
@@ -118,12 +120,12 @@ class ClosedLoopConfig:
     max_yaw_step_rad: float = 0.2
     reacquire_margin_m: float = 0.06
     reacquire_max_m: float = 0.07
-    hover_clearance_m: float = 0.015
+    hover_clearance_m: float = 0.03
     max_backoff_m: float = 0.2
     max_correction_m: float = 0.03
     max_correction_rad: float = 0.35
     max_centring_m: float = 0.02
-    miss_width_fraction: float = 0.4
+    miss_width_fraction: float = 0.15
     miss_min_width_m: float = 0.004
     max_retries: int = 1
     tracker: ObjectTrackerConfig = field(default_factory=ObjectTrackerConfig)

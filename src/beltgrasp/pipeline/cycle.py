@@ -204,7 +204,13 @@ def dynamic_grasping(
                 entry.name,
                 1e3 * world.gripper.width_m(),
             )
-            back_off(world, actions, config)
+            try:
+                back_off(world, actions, config, attempt.width_m or world.gripper.spec.stroke_m)
+            except ArmStoppedError as exc:
+                log.warning("%s: %s while backing off; no second try", entry.name, exc)
+                record["protective_stop_backing_off"] = dict(exc.details)
+                recover_from_stop(world, config)
+                break
             if attempt.grasp_index is not None:
                 excluded.add(attempt.grasp_index)
             earlier.append(record)
@@ -241,12 +247,18 @@ def is_miss(world: World, attempt: DynamicAttempt, config: PipelineConfig) -> bo
     return width < max(cl.miss_min_width_m, cl.miss_width_fraction * planned)
 
 
-def back_off(world: World, actions: WorldGraspActions, config: PipelineConfig) -> None:
-    """Open to the pre-close width and back straight out along the approach to the pregrasp."""
+def back_off(world: World, actions: WorldGraspActions, config: PipelineConfig, width_m: float) -> None:
+    """Back straight out along the approach to the pregrasp, then open for a grasp ``width_m`` wide.
+
+    The jaws stay closed on the way out (narrower than they came in): opened down in the clutter,
+    they would push into the neighbours.
+
+    Raises:
+        ArmStoppedError: something was hit on the way out.
+    """
     kin = kinematics_for(world)
     q = world.arm.joint_positions()
     T = kin.tcp_pose(q)
-    world.gripper.open(world.gripper.spec.stroke_m, blocking=True)
     T_pre = actions.pregrasp_of(T)
     try:
         world.arm.move(linear_path(kin, q, T_pre, config.dynamic.approach_s), "motion:back_off")
@@ -254,6 +266,7 @@ def back_off(world: World, actions: WorldGraspActions, config: PipelineConfig) -
         T_up = T.copy()
         T_up[2, 3] += config.execution.retreat_m
         world.arm.move(linear_path(kin, q, T_up, config.dynamic.approach_s), "motion:back_off")
+    world.gripper.open(actions.pre_close_width(width_m), blocking=True)
 
 
 def plan_cycle(

@@ -114,7 +114,7 @@ class SimArm:
         self._w = world
         self.limits = limits
         self.protective_stop_force_n = protective_stop_force_n
-        self.fault: ArmStoppedError | None = None
+        self._fault: ArmStoppedError | None = None
         self._contacts: RobotContacts | None = None
         self._grace_until_s = -1.0
         m = world.model
@@ -148,8 +148,8 @@ class SimArm:
         Raises:
             ArmStoppedError: the arm is in a protective stop (clear it with :meth:`clear_fault`).
         """
-        if self.fault is not None:
-            raise self.fault
+        if self._fault is not None:
+            raise self._fault
         q = self.joint_positions()
         if np.max(np.abs(trajectory.start - q)) > 1e-3:
             raise ValueError(
@@ -173,13 +173,18 @@ class SimArm:
         """
         end = self.start(trajectory)
         self._w.clock.advance(end - self._w.data.time, stage, "motion")
-        if self.fault is not None:
-            raise self.fault
+        if self._fault is not None:
+            raise self._fault
 
     def stop(self) -> None:
         """Stop now and hold the current configuration (a real arm decelerates within its limits)."""
         self._traj = None
         self._hold = self.joint_positions()
+
+    @property
+    def fault(self) -> ArmStoppedError | None:
+        """The protective stop that holds the arm, or None."""
+        return self._fault
 
     def clear_fault(self) -> None:
         """Unlock a protective stop: the arm accepts motions again.
@@ -187,7 +192,7 @@ class SimArm:
         The force check then rests for ``RECOVERY_GRACE_S``: the arm stopped in contact, and the
         move that backs it away starts against what it hit.
         """
-        self.fault = None
+        self._fault = None
         self._grace_until_s = float(self._w.data.time) + RECOVERY_GRACE_S
 
     def _check_forces(self) -> None:
@@ -197,7 +202,7 @@ class SimArm:
         hold: that force is the grip and the held load, internal to the hand, not an external push
         the arm's force sensing would feel.
         """
-        if self._contacts is None or self.fault is not None or self.protective_stop_force_n <= 0.0:
+        if self._contacts is None or self._fault is not None or self.protective_stop_force_n <= 0.0:
             return
         if self._w.data.time < self._grace_until_s:
             return
@@ -210,7 +215,7 @@ class SimArm:
         instance, part, force = worst
         t = float(self._w.data.time)
         self.stop()
-        self.fault = ArmStoppedError(
+        self._fault = ArmStoppedError(
             f"protective stop at t = {t:.2f} s: {force:.0f} N on the {part} "
             f"(limit {self.protective_stop_force_n:.0f} N)",
             "protective_stop",
