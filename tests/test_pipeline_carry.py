@@ -14,13 +14,17 @@ from beltgrasp.geometry.se3 import make_transform, rot_x, rot_z
 from beltgrasp.objects import open_database
 from beltgrasp.objects.model import PlacedObject
 from beltgrasp.pipeline import PipelineConfig, WorldGraspActions, kinematics_for, lift_and_place
+from beltgrasp.pipeline.actions import drop_point
 from beltgrasp.world.config import WorkcellConfig
 from beltgrasp.world.sim import SimWorld
 
 
-# Yaw 0.8 rad failed before the fix (the drop orientation forced a looping wrist turn).
-@pytest.mark.parametrize("yaw_rad", [0.0, 0.8, -1.6])
-def test_a_tall_can_held_low_is_carried_into_the_box(yaw_rad: float) -> None:
+# Yaw 0.8 rad failed before the fix (the drop orientation forced a looping wrist turn). Slots 1-4
+# are the box's quadrants, where the second and later objects of an episode go.
+@pytest.mark.parametrize(
+    ("yaw_rad", "slot"), [(0.0, 0), (0.8, 0), (-1.6, 0), (0.0, 1), (0.8, 2), (0.0, 3), (-1.6, 4)]
+)
+def test_a_tall_can_held_low_is_carried_into_the_box(yaw_rad: float, slot: int) -> None:
     can = open_database("builtin").get("002_master_chef_can")
     height_m = float(can.extents_m[2])
     x, y = -0.40, 0.55
@@ -39,11 +43,14 @@ def test_a_tall_can_held_low_is_carried_into_the_box(yaw_rad: float) -> None:
         actions.move_to_pregrasp(T_grasp, q_grasp, width_m)
         actions.approach_and_grasp(T_grasp, width_m, 0.5)
         assert world.gripper.width_m() == pytest.approx(width_m, abs=0.01)  # closed on the can
-        times = lift_and_place(world, config)
+        times = lift_and_place(world, config, slot=slot)
         world.clock.wait(1.0, "settle")
         p = world.object_pose(0)[:3, 3]
         box = wcfg.box
         assert abs(p[0] - box.center_x_m) < box.inner_size_m[0] / 2
         assert abs(p[1] - box.center_y_m) < box.inner_size_m[1] / 2
+        # In its slot's quadrant (or at the centre): the objects dropped before stay clear.
+        drop_x, drop_y = drop_point(box, slot)
+        assert np.hypot(p[0] - drop_x, p[1] - drop_y) < 0.06
         assert p[2] < box.floor_z_m + box.inner_size_m[2]  # inside, below the rim
         assert times["lifted_s"] < times["carried_s"] <= times["released_s"]

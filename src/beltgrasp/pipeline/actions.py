@@ -9,6 +9,7 @@ from collections.abc import Callable
 import numpy as np
 from numpy.typing import NDArray
 
+from beltgrasp.cell import BoxConfig
 from beltgrasp.errors import ArmStoppedError
 from beltgrasp.geometry.se3 import make_transform
 from beltgrasp.grasping.dynamic_planner import GraspDecision
@@ -129,11 +130,13 @@ def lift_and_place(
     config: PipelineConfig,
     on_lifted: Callable[[], None] | None = None,
     times: dict[str, float] | None = None,
+    slot: int = 0,
 ) -> dict[str, float]:
     """Lift straight up, carry to the box, open; returns the phase end times (world clock).
 
     ``times`` (optional) is filled as the phases end, so a caller keeps them when a phase fails
-    (a protective stop on the way to the box).
+    (a protective stop on the way to the box). ``slot`` picks where in the box the object is let
+    go (:func:`drop_point`): the objects placed before may stand above the rim.
     """
     kin = kinematics_for(world)
     ex = config.execution
@@ -154,9 +157,9 @@ def lift_and_place(
     times["lifted_s"] = world.clock.now_s()
     if on_lifted is not None:
         on_lifted()
+    drop_x, drop_y = drop_point(box, slot)
     T_drop = make_transform(
-        np.diag([1.0, -1.0, -1.0]),
-        [box.center_x_m, box.center_y_m, max(box.floor_z_m + ex.drop_height_m, clear_z)],
+        np.diag([1.0, -1.0, -1.0]), [drop_x, drop_y, max(box.floor_z_m + ex.drop_height_m, clear_z)]
     )
     limits = world.arm.limits.scaled(ex.carry_speed_fraction)
     # Swing over on the base joint alone, so the arm keeps the lifted pose's shape: a straight
@@ -185,6 +188,21 @@ def lift_and_place(
     world.gripper.open()
     times["released_s"] = world.clock.now_s()
     return times
+
+
+_DROP_SLOTS = ((0.0, 0.0), (1.0, 1.0), (-1.0, -1.0), (1.0, -1.0), (-1.0, 1.0))
+"""The box's drop points, as shares of a quarter of its inner size from its centre: the centre,
+then the corners of its middle half in turn."""
+
+
+def drop_point(box: BoxConfig, slot: int) -> tuple[float, float]:
+    """Where (x, y, world) the ``slot``-th object is let go: the first one over the box's centre,
+    the next ones over its quadrants in turn, away from what was dropped before."""
+    sx, sy = _DROP_SLOTS[slot % len(_DROP_SLOTS)]
+    return (
+        box.center_x_m + sx * box.inner_size_m[0] / 4.0,
+        box.center_y_m + sy * box.inner_size_m[1] / 4.0,
+    )
 
 
 def recover_from_stop(world: World, config: PipelineConfig) -> None:

@@ -223,7 +223,7 @@ def dynamic_grasping(
             lifted = None if on_grasped is None else functools.partial(on_grasped, k, record, "lifted")
             record["phase_times"] = {}
             try:
-                lift_and_place(world, config, lifted, record["phase_times"])
+                lift_and_place(world, config, lifted, record["phase_times"], slot=len(records))
             except ArmStoppedError as exc:
                 # Something was hit on the way to the box: stop, back off, let go; the judge
                 # classifies what became of the object.
