@@ -209,12 +209,30 @@ def recover_from_stop(world: World, config: PipelineConfig) -> None:
     """After a protective stop: unlock the arm, back straight up out of the clutter, open the hand.
 
     Backing away comes first: the hand rests on what it hit, and opening the jaws there would push
-    into it again.
+    into it again. If backing away stops the arm too (the fingers drag what they touch), the jaws
+    are opened and the arm backs away once more.
 
     Raises:
         TaskCycleError: the arm cannot be moved clear (the cycle cannot go on safely).
     """
-    world.arm.clear_fault()
+    for tries_left in (1, 0):
+        world.arm.clear_fault()
+        try:
+            _back_up(world, config)
+            break
+        except ArmStoppedError as exc:
+            if tries_left == 0:
+                raise TaskCycleError(
+                    f"the arm stopped again while backing away from a collision: {exc}"
+                ) from exc
+            log.warning("the arm stopped while backing away (%s); opening the jaws and trying again", exc)
+            world.arm.clear_fault()
+            world.gripper.open()
+    world.gripper.open()
+
+
+def _back_up(world: World, config: PipelineConfig) -> None:
+    """Move the TCP straight up by the retreat height (or the shoulder up, where a line is out of reach)."""
     kin = kinematics_for(world)
     q = world.arm.joint_positions()
     T_up = kin.tcp_pose(q)
@@ -225,6 +243,3 @@ def recover_from_stop(world: World, config: PipelineConfig) -> None:
         q_up = q.copy()
         q_up[1] -= 0.25  # shoulder up: clear of the belt without a straight line
         world.arm.move(plan_point_to_point(q, q_up, world.arm.limits), "motion:retreat")
-    except ArmStoppedError as exc:
-        raise TaskCycleError(f"the arm stopped again while backing away from a collision: {exc}") from exc
-    world.gripper.open()
