@@ -96,7 +96,8 @@ class ClosedLoopConfig:
             the clutter's top (the objects pass under it).
         max_backoff_m: the longest back-off along the approach a waiting hand takes.
         max_correction_m: a correction of the grasp's position beyond this (x-y) rejects it: the
-            object is not where it was planned for and the grasp is planned again.
+            object is not where it was planned for and the grasp is planned again (within it, the
+            corrected grasp is checked against what is seen, neighbours included).
         max_correction_rad: the same for the grasp's rotation.
         max_centring_m: the grasp is moved along its jaw axis onto the middle of the target as seen
             between the fingers, by at most this (0: never).
@@ -122,7 +123,7 @@ class ClosedLoopConfig:
     reacquire_max_m: float = 0.07
     hover_clearance_m: float = 0.03
     max_backoff_m: float = 0.2
-    max_correction_m: float = 0.03
+    max_correction_m: float = 0.05
     max_correction_rad: float = 0.35
     max_centring_m: float = 0.02
     miss_width_fraction: float = 0.15
