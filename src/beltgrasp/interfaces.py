@@ -76,6 +76,11 @@ class Clock(Protocol):
         """Context manager: the enclosed computation costs world time (measured × compute_time_scale)."""
         ...
 
+    def measure(self) -> float:
+        """The compute-time measure now, seconds (what :meth:`compute` times with): a stage's own
+        time budget counts the same seconds the world is charged."""
+        ...
+
     def charge_latency(self, stage: str, seconds: float) -> None:
         """Charge a configured latency (a stand-in for a model this machine does not run)."""
         ...

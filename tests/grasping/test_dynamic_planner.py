@@ -40,6 +40,9 @@ class ScriptedClock:
     def charge_latency(self, stage: str, seconds: float) -> None:
         self.t += seconds
 
+    def measure(self) -> float:
+        return self.t
+
     def wait(self, seconds: float, stage: str = "wait") -> None:
         if seconds > 0:
             self.entries.append(TimelineEntry(stage, self.t, seconds, "wait"))

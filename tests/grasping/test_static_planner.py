@@ -209,6 +209,19 @@ def test_priority_follows_eq1() -> None:
     assert np.all(np.diff(e.grasps.quality) <= 0)
 
 
+def test_the_window_T_is_counted_on_the_timer_given() -> None:
+    # A timer that jumps 4 s per reading: the window (5 s) closes after the first chunk of grasps, so
+    # the rest are "not checked in the time window", whatever the wall clock says.
+    g = stack([topdown((X0, 0.5), math.radians(a)) for a in range(0, 60, 2)])
+    objects = [obj("a", (X0, 0.5), grasps=g)]
+    cfg = StaticPlannerConfig(time_window_s=5.0, settle_into_object=False, chunk=8)
+    readings = iter(np.arange(0.0, 1000.0, 4.0))
+    e = plan_static(objects, KIN, config=cfg, cell=CELL, timer=lambda: float(next(readings))).sequence[0]
+    assert e.rejected.get("not_checked_in_time_window") == len(g) - 8
+    untimed = plan_static(objects, KIN, config=cfg, cell=CELL).sequence[0]
+    assert "not_checked_in_time_window" not in untimed.rejected
+
+
 def test_sequence_by_priority_and_removal_unblocks_a_neighbour() -> None:
     # a: two grasps, jaw along y. b, 8 cm downstream: one grasp with the jaw along x, whose upstream
     # finger cuts a; once a is planned (grasped first) it no longer blocks b.

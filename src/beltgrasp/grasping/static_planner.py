@@ -16,7 +16,7 @@ from __future__ import annotations
 import logging
 import math
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -92,8 +92,9 @@ def _rate(
     belt: BeltConfig,
     ik_cache: dict[int, tuple[FloatArray, int]],
     trees: dict[int, cKDTree],
+    timer: Callable[[], float],
 ) -> _Rating:
-    t0 = time.perf_counter()
+    t0 = timer()
     target = objects[i]
     scene = scene_for(target, [objects[j] for j in remaining if j != i], cfg, belt)
     assert scene.areas is not None
@@ -105,7 +106,7 @@ def _rate(
     q = np.full((n, 6), np.nan)
     reason = np.full(n, REJECTION_REASONS.index("not_checked_in_time_window"), dtype=np.int64)
     for s in range(0, n, cfg.chunk):
-        if time.perf_counter() - t0 > cfg.time_window_s:
+        if timer() - t0 > cfg.time_window_s:
             break
         idx = order[s : s + cfg.chunk]
         chk = check_prepared(g.subset(idx), scene, hand, gripper, kinematics, q_ref, cfg, ik_cache, idx)
@@ -201,6 +202,7 @@ def plan_static(
     local_observation: object | None = None,
     *,
     cell: Cell,
+    timer: Callable[[], float] = time.perf_counter,
 ) -> StaticPlan:
     """Plan the clutter at ``p_0``: usable grasps per object and the grasp sequence.
 
@@ -214,6 +216,8 @@ def plan_static(
         local_observation: the local observation pose to record in the plan (an object with a
             ``q_rad`` attribute, see :mod:`beltgrasp.grasping.observation`), or None.
         cell: the cell (``p_0`` and the belt).
+        timer: the seconds the window ``T`` is counted in (the world clock's compute measure, so
+            that a sweep timed by CPU is not cut short by a loaded machine).
 
     Returns:
         The plan; objects whose grasps are all infeasible come last with a reason.
@@ -249,7 +253,20 @@ def plan_static(
     t_rounds = time.perf_counter()
     while remaining:
         ratings = [
-            _rate(i, at_p0, remaining, hand, gripper, kinematics, q_ref, cfg, cell.belt, ik_caches[i], trees)
+            _rate(
+                i,
+                at_p0,
+                remaining,
+                hand,
+                gripper,
+                kinematics,
+                q_ref,
+                cfg,
+                cell.belt,
+                ik_caches[i],
+                trees,
+                timer,
+            )
             for i in remaining
         ]
         usable = [r for r in ratings if np.any((r.klass == 0) | (r.klass == 1))]

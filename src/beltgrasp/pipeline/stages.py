@@ -172,7 +172,13 @@ def static_planning(
             cell=world.cell,
         )
         plan = plan_static(
-            objects, kin, world.gripper.spec, config.static, local_observation=local, cell=world.cell
+            objects,
+            kin,
+            world.gripper.spec,
+            config.static,
+            local_observation=local,
+            cell=world.cell,
+            timer=world.clock.measure,
         )
     return plan, local
 
