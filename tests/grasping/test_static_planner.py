@@ -219,7 +219,7 @@ def test_the_window_T_is_counted_on_the_timer_given() -> None:
     e = plan_static(objects, KIN, config=cfg, cell=CELL, timer=lambda: float(next(readings))).sequence[0]
     assert e.rejected.get("not_checked_in_time_window") == len(g) - 8
     untimed = plan_static(objects, KIN, config=cfg, cell=CELL).sequence[0]
-    assert "not_checked_in_time_window" not in untimed.rejected
+    assert untimed.rejected.get("not_checked_in_time_window", 0) == 0
 
 
 def test_sequence_by_priority_and_removal_unblocks_a_neighbour() -> None:
