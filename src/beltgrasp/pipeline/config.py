@@ -58,7 +58,9 @@ class ExecutionConfig:
             as far below the TCP as the TCP was above the belt when the jaws closed (measured
             before this: cans held at mid-height were swept into the box's outer wall, 10 of the
             first 17 Table 1 episodes lost one so).
-        carry_speed_fraction: share of the joint speed limit for the carry to the box.
+        carry_speed_fraction: share of the joint speed limit for the carry to the box (measured:
+            at 0.8 a flat box held 1.3 cm above its centre, as the belt margin allows, swung out of
+            the jaws on the demo's second grasp; at 0.5 it stays).
         drop_height_m: TCP height above the box floor when releasing (raised where a tall object
             held low would not clear the rim).
         max_approach_turn_rad: a grasp is usable only if its pregrasp has an IK solution within
@@ -71,7 +73,7 @@ class ExecutionConfig:
     track_belt_while_closing: bool = True
     lift_m: float = 0.15
     lift_s: float = 0.6
-    carry_speed_fraction: float = 0.8
+    carry_speed_fraction: float = 0.5
     max_approach_turn_rad: float = 1.0
     rim_clearance_m: float = 0.03
     drop_height_m: float = 0.30
