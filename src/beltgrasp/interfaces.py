@@ -77,8 +77,8 @@ class Clock(Protocol):
         ...
 
     def measure(self) -> float:
-        """The compute-time measure now, seconds (what :meth:`compute` times with): a stage's own
-        time budget counts the same seconds the world is charged."""
+        """The compute-time measure now, in the seconds :meth:`compute` charges the world (scaled
+        as it scales them): a stage's own time budget counts the same seconds the world is charged."""
         ...
 
     def charge_latency(self, stage: str, seconds: float) -> None:

@@ -20,6 +20,10 @@ from beltgrasp.experiments.settings import Settings
 from beltgrasp.objects import open_database
 from beltgrasp.objects.database import ObjectDatabase
 
+# Exact replay holds on one Open3D thread (sweep workers run on one): more threads sum ICP residuals
+# in a different order each run, and a 1e-5 m difference in a pose changes a motion time.
+pytestmark = pytest.mark.usefixtures("one_open3d_thread")
+
 FROZEN = Settings().with_overrides({"clock": {"compute_time_scale": 0.0}})
 SCENARIO, SPEED = "P1-C1-A3", 11.0  # three cans at 11 cm/s: one target, about 6 s here
 

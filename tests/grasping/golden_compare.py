@@ -2,6 +2,14 @@
 
 Set ``BELTGRASP_UPDATE_GOLDEN=1`` to rewrite the files from the code as it is (then review the diff
 with ``git diff tests/data`` and commit it with the change that explains it).
+
+Some results are chaotic across CPUs: Open3D's FPFH features differ in their last bits between vector
+units, and a near tie in RANSAC then picks another reference (measured: P1-C1-A1 recorded on the
+project's first machine picks 061_foam_brick, an AMD EPYC without AVX-512 picks 016_pear, scores
+0.8297 and 0.8304). A case may therefore keep one variant per kind of machine, ``NAME@TAG.json``
+beside ``NAME.json``, written with ``BELTGRASP_UPDATE_GOLDEN=variant`` on that machine; the check
+passes when the output matches any recorded variant, so a code change still fails on every machine.
+Rewriting with ``=1`` deletes the variants (they must be recorded again where they came from).
 """
 
 from __future__ import annotations
@@ -9,6 +17,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import platform
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
@@ -25,6 +34,27 @@ def updating() -> bool:
     return os.environ.get(UPDATE_ENV, "") not in ("", "0")
 
 
+def machine_tag() -> str:
+    """The kind of CPU, as far as floating-point results go: architecture, vendor, widest vector unit."""
+    vendor, isa = "", "base"
+    try:
+        text = Path("/proc/cpuinfo").read_text()
+    except OSError:
+        text = ""
+    for line in text.splitlines():
+        if line.startswith("vendor_id") and not vendor:
+            vendor = line.split(":", 1)[1].strip()
+        if line.startswith("flags"):
+            flags = set(line.split(":", 1)[1].split())
+            isa = "avx512" if "avx512f" in flags else "avx2" if "avx2" in flags else "base"
+            break
+    return "-".join(x for x in (platform.machine(), vendor, isa) if x)
+
+
+def _variants(path: Path) -> list[Path]:
+    return sorted(path.parent.glob(f"{path.stem}@*{path.suffix}"))
+
+
 def check_golden(name: str, actual: dict[str, Any], tolerances: Mapping[str, float]) -> None:
     """Compare ``actual`` with ``GOLDEN_DIR/name`` (or rewrite it); fail with every difference listed.
 
@@ -35,24 +65,38 @@ def check_golden(name: str, actual: dict[str, Any], tolerances: Mapping[str, flo
             compare exactly, and so do strings, integers and booleans.
     """
     path = GOLDEN_DIR / name
+    mode = os.environ.get(UPDATE_ENV, "")
     if updating():
         path.parent.mkdir(parents=True, exist_ok=True)
-        path.write_text(json.dumps(actual, indent=1, sort_keys=True) + "\n")
-        pytest.skip(f"rewrote {path} ({UPDATE_ENV} is set)")
+        text = json.dumps(actual, indent=1, sort_keys=True) + "\n"
+        if mode == "variant":
+            target = path.with_name(f"{path.stem}@{machine_tag()}{path.suffix}")
+        else:
+            target = path
+            for stale in _variants(path):
+                stale.unlink()
+        target.write_text(text)
+        pytest.skip(f"rewrote {target} ({UPDATE_ENV} is set)")
     if not path.is_file():
         pytest.fail(f"golden file {path} is missing; create it with {UPDATE_ENV}=1")
-    expected = json.loads(path.read_text())
     # Through JSON, so tuples and lists compare alike.
-    diffs = diff_values(expected, json.loads(json.dumps(actual)), tolerances)
-    if diffs:
-        shown = "\n  ".join(diffs[:MAX_LINES])
-        more = f"\n  ... and {len(diffs) - MAX_LINES} more" if len(diffs) > MAX_LINES else ""
-        pytest.fail(
-            f"{name}: {len(diffs)} values differ from the golden data (expected -> actual):\n"
-            f"  {shown}{more}\n"
-            f"If the change is intended, rewrite the file with {UPDATE_ENV}=1 and commit the diff.",
-            pytrace=False,
-        )
+    got = json.loads(json.dumps(actual))
+    tried = []
+    for candidate in (path, *_variants(path)):
+        diffs = diff_values(json.loads(candidate.read_text()), got, tolerances)
+        if not diffs:
+            return
+        tried.append((len(diffs), candidate.name, diffs))
+    n, nearest, diffs = min(tried)
+    shown = "\n  ".join(diffs[:MAX_LINES])
+    more = f"\n  ... and {n - MAX_LINES} more" if n > MAX_LINES else ""
+    pytest.fail(
+        f"{name}: matches none of {len(tried)} recorded variant(s); nearest {nearest}, where {n} values "
+        f"differ (expected -> actual):\n  {shown}{more}\n"
+        f"If the change is intended, rewrite the file with {UPDATE_ENV}=1 and commit the diff; if only "
+        f"this machine ({machine_tag()}) differs, add its variant with {UPDATE_ENV}=variant.",
+        pytrace=False,
+    )
 
 
 def diff_values(expected: Any, actual: Any, tolerances: Mapping[str, float], path: str = "") -> list[str]:

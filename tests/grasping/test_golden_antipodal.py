@@ -25,7 +25,7 @@ FIRST_GRASPS = 3
 TOLERANCES = {
     "T_frame_grasp": 1e-9,
     "width_m": 1e-9,
-    "quality": 1e-9,
+    "quality": 1e-7,  # 1.1e-8 apart between two x86-64 CPUs (018_plum)
     "sum_T_frame_grasp": 1e-6,
     "sum_width_m": 1e-6,
     "sum_quality": 1e-6,

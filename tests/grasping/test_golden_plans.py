@@ -18,11 +18,9 @@ tolerances below only absorb floating-point noise across machines.
 
 from __future__ import annotations
 
-from collections.abc import Iterator
 from typing import Any
 
 import numpy as np
-import open3d as o3d
 import pytest
 from golden_compare import check_golden
 
@@ -33,6 +31,8 @@ from beltgrasp.perception.segmentation import ObjectTruth, SimSegmenter, SimSegm
 from beltgrasp.pipeline import global_detection, planning_objects, similarity_matching, static_planning
 from beltgrasp.world.sim import SimWorld
 
+pytestmark = pytest.mark.usefixtures("one_open3d_thread")  # see the module docstring
+
 SCENARIOS = ("P1-C1-A1", "P2-C3-A3", "P3-C1-A1", "P2-C1-A3", "P1-C3-A6")
 SEED = 0
 TOP_GRASPS = 5
@@ -42,7 +42,7 @@ TOLERANCES = {
     "S_f": 1e-6,
     "fitness": 1e-6,
     "score": 1e-6,
-    "scale": 1e-9,
+    "scale": 1e-6,  # 1e-7 apart between two x86-64 CPUs (P2-C1-A3)
     "P": 1e-6,
     "T_world_model": 1e-6,  # rotation entries and metres
     "T_world_grasp": 1e-6,
@@ -51,15 +51,6 @@ TOLERANCES = {
     "offset_m": 1e-7,
     "T_world_camera": 1e-6,
 }
-
-
-@pytest.fixture(scope="module", autouse=True)
-def one_open3d_thread() -> Iterator[None]:
-    """RANSAC is only reproducible on one thread (see the module docstring)."""
-    before = o3d.utility.get_max_threads()
-    o3d.utility.set_max_threads(1)
-    yield
-    o3d.utility.set_max_threads(before)
 
 
 def _rounded(a: Any, decimals: int = 9) -> Any:

@@ -76,8 +76,11 @@ class WorldClock:
         self._timeline.append(TimelineEntry(stage, start_s, duration_s, kind))
 
     def measure(self) -> float:
-        """The clock's compute-time measure now (wall or process seconds)."""
-        return self._measure()
+        """Compute seconds so far as the world is charged them: the wall or process measure times
+        ``compute_time_scale``. A stage's own time budget (the static planner's window ``T``) runs on
+        this, so with compute frozen (scale 0) no budget expires and an episode replays exactly
+        however loaded the machine is."""
+        return self._measure() * self.config.compute_time_scale
 
     @contextmanager
     def compute(self, stage: str) -> Iterator[None]:

@@ -390,7 +390,7 @@ class SimCamera:
         """Frames at ``fps`` for ``duration_s`` of world time.
 
         Between frames the world advances to the next frame time. If the consumer's processing of a
-        frame (timed on the world clock's measure, times ``compute_time_scale``) takes longer than a
+        frame (timed on the world clock's measure, in charged seconds) takes longer than a
         frame period, the frames that a real stream would have delivered meanwhile are dropped.
         """
         if fps <= 0.0:
@@ -404,7 +404,7 @@ class SimCamera:
             frame = self.capture(with_ids=with_ids, with_rgb=with_rgb)
             t_yield = clock.measure()
             yield frame
-            busy = (clock.measure() - t_yield) * clock.config.compute_time_scale
+            busy = clock.measure() - t_yield  # already in charged seconds
             skipped = int(busy // period)
             if skipped:
                 clock.record("sense:frames_dropped", self._w.data.time, skipped * period, "compute")
