@@ -11,15 +11,10 @@ import pytest
 from beltgrasp.cell import BeltConfig
 from beltgrasp.errors import ConfigError, InputDataError
 from beltgrasp.geometry.se3 import translation
-from beltgrasp.grasping.motion_check import (
-    ARM_LINKS,
-    LINK_NAMES,
-    MotionCheck,
-    MotionCheckConfig,
-    arm_capsules,
-    motion_is_clear,
-    sample_times,
-)
+from beltgrasp.grasping.arm_geometry import ARM_LINKS, arm_capsules
+from beltgrasp.grasping.motion_check import MotionCheck, motion_is_clear
+from beltgrasp.grasping.motion_check_config import LINK_NAMES, MotionCheckConfig
+from beltgrasp.grasping.motion_samples import sample_times
 from beltgrasp.grasping.static_types import HOME_Q_RAD
 from beltgrasp.robot.cartesian import linear_path
 from beltgrasp.robot.gripper import ROBOTIQ_2F140, Box

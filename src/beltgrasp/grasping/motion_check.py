@@ -25,6 +25,10 @@ or hand more than ``max_point_step_m`` and the clock no more than ``max_time_ste
 The points of every sample are culled against the bounding box of each link at that sample (the
 wrist links and the hand share one), skipping the samples where it misses the points' own box, so
 only points near the robot reach the exact distance tests.
+
+This module holds the check itself; the robot's capsules and boxes are in
+:mod:`~beltgrasp.grasping.arm_geometry`, the sampling in :mod:`~beltgrasp.grasping.motion_samples`
+and the settings in :mod:`~beltgrasp.grasping.motion_check_config`.
 """
 
 from __future__ import annotations
@@ -38,9 +42,16 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from beltgrasp.cell import BeltConfig
-from beltgrasp.errors import ConfigError, InputDataError
-from beltgrasp.grasping.feasibility import hand_boxes, swept_boxes
-from beltgrasp.grasping.reachability import link_frames
+from beltgrasp.errors import InputDataError
+from beltgrasp.grasping.arm_geometry import (
+    ARM_LINKS,
+    Hand,
+    box_signed_distance,
+    hand_at_width,
+    segment_distance,
+)
+from beltgrasp.grasping.motion_check_config import LINK_NAMES, MotionCheckConfig
+from beltgrasp.grasping.motion_samples import samples_with_geometry
 from beltgrasp.robot.gripper import Box, GripperSpec
 from beltgrasp.robot.kinematics import UR5eKinematics
 from beltgrasp.robot.trajectory import JointTrajectory
@@ -52,81 +63,8 @@ IntArray = NDArray[np.int64]
 PointsAt = Callable[[float], ArrayLike]
 """World points (n, 3) of the clutter at a world time in seconds."""
 
-ARM_LINKS = ("upper_arm", "elbow", "forearm", "wrist1", "wrist2", "wrist3")
-"""The arm's capsules, shoulder to flange."""
-LINK_NAMES = (*ARM_LINKS, "hand")
-"""Everything :func:`motion_is_clear` can check: the arm's capsules and the hand."""
 OBSTACLES = ("clutter", "target", "belt")
 """What a link can hit: the clutter's points, the target's points, the belt."""
-
-UR5E_SHOULDER_OFFSET_M = 0.138
-"""The upper arm's offset from the DH line along the shoulder-lift axis (UR5e datasheet, Menagerie)."""
-
-_CORNERS = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)], dtype=float)
-
-
-@dataclass(frozen=True)
-class MotionCheckConfig:
-    """Settings of the motion check.
-
-    Attributes:
-        max_joint_step_rad: largest change of any joint between two samples.
-        max_point_step_m: largest displacement of any point of the links' segments or the hand's
-            box corners between two samples (the hand's thinnest box, a finger grown by the margin,
-            is 2.2 cm across).
-        max_time_step_s: largest time between two samples (the points move meanwhile).
-        link_radius_m: radius of the forearm's and wrists' capsules (the planner's
-            :attr:`~beltgrasp.grasping.static_types.StaticPlannerConfig.link_radius_m`: the real
-            links are 3.8-4 cm; the rest is margin).
-        upper_arm_radius_m: radius of the upper arm's and elbow's capsules (5-5.5 cm real).
-        hand_margin_m: growth of the hand's boxes against the clutter.
-        target_margin_m: growth of the hand's boxes against the target: 0 for an approach, which
-            brings the open jaws around it by design; more for a move to a pregrasp, which must
-            stay clear of it by the prediction's error.
-        belt_margin_m: the links' capsules and the hand's boxes must stay this far above the belt.
-        clearance_horizon_m: clearances are exact up to this; points farther than it from every
-            link may be skipped, so a motion's :attr:`MotionCheck.min_clearance_m` may read inf.
-        links: the links to check, from :data:`LINK_NAMES`.
-        stop_at_first_hit: the samples are checked in blocks of ``block_samples``, in time order;
-            stop after the block holding the first hit (a fast "no"; the clearance then covers the
-            samples checked), or check them all.
-        block_samples: samples per block (bounds the memory: ``block_samples`` x the points x 3).
-    """
-
-    max_joint_step_rad: float = 0.05
-    max_point_step_m: float = 0.01
-    max_time_step_s: float = 0.1
-    link_radius_m: float = 0.045
-    upper_arm_radius_m: float = 0.06
-    hand_margin_m: float = 0.005
-    target_margin_m: float = 0.0
-    belt_margin_m: float = 0.0
-    clearance_horizon_m: float = 0.05
-    links: tuple[str, ...] = LINK_NAMES
-    stop_at_first_hit: bool = True
-    block_samples: int = 64
-
-    def __post_init__(self) -> None:
-        for name in ("max_joint_step_rad", "max_point_step_m", "max_time_step_s"):
-            v = getattr(self, name)
-            if not (math.isfinite(v) and v > 0.0):
-                raise ConfigError(f"{name} must be positive, got {v}")
-        for name in (
-            "link_radius_m",
-            "upper_arm_radius_m",
-            "hand_margin_m",
-            "target_margin_m",
-            "belt_margin_m",
-            "clearance_horizon_m",
-        ):
-            v = getattr(self, name)
-            if not (math.isfinite(v) and v >= 0.0):
-                raise ConfigError(f"{name} must be non-negative, got {v}")
-        if self.block_samples < 1:
-            raise ConfigError(f"block_samples must be >= 1, got {self.block_samples}")
-        unknown = [n for n in self.links if n not in LINK_NAMES]
-        if unknown or not self.links:
-            raise ConfigError(f"links must be a non-empty subset of {LINK_NAMES}, got {self.links}")
 
 
 @dataclass(frozen=True, eq=False)
@@ -160,162 +98,6 @@ class MotionCheck:
     min_clearance_m: float
     min_clearance_link: str | None
     sample_times_s: FloatArray
-
-
-# --- the robot's geometry at many configurations --------------------------------------------------------
-
-
-def arm_capsules(q_rad: ArrayLike, kinematics: UR5eKinematics) -> dict[str, tuple[FloatArray, FloatArray]]:
-    """The arm's capsule axes at configurations (S, 6): each link's end points (S, 3) and (S, 3), world.
-
-    Args:
-        q_rad: joint configurations (S, 6).
-        kinematics: the arm (its base pose).
-
-    Returns:
-        The segment of each of :data:`ARM_LINKS`.
-    """
-    F = _world_frames(q_rad, kinematics)
-    return _capsules(F)
-
-
-def _world_frames(q_rad: ArrayLike, kinematics: UR5eKinematics) -> FloatArray:
-    F = link_frames(q_rad)  # (S, 6, 4, 4) in the base frame
-    return np.asarray(np.matmul(kinematics.T_world_base, F))
-
-
-def _capsules(F: FloatArray) -> dict[str, tuple[FloatArray, FloatArray]]:
-    o = F[:, :, :3, 3]
-    off = UR5E_SHOULDER_OFFSET_M * F[:, 0, :3, 2]  # along the shoulder-lift axis
-    return {
-        "upper_arm": (o[:, 0] + off, o[:, 1] + off),
-        "elbow": (o[:, 1], o[:, 1] + off),
-        "forearm": (o[:, 1], o[:, 2]),
-        "wrist1": (o[:, 2], o[:, 3]),
-        "wrist2": (o[:, 3], o[:, 4]),
-        "wrist3": (o[:, 4], o[:, 5]),
-    }
-
-
-@dataclass(frozen=True, eq=False)
-class _Hand:
-    """The hand's boxes in the TCP frame at one opening (axis-aligned there)."""
-
-    names: tuple[str, ...]
-    centres: FloatArray  # (B, 3)
-    half: FloatArray  # (B, 3)
-    T_flange_tcp: FloatArray  # (4, 4)
-
-
-def _hand(gripper: GripperSpec, width_m: float, flange_boxes: Sequence[Box]) -> _Hand:
-    hb = hand_boxes(gripper)
-    c, half = swept_boxes(hb, np.array([gripper.clamp_width(width_m)]), 0.0, 0.0)
-    centres = c[0]
-    names = list(hb.names)
-    T_tcp_flange = np.linalg.inv(gripper.T_flange_tcp)
-    extra_c, extra_h = [], []
-    for b in flange_boxes:
-        T = T_tcp_flange @ np.asarray(b.T_parent_box, dtype=float)
-        # A box turned in the flange frame is bounded by its axis-aligned box in the TCP frame.
-        extra_c.append(T[:3, 3])
-        extra_h.append(np.abs(T[:3, :3]) @ np.asarray(b.half_extents_m, dtype=float))
-        names.append(b.name)
-    if extra_c:
-        centres = np.vstack([centres, extra_c])
-        half = np.vstack([half, extra_h])
-    return _Hand(tuple(names), centres, half, np.asarray(gripper.T_flange_tcp, dtype=float))
-
-
-def _hand_corners(T_world_tcp: FloatArray, hand: _Hand) -> FloatArray:
-    """World corners (S, B·8, 3) of the hand's (ungrown) boxes."""
-    corners = (hand.centres[:, None, :] + _CORNERS[None] * hand.half[:, None, :]).reshape(-1, 3)
-    return np.asarray(np.einsum("sij,cj->sci", T_world_tcp[:, :3, :3], corners) + T_world_tcp[:, None, :3, 3])
-
-
-def _geometry(
-    q: FloatArray, kinematics: UR5eKinematics, hand: _Hand
-) -> tuple[dict[str, tuple[FloatArray, FloatArray]], FloatArray, FloatArray]:
-    F = _world_frames(q, kinematics)
-    T_tcp = F[:, 5] @ hand.T_flange_tcp
-    return _capsules(F), T_tcp, _hand_corners(T_tcp, hand)
-
-
-# --- sampling --------------------------------------------------------------------------------------------
-
-
-def _q_at(trajectory: JointTrajectory, t: FloatArray) -> FloatArray:
-    """Joint positions (S, 6) at times t (S,), as :meth:`JointTrajectory.position` (linear between knots)."""
-    times, qs = trajectory.times_s, trajectory.positions_rad
-    if len(times) == 1:
-        return np.broadcast_to(qs[0], (len(t), 6)).copy()
-    tc = np.clip(t, 0.0, trajectory.duration_s)
-    i = np.clip(np.searchsorted(times, tc, side="right") - 1, 0, len(times) - 2)
-    s = ((tc - times[i]) / (times[i + 1] - times[i]))[:, None]
-    return np.asarray((1.0 - s) * qs[i] + s * qs[i + 1])
-
-
-def _refine(t: FloatArray, step: FloatArray, max_step: float) -> FloatArray:
-    """Times t (S,) with each interval split evenly so that its ``step`` (S-1,) falls to ``max_step``."""
-    parts = np.maximum(np.ceil(step / max_step - 1e-9), 1).astype(np.int64)
-    if np.all(parts == 1):
-        return t
-    i = np.repeat(np.arange(len(parts)), parts)
-    j = np.arange(int(parts.sum())) - np.repeat(np.cumsum(parts) - parts, parts)
-    return np.concatenate([t[i] + (t[i + 1] - t[i]) * j / parts[i], t[-1:]])
-
-
-Geometry = tuple[dict[str, tuple[FloatArray, FloatArray]], FloatArray, FloatArray]
-"""The robot at S samples: each link's capsule axis ((S, 3), (S, 3)), TCP poses (S, 4, 4), hand corners."""
-
-
-def _samples(
-    trajectory: JointTrajectory, kinematics: UR5eKinematics, hand: _Hand, cfg: MotionCheckConfig
-) -> tuple[FloatArray, Geometry]:
-    """The sample times (S,) of :func:`sample_times` and the robot's geometry at them."""
-    T = trajectory.duration_s
-    if T <= 0.0:
-        t = np.zeros(1)
-        return t, _geometry(_q_at(trajectory, t), kinematics, hand)
-    n_time = max(1, math.ceil(T / cfg.max_time_step_s - 1e-9))
-    # Even in time, and even along the joint path's arc (max over joints, cumulated over the knots,
-    # between which the path is linear): a step's largest joint change is at most its arc.
-    knots = trajectory.times_s
-    arc = np.concatenate([[0.0], np.cumsum(np.abs(np.diff(trajectory.positions_rad, axis=0)).max(axis=1))])
-    n_joint = max(1, math.ceil(arc[-1] / cfg.max_joint_step_rad - 1e-9))
-    t = np.union1d(
-        np.linspace(0.0, T, n_time + 1), np.interp(np.linspace(0.0, arc[-1], n_joint + 1), arc, knots)
-    )
-    t = t[np.concatenate([[True], np.diff(t) > 1e-9])]
-    t[-1] = T
-    # Then split the steps in which a point of the links or hand moves too far; the motion is not
-    # even within a step (it accelerates), so measure again.
-    for _ in range(4):
-        geometry = _geometry(_q_at(trajectory, t), kinematics, hand)
-        caps, _, corners = geometry
-        pts = np.concatenate([corners, *[np.stack(ab, axis=1) for ab in caps.values()]], axis=1)  # (S, M, 3)
-        d = np.diff(pts, axis=0)
-        step = np.sqrt(d[..., 0] ** 2 + d[..., 1] ** 2 + d[..., 2] ** 2).max(axis=1)
-        if step.max() <= cfg.max_point_step_m:
-            return t, geometry
-        t = _refine(t, step, cfg.max_point_step_m)
-    return t, _geometry(_q_at(trajectory, t), kinematics, hand)
-
-
-def sample_times(
-    trajectory: JointTrajectory,
-    kinematics: UR5eKinematics,
-    gripper: GripperSpec,
-    gripper_width_m: float,
-    config: MotionCheckConfig | None = None,
-) -> FloatArray:
-    """The times (S,) (from the trajectory's start) at which :func:`motion_is_clear` checks it.
-
-    Spaced so that no joint moves more than ``max_joint_step_rad``, no point of the links or hand more
-    than ``max_point_step_m`` and the clock no more than ``max_time_step_s`` between two; the first
-    and last are the trajectory's ends.
-    """
-    cfg = config or MotionCheckConfig()
-    return _samples(trajectory, kinematics, _hand(gripper, gripper_width_m, ()), cfg)[0]
 
 
 # --- the check -----------------------------------------------------------------------------------------
@@ -369,37 +151,6 @@ class _Hits:
         self.point[si] = np.nan if points is None else points[k]
 
 
-def _segment_distance(p: FloatArray, a: FloatArray, b: FloatArray) -> FloatArray:
-    """Distance (K,) of points p (K, 3) to segments a-b (K, 3)."""
-    # Coordinate by coordinate: NumPy's reductions over a length-3 axis are slow.
-    ab = [b[:, j] - a[:, j] for j in range(3)]
-    ap = [p[:, j] - a[:, j] for j in range(3)]
-    u = (ap[0] * ab[0] + ap[1] * ab[1] + ap[2] * ab[2]) / np.maximum(
-        ab[0] * ab[0] + ab[1] * ab[1] + ab[2] * ab[2], 1e-18
-    )
-    np.clip(u, 0.0, 1.0, out=u)
-    d = [ap[j] - u * ab[j] for j in range(3)]
-    return np.asarray(np.sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2]))
-
-
-def _box_signed_distance(
-    p_tcp: FloatArray, centres: FloatArray, half: FloatArray
-) -> tuple[FloatArray, IntArray]:
-    """Smallest signed distance (K,) of points (K, 3) to the boxes (B, 3), and which box (K,)."""
-    best = np.full(len(p_tcp), np.inf)
-    which = np.zeros(len(p_tcp), dtype=np.int64)
-    for j in range(len(centres)):
-        q = [np.abs(p_tcp[:, k] - centres[j, k]) - half[j, k] for k in range(3)]
-        out = [np.maximum(qk, 0.0) for qk in q]
-        sd = np.sqrt(out[0] * out[0] + out[1] * out[1] + out[2] * out[2]) + np.minimum(
-            np.maximum(np.maximum(q[0], q[1]), q[2]), 0.0
-        )
-        closer = sd < best
-        best[closer] = sd[closer]
-        which[closer] = j
-    return best, which
-
-
 def _cull(cloud: _Cloud, lo: FloatArray, hi: FloatArray) -> tuple[IntArray, IntArray]:
     """Sample and point indices (K,) x 2 of the points inside their sample's box ``lo``-``hi`` (S, 3).
 
@@ -431,7 +182,7 @@ def _check_points(
     caps: dict[str, tuple[FloatArray, FloatArray]],
     T_tcp: FloatArray,
     corners: FloatArray,
-    hand: _Hand,
+    hand: Hand,
     radii: dict[str, float],
     hand_margin_m: float,
     links: tuple[str, ...],
@@ -487,10 +238,10 @@ def _check_points(
             if pa is None or pb is None:  # the hand
                 R, t = T_tcp[sk, :3, :3], T_tcp[sk, :3, 3]
                 p_tcp = np.einsum("kji,kj->ki", R, pk - t)
-                sd, j = _box_signed_distance(p_tcp, hand.centres, hand.half)
+                sd, j = box_signed_distance(p_tcp, hand.centres, hand.half)
                 hits.add(sk + offset, sd - hand_margin_m, "hand", obstacle, pk, j)
             else:
-                c = _segment_distance(pk, pa[sk], pb[sk]) - radii[name]
+                c = segment_distance(pk, pa[sk], pb[sk]) - radii[name]
                 hits.add(sk + offset, c, name, obstacle, pk)
 
 
@@ -599,8 +350,8 @@ def motion_is_clear(
         InputDataError: a callable returned points of the wrong shape or NaN.
     """
     cfg = config or MotionCheckConfig()
-    hand = _hand(gripper, gripper_width_m, flange_boxes)
-    t_rel, (caps, T_tcp, corners) = _samples(trajectory, kinematics, hand, cfg)
+    hand = hand_at_width(gripper, gripper_width_m, flange_boxes)
+    t_rel, (caps, T_tcp, corners) = samples_with_geometry(trajectory, kinematics, hand, cfg)
     t_world = start_time_s + t_rel
     S = len(t_rel)
     radii = {

@@ -10,7 +10,7 @@ from beltgrasp.grasping.antipodal_types import AntipodalConfig
 from beltgrasp.grasping.dynamic_planner import (
     DynamicPlannerConfig,
 )
-from beltgrasp.grasping.motion_check import MotionCheckConfig
+from beltgrasp.grasping.motion_check_config import MotionCheckConfig
 from beltgrasp.grasping.observation import ObservationConfig
 from beltgrasp.grasping.static_types import StaticPlannerConfig
 from beltgrasp.grasping.verification import VerificationConfig

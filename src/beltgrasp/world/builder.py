@@ -217,7 +217,7 @@ def _add_arm(spec: mujoco.MjSpec, cfg: WorkcellConfig, gripper: GripperSpec) -> 
     for g in arm.geoms:
         if g.contype or g.conaffinity:
             contacts.ROBOT.apply(g)
-    # Remove the Menagerie actuators: the arm follows joint trajectories kinematically (see sim.py).
+    # Remove the Menagerie actuators: the arm follows joint trajectories kinematically (see sim_arm.py).
     for act in list(arm.actuators):
         arm.delete(act)
     for light in list(arm.lights):
@@ -233,7 +233,7 @@ def _add_arm(spec: mujoco.MjSpec, cfg: WorkcellConfig, gripper: GripperSpec) -> 
     handles = add_gripper(spec, flange, gripper, prefix=GRIPPER_PREFIX)
     c = cfg.camera
     cam_body = flange.add_body(name="camera_body", pos=list(c.mount_xyz_m))
-    # The arm follows its trajectory kinematically (sim.py resets its joints every step), but within a
+    # The arm follows its trajectory kinematically (sim_arm.py resets its joints every step), but within a
     # step MuJoCo still integrates gravity and contact forces on it: an unactuated arm would sag by
     # g·dt per step, the hand would accelerate away from a held object and the grasp would creep.
     # Gravity compensation and a large armature keep the arm where the trajectory puts it.
