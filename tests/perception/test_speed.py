@@ -147,9 +147,29 @@ def test_clutter_that_never_enters_or_never_reaches_the_centre_raises() -> None:
         )
     with pytest.raises(ClutterNotObservedError, match="already in view"):
         t0 = scene.t_entry_s(0.01) + 0.2
-        estimate_speed(scene.stream(t0, scene.t_centre_s() + 0.2, FPS_HZ, rng), config)
+        strict = dataclasses.replace(config, fit_without_entry=False)
+        estimate_speed(scene.stream(t0, scene.t_centre_s() + 0.2, FPS_HZ, rng), strict)
     with pytest.raises(ClutterNotObservedError, match="empty"):
         estimate_speed(iter(()), config)
+
+
+def test_a_clutter_already_in_view_is_fitted_from_the_first_frame_without_eq2() -> None:
+    # The stages before local detection took longer than the clutter needed to reach the view (as at
+    # 22 cm/s and faster): our fit starts at the first frame; eq. 2, which needs the entry, has no value.
+    rng = np.random.default_rng(11)
+    scene = scene_for(0.22, rng, n_boxes=2)
+    t0 = scene.t_entry_s(ENTRY_HEIGHT_M) + 0.15
+    eq2, ours = estimate_speed(scene.stream(t0, scene.t_centre_s() + 0.3, FPS_HZ, rng), SMALL)
+    assert not ours.entry_seen and not eq2.entry_seen
+    assert ours.t_1_s == pytest.approx(t0, abs=PERIOD_S)
+    assert ours.speed_m_s == pytest.approx(0.22, rel=0.01)
+    assert ours.t_2_s == pytest.approx(scene.t_centre_s(), abs=2 * PERIOD_S)
+    assert math.isnan(eq2.speed_m_s) and eq2.to_dict()["speed_m_s"] is None
+    # Too few frames left before the centreline: the stream must start earlier.
+    late = scene.t_centre_s() - 2 * PERIOD_S
+    with pytest.raises(ClutterNotObservedError, match="fewer than 4 frames") as info:
+        estimate_speed(scene.stream(late, scene.t_centre_s() + 0.3, FPS_HZ, rng), SMALL)
+    assert info.value.reason == "already_in_view"
 
 
 def test_least_squares_rejects_outlier_frames() -> None:

@@ -17,8 +17,10 @@ world-frontmost object at ``min_height_m``, so boxes and upright cylinders give 
 fronts (a lying can, a ball) give a silhouette point that drifts by ``R (1 - cos θ)``, up to ~2 mm for
 R = 3.5 cm, which biases every estimator here by up to ~1.5%.
 
-Failure policy: if the clutter never enters the view, is already in view in the first usable frame, or
-never reaches HC, :func:`estimate_speed` raises
+Failure policy: if the clutter is already in view in the first usable frame, our estimator fits from
+that frame (``SpeedConfig.fit_without_entry``, the default; eq. 2 then has no value and the estimates say
+``entry_seen`` False); with that off, or with fewer than ``min_fit_frames`` frames before HC, or if the
+clutter never enters the view or never reaches HC, :func:`estimate_speed` raises
 :class:`~beltgrasp.perception.speed_types.ClutterNotObservedError` (an
 :class:`~beltgrasp.errors.InputDataError`) saying which. Dropped frames (timestamp gaps) and frames
 without depth are skipped, logged as warnings and counted in the estimates.
@@ -33,6 +35,7 @@ Step 4 of the method (local detection). This module runs the stage over a stream
 from __future__ import annotations
 
 import logging
+import math
 from collections.abc import Iterable
 from typing import Any
 
@@ -116,11 +119,17 @@ def estimate_speed(
                 and run == 0
                 and all(o.status == "zero_depth" for o in observations[:-1])
             ):
-                raise ClutterNotObservedError(
-                    f"the clutter is already in view in the first usable frame ({obs.stamp_s:.3f} s), so its "
-                    "entry time t_1 is unknown; start the stream before the clutter reaches the view",
-                    reason="already_in_view",
-                )
+                if cfg.fit_without_entry:
+                    seen_clear = True  # fit from this frame; eq. 2 will be unavailable
+                    logger.warning(
+                        "the clutter is already in view at %.3f s: its entry was not seen", obs.stamp_s
+                    )
+                else:
+                    raise ClutterNotObservedError(
+                        f"the clutter is already in view in the first usable frame ({obs.stamp_s:.3f} s), so "
+                        "its entry time t_1 is unknown; start the stream before the clutter reaches the view",
+                        reason="already_in_view",
+                    )
             if obs.in_view:
                 run += 1
                 if run >= cfg.confirm_frames and seen_clear:
@@ -132,16 +141,26 @@ def estimate_speed(
             break
     if not observations or intrinsics is None or T_first is None:
         raise ClutterNotObservedError("the frame stream was empty")
-    keys = find_key_times(observations, cfg.confirm_frames)
+    keys = find_key_times(observations, cfg.confirm_frames, without_entry=cfg.fit_without_entry)
     span = observations[keys.index_1 : keys.index_2 + 1]
+    if not keys.entry_seen and sum(o.status != "zero_depth" for o in span) < cfg.min_fit_frames:
+        raise ClutterNotObservedError(
+            f"the clutter was already in view at {keys.t_1_s:.3f} s and reached the horizontal centreline "
+            f"at {keys.t_2_s:.3f} s, fewer than {cfg.min_fit_frames} frames to fit; start the stream "
+            "before the clutter reaches the view",
+            reason="already_in_view",
+        )
     zero_depth = sum(o.status == "zero_depth" for o in observations[: keys.index_2 + 1])
     dropped_to_t2 = dropped_before[keys.index_2]
     if zero_depth:
         logger.warning("%d frame(s) without usable depth up to t_2", zero_depth)
     h_px = float(intrinsics.height_px)
     alpha_rad = intrinsics.fov_y_rad
-    v_eq2 = speed_eq2(
-        keys.d_1_m, keys.d_2_m, keys.dh_1_px, keys.dh_2_px, h_px, alpha_rad, keys.t_1_s, keys.t_2_s
+    # Eq. 2 counts the time from the entry: without the entry it has no value.
+    v_eq2 = (
+        speed_eq2(keys.d_1_m, keys.d_2_m, keys.dh_1_px, keys.dh_2_px, h_px, alpha_rad, keys.t_1_s, keys.t_2_s)
+        if keys.entry_seen
+        else math.nan
     )
     common: dict[str, Any] = {
         "t_1_s": keys.t_1_s,
@@ -152,10 +171,11 @@ def estimate_speed(
         "dh_2_px": keys.dh_2_px,
         "dropped_frames": dropped_to_t2,
         "zero_depth_frames": zero_depth,
+        "entry_seen": keys.entry_seen,
     }
     eq2 = SpeedEstimate(
         speed_m_s=v_eq2,
-        std_m_s=_eq2_std_m_s(keys, h_px, alpha_rad),
+        std_m_s=_eq2_std_m_s(keys, h_px, alpha_rad) if keys.entry_seen else math.nan,
         p_2_world=leading_point_world(observations[keys.index_2], intrinsics, T_first),
         frames_used=2,
         method="eq2",

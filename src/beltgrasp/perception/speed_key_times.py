@@ -42,16 +42,24 @@ def leading_point_world(
     return transform_points(T_world_camera, p_camera)[0]
 
 
-def find_key_times(observations: Sequence[TrackObservation], confirm_frames: int = 2) -> KeyTimes:
+def find_key_times(
+    observations: Sequence[TrackObservation], confirm_frames: int = 2, without_entry: bool = False
+) -> KeyTimes:
     """The key frames ``t_1`` and ``t_2`` in a tracked sequence (frames with status "zero_depth" skipped).
 
     ``t_1`` is the first frame of the first run of ``confirm_frames`` usable frames with the clutter in
     view; ``t_2`` is the first frame from then on whose leading edge is at or past HC (``Δh_2 ≥ 0``:
     the leading row covers the centreline within half a pixel).
 
+    Args:
+        observations: the tracker's observations, in time order.
+        confirm_frames: consecutive in-view frames that confirm the entry.
+        without_entry: accept a clutter in view from the first usable frame (``entry_seen`` False,
+            ``t_1`` that frame) instead of raising.
+
     Raises:
         ClutterNotObservedError: if the clutter is in view from the first usable frame (its entry was
-            not seen), never enters, or never reaches the centreline.
+            not seen) and ``without_entry`` is False, never enters, or never reaches the centreline.
     """
     usable = [i for i, o in enumerate(observations) if o.status != "zero_depth"]
     if not usable:
@@ -73,7 +81,8 @@ def find_key_times(observations: Sequence[TrackObservation], confirm_frames: int
             "or make it longer, and check the local observation pose",
             reason="never_entered",
         )
-    if index_1 == usable[0]:
+    entry_seen = index_1 != usable[0]
+    if not entry_seen and not without_entry:
         raise ClutterNotObservedError(
             "the clutter is already in view in the first usable frame "
             f"({observations[index_1].stamp_s:.3f} s), so its entry time t_1 is unknown; "
@@ -106,4 +115,5 @@ def find_key_times(observations: Sequence[TrackObservation], confirm_frames: int
         dh_2_px=o2.past_centre_px,
         d_1_m=o1.lead_depth_m,
         d_2_m=o2.lead_depth_m,
+        entry_seen=entry_seen,
     )

@@ -8,6 +8,7 @@ error raised when the stream never shows the clutter entering the view and reach
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
@@ -44,6 +45,11 @@ class SpeedConfig:
         robust_scale_m: soft-L1 loss scale of the robust line fit, m.
         outlier_sigma: residuals beyond this many robust sigmas (MAD) are excluded from the final fit.
         min_fit_frames: fewest frames the least-squares estimator accepts.
+        fit_without_entry: when the clutter is already in view in the first usable frame (the stages
+            before took longer than the clutter needed to reach the view, as at 22 cm/s and faster),
+            fit our estimator from that frame to ``t_2`` instead of failing. Eq. 2 needs the entry
+            time ``t_1`` and is then not available (NaN, ``entry_seen`` False). Off: such a stream
+            raises ``ClutterNotObservedError(reason="already_in_view")``, as the paper's method must.
     """
 
     tracker: TrackerConfig = field(default_factory=TrackerConfig)
@@ -53,6 +59,7 @@ class SpeedConfig:
     robust_scale_m: float = 0.001
     outlier_sigma: float = 4.0
     min_fit_frames: int = 4
+    fit_without_entry: bool = True
 
     def __post_init__(self) -> None:
         if self.fps_hz <= 0.0 or self.dropped_gap_factor <= 1.0:
@@ -83,6 +90,9 @@ class SpeedEstimate:
         zero_depth_frames: frames without usable depth up to ``t_2``.
         method: "eq2" or "least_squares".
         outlier_frames: frames the robust fit rejected (least squares only).
+        entry_seen: whether the clutter's entry into the view was seen. When it was not
+            (``SpeedConfig.fit_without_entry``), ``t_1_s``, ``d_1_m`` and ``dh_1_px`` are those of the
+            first usable frame, and eq. 2's speed is NaN.
     """
 
     speed_m_s: float
@@ -99,6 +109,7 @@ class SpeedEstimate:
     zero_depth_frames: int
     method: Literal["eq2", "least_squares"]
     outlier_frames: int = 0
+    entry_seen: bool = True
 
     @property
     def speed_cm_s(self) -> float:
@@ -109,8 +120,8 @@ class SpeedEstimate:
         """Plain JSON-able values."""
         return {
             "method": self.method,
-            "speed_m_s": self.speed_m_s,
-            "std_m_s": self.std_m_s,
+            "speed_m_s": self.speed_m_s if math.isfinite(self.speed_m_s) else None,
+            "std_m_s": self.std_m_s if math.isfinite(self.std_m_s) else None,
             "t_1_s": self.t_1_s,
             "t_2_s": self.t_2_s,
             "p_2_world": [float(x) for x in self.p_2_world],
@@ -122,6 +133,7 @@ class SpeedEstimate:
             "dropped_frames": self.dropped_frames,
             "zero_depth_frames": self.zero_depth_frames,
             "outlier_frames": self.outlier_frames,
+            "entry_seen": self.entry_seen,
         }
 
 
@@ -148,6 +160,7 @@ class KeyTimes:
     dh_2_px: float
     d_1_m: float
     d_2_m: float
+    entry_seen: bool = True
 
 
 @dataclass(frozen=True, eq=False)

@@ -197,17 +197,22 @@ def local_detection(
     """Step 4: top-down view, frame differencing until the clutter reaches the centreline.
 
     If the clutter is already in view when the stream starts (the upstream stages took longer than
-    the clutter needed to reach the view), the observation pose moves downstream by one view length
-    and local detection starts again, up to ``config.local_retries`` times.
+    the clutter needed to reach the view), our estimator fits from the first frame
+    (``SpeedConfig.fit_without_entry``). Where it cannot (eq. 2 chosen, the setting off, or too few
+    frames before the centreline), the observation pose moves downstream by one view length and
+    local detection starts again, up to ``config.local_retries`` times.
     """
     belt_z = world.cell.belt.top_z_m
+    speed_cfg = config.speed
+    if config.speed_estimator == "eq2":  # eq. 2 needs the entry; only our fit can start without it
+        speed_cfg = dataclasses.replace(speed_cfg, fit_without_entry=False)
     for retry in range(config.local_retries + 1):
         traj = plan_point_to_point(world.arm.joint_positions(), local.q_rad, world.arm.limits)
         world.arm.move(traj, "motion:to_local_view")
         stream = _depth_stream(world, config.max_stream_s, config.speed.fps_hz)
         tracker = ClutterTracker(config.speed.tracker, belt_z_world_m=belt_z)
         try:
-            eq2, ours = estimate_speed(stream, config.speed, tracker)
+            eq2, ours = estimate_speed(stream, speed_cfg, tracker)
             return eq2, ours, local
         except ClutterNotObservedError as exc:
             if exc.reason != "already_in_view" or clouds is None or retry == config.local_retries:
