@@ -65,11 +65,10 @@ def check_golden(name: str, actual: dict[str, Any], tolerances: Mapping[str, flo
             compare exactly, and so do strings, integers and booleans.
     """
     path = GOLDEN_DIR / name
-    mode = os.environ.get(UPDATE_ENV, "")
     if updating():
         path.parent.mkdir(parents=True, exist_ok=True)
         text = json.dumps(actual, indent=1, sort_keys=True) + "\n"
-        if mode == "variant":
+        if os.environ[UPDATE_ENV] == "variant":
             target = path.with_name(f"{path.stem}@{machine_tag()}{path.suffix}")
         else:
             target = path

@@ -13,7 +13,6 @@ beside it; objects creep about 0.4 % behind a friction belt).
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import logging
 from collections.abc import Iterator
@@ -107,13 +106,7 @@ def run_trial(
     """
     speed_cm_s = 100.0 * speed_m_s
     # Both estimators on the same frames: each trial sees the clutter enter (eq. 2 needs t_1).
-    pipeline = settings.pipeline
-    settings = dataclasses.replace(
-        settings,
-        pipeline=dataclasses.replace(
-            pipeline, speed=dataclasses.replace(pipeline.speed, fit_without_entry=False)
-        ),
-    )
+    settings = settings.with_overrides({"pipeline": {"speed": {"fit_without_entry": False}}})
     with episode_world(scenario_id, speed_cm_s, database, settings, seed) as scene:
         world = _StudyWorld(scene.world)
         cycle = plan_cycle(world, scene.segmenter, scene.database, settings.pipeline)
