@@ -201,6 +201,58 @@ def _cmd_speed(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_soak(args: argparse.Namespace) -> int:
+    from beltgrasp.experiments.soak import SoakConfig, parse_faults, run_soak
+    from beltgrasp.experiments.soak_summary import soak_markdown
+
+    config = SoakConfig(
+        episodes=args.episodes,
+        faults=parse_faults(args.faults),
+        workers=args.workers,
+        seed=args.seed,
+        speeds_cm_s=tuple(parse_speeds(args.speeds)),
+        execution=parse_executions(args.execution)[0],
+        segment=args.segment,
+        config_overrides=_overrides(args),
+    )
+    result = run_soak(Path(args.out), config)
+    print(soak_markdown(result.summary))
+    print(f"wrote {Path(args.out) / 'soak.json'} and {Path(args.out) / 'report.html'}")
+    j = result.summary["journal"]
+    return 1 if result.summary["crashed"] or j["missing"] or j["duplicated"] else 0
+
+
+def _add_soak_args(sp: argparse.ArgumentParser) -> None:
+    from beltgrasp.experiments.faults import FAULTS
+
+    sp.add_argument("--out", required=True, help="soak folder (episodes.jsonl, soak.json, report.html)")
+    sp.add_argument("--episodes", type=int, required=True, help="episodes to run")
+    sp.add_argument(
+        "--faults",
+        default="all",
+        help=f"'all' or a comma-separated list of {', '.join(FAULTS)}, none (default all); each "
+        "episode gets one, in turn",
+    )
+    sp.add_argument("--workers", type=int, default=None, help="worker processes (default: one per core)")
+    sp.add_argument("--seed", type=int, default=0, help="seeds the draws of scenarios, speeds and faults")
+    sp.add_argument("--speeds", default="5.5,11", help="belt speeds drawn from, cm/s (default 5.5,11)")
+    sp.add_argument("--execution", default="closed", help="closed (ours, default) or paper")
+    sp.add_argument(
+        "--segment", type=int, default=25, help="episodes between journal cuts (journal_cut; default 25)"
+    )
+    sp.add_argument("--config", type=Path, default=None, help="TOML settings file")
+    sp.add_argument(
+        "--time-measure",
+        choices=("wall", "process"),
+        default=None,
+        help="how compute is timed (default wall)",
+    )
+    sp.add_argument(
+        "--compute-time-scale", type=float, default=None, help="world s per compute s (1 default)"
+    )
+    sp.set_defaults(func=_cmd_soak)
+
+
 def _add_sweep_args(sp: argparse.ArgumentParser, preset: str) -> None:
     p = PRESETS[preset]
     speeds = ",".join(f"{s:g}" for s in p.speeds_cm_s)
@@ -256,7 +308,7 @@ def _add_sweep_args(sp: argparse.ArgumentParser, preset: str) -> None:
 def register(
     subparsers: argparse._SubParsersAction[argparse.ArgumentParser],
 ) -> argparse.ArgumentParser:
-    """Add ``experiment {table1,ablation,speed-study,speed,report}`` to the main parser's sub-commands."""
+    """Add ``experiment {table1,ablation,speed-study,speed,soak,report}`` to the parser's sub-commands."""
     ep = subparsers.add_parser("experiment", help="the paper's experiments: Table 1, ablation, speed studies")
     sub = ep.add_subparsers(dest="experiment_command", required=True)
     for name, preset in PRESETS.items():
@@ -269,6 +321,9 @@ def register(
     sp.add_argument("--trials", type=int, default=10, help="trials per speed (default 10)")
     sp.add_argument("--config", type=Path, default=None, help="TOML settings file")
     sp.set_defaults(func=_cmd_speed)
+    _add_soak_args(
+        sub.add_parser("soak", help="episodes with injected faults: nothing may crash, nothing be lost")
+    )
     sp = sub.add_parser("report", help="re-render tables, plots and report.html from DIR/episodes.jsonl")
     sp.add_argument("dir", help="a sweep folder")
     sp.add_argument("--videos", type=int, default=4, help="episode videos shown in the page (default 4)")

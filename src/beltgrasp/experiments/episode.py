@@ -24,8 +24,10 @@ from numpy.typing import NDArray
 
 from beltgrasp.errors import InputDataError
 from beltgrasp.experiments.disturbances import Push, install
+from beltgrasp.experiments.fault_injection import FaultLog, inject
 from beltgrasp.experiments.images import write_video
 from beltgrasp.experiments.judge import EpisodeJudge, classify
+from beltgrasp.experiments.llm_standin import misbehaving_endpoint, pipeline_overrides
 from beltgrasp.experiments.metrics import default_targets
 from beltgrasp.experiments.records import (
     match_record,
@@ -138,7 +140,9 @@ def run_episode(
 ) -> dict[str, Any]:
     """Run one episode; writes ``episode.json``, the video and ``timeline.png`` when ``out_dir`` is given.
 
-    ``disturbances`` act on the clutter during the episode (the pipeline is not told of them).
+    ``disturbances`` act on the clutter during the episode, and ``settings.faults`` on the camera, the
+    segmenter, the belt, the objects and the LLM endpoint (:mod:`beltgrasp.experiments.faults`); the
+    pipeline is told of neither. The record's ``faults`` lists what was injected.
 
     Raises:
         InputDataError: an unknown scenario, a speed that is not above 0, targets below 0.
@@ -148,60 +152,97 @@ def run_episode(
     targets = check_targets(targets)
     targets = targets if targets is not None else default_targets(speed_cm_s)
     rec = settings.episode
-    with episode_world(scenario_id, speed_cm_s, database, settings, seed, rec.record_video) as scene:
-        world = scene.world
-        applied = install(world, disturbances)
-        judge = EpisodeJudge(world)
-        snapshots: dict[str, Any] = {}
-        seen: list[tuple[str, Any, float, float, list[Any]]] = []
-
-        def on_reregistered(name: str, T_world_model: Any, scale: float, stamp_s: float) -> None:
-            # Nothing has stepped since the frame: the truth now is the truth the camera saw.
-            poses = [world.object_pose(i) for i in range(len(world.placed_objects))]
-            seen.append((name, np.array(T_world_model), scale, stamp_s, poses))
-
-        def on_grasped(k: int, record: dict[str, Any], phase: str) -> None:
-            if phase == "closed":
-                judge.closed(record)
-                record["tcp_offset_m"] = tcp_offset(world)
-                if out_dir is not None and record.get("grasped"):
-                    tcp = world.tcp_pose()[:3, 3]
-                    snapshots[f"attempt{k}_closed.png"] = world.render_lookat(tcp, 0.45, 135.0, -30.0)
-                if not record.get("grasped"):
-                    judge.next_attempt()
-            elif phase == "retry":
-                judge.next_attempt()  # the miss was judged; the same target is tried again
-            elif phase == "lifted":
-                judge.lifted(record)
-                if out_dir is not None:
-                    tcp = world.tcp_pose()[:3, 3]
-                    snapshots[f"attempt{k}_lifted.png"] = world.render_lookat(tcp, 0.45, 135.0, -15.0)
-            elif phase == "placed":
-                world.clock.wait(rec.settle_after_release_s, "settle_after_release")
-                judge.placed(record)
-                judge.next_attempt()
-
-        cycle = run_task_cycle(
-            world, scene.segmenter, scene.database, targets, settings.pipeline, on_grasped, on_reregistered
+    with contextlib.ExitStack() as stack:
+        if settings.faults.llm:  # the pre-screen talks to an endpoint that misbehaves
+            url = stack.enter_context(misbehaving_endpoint(settings.faults.llm))
+            settings = settings.with_overrides({"pipeline": pipeline_overrides(url)})
+        scene = stack.enter_context(
+            episode_world(scenario_id, speed_cm_s, database, settings, seed, rec.record_video)
         )
-        world.belt.set_speed(0.0)
-        frames = world.stop_video() if rec.record_video else []
-        attempts = [_classify_target(r, target_instance(cycle, r.get("object"))) for r in cycle.attempts]
-        errors = _reregistration_errors(seen, cycle, scene)
-        for a in attempts:
-            a["reregistration_errors_m"] = [e for name, e in errors if name == a.get("object")]
-        for _ in range(targets - len(attempts)):
-            attempts.append(_unattempted(cycle))
-        episode = _episode_json(scenario_id, speed_cm_s, seed, targets, attempts, cycle, scene)
-        episode["execution"] = settings.pipeline.execution.mode
-        if disturbances:
-            episode["disturbances"] = [
-                {"at_s": round(t, 4), "instance": d.instance, "delta_xyz_m": list(d.delta_xyz_m)}
-                for t, d in applied
-            ]
-        if out_dir is not None:
-            _write_outputs(Path(out_dir), episode, frames, snapshots, world, rec.video_name)
+        return _run_in(scene, scenario_id, speed_cm_s, targets, seed, settings, disturbances, out_dir)
+
+
+def _run_in(
+    scene: EpisodeScene,
+    scenario_id: str,
+    speed_cm_s: float,
+    targets: int,
+    seed: int,
+    settings: Settings,
+    disturbances: Sequence[Push],
+    out_dir: Path | None,
+) -> dict[str, Any]:
+    """The task cycle in ``scene``'s world, judged; the episode's record (see :func:`run_episode`)."""
+    rec = settings.episode
+    world = scene.world
+    applied = install(world, disturbances)
+    pipeline_world, segmenter, faults = inject(world, scene.segmenter, settings.faults, seed)
+    if settings.faults.llm:
+        faults.add("llm", world.clock.now_s(), mode=settings.faults.llm)
+    judge = EpisodeJudge(world)
+    snapshots: dict[str, Any] = {}
+    seen: list[tuple[str, Any, float, float, list[Any]]] = []
+
+    def on_reregistered(name: str, T_world_model: Any, scale: float, stamp_s: float) -> None:
+        # Nothing has stepped since the frame: the truth now is the truth the camera saw.
+        poses = [world.object_pose(i) for i in range(len(world.placed_objects))]
+        seen.append((name, np.array(T_world_model), scale, stamp_s, poses))
+
+    def on_grasped(k: int, record: dict[str, Any], phase: str) -> None:
+        if phase == "closed":
+            judge.closed(record)
+            record["tcp_offset_m"] = tcp_offset(world)
+            if out_dir is not None and record.get("grasped"):
+                tcp = world.tcp_pose()[:3, 3]
+                snapshots[f"attempt{k}_closed.png"] = world.render_lookat(tcp, 0.45, 135.0, -30.0)
+            if not record.get("grasped"):
+                judge.next_attempt()
+        elif phase == "retry":
+            judge.next_attempt()  # the miss was judged; the same target is tried again
+        elif phase == "lifted":
+            judge.lifted(record)
+            if out_dir is not None:
+                tcp = world.tcp_pose()[:3, 3]
+                snapshots[f"attempt{k}_lifted.png"] = world.render_lookat(tcp, 0.45, 135.0, -15.0)
+        elif phase == "placed":
+            world.clock.wait(rec.settle_after_release_s, "settle_after_release")
+            judge.placed(record)
+            judge.next_attempt()
+
+    cycle = run_task_cycle(
+        pipeline_world,  # the twin, or the twin with faults (the same protocol)
+        segmenter,
+        scene.database,
+        targets,
+        settings.pipeline,
+        on_grasped,
+        on_reregistered,
+    )
+    world.belt.set_speed(0.0)
+    frames = world.stop_video() if rec.record_video else []
+    attempts = [_classify_target(r, target_instance(cycle, r.get("object"))) for r in cycle.attempts]
+    errors = _reregistration_errors(seen, cycle, scene)
+    for a in attempts:
+        a["reregistration_errors_m"] = [e for name, e in errors if name == a.get("object")]
+    for _ in range(targets - len(attempts)):
+        attempts.append(_unattempted(cycle))
+    episode = _episode_json(scenario_id, speed_cm_s, seed, targets, attempts, cycle, scene)
+    episode["execution"] = settings.pipeline.execution.mode
+    if disturbances:
+        episode["disturbances"] = [
+            {"at_s": round(t, 4), "instance": d.instance, "delta_xyz_m": list(d.delta_xyz_m)}
+            for t, d in applied
+        ]
+    if faults.events or settings.faults.active or settings.faults.llm:
+        episode["faults"] = _faults_record(faults)
+    if out_dir is not None:
+        _write_outputs(Path(out_dir), episode, frames, snapshots, world, rec.video_name)
     return episode
+
+
+def _faults_record(faults: FaultLog) -> dict[str, Any]:
+    """What was injected: a count per fault and every injection in order."""
+    return {"counts": faults.counts(), "injected": faults.events}
 
 
 def _classify_target(record: dict[str, Any], target: int | None) -> dict[str, Any]:

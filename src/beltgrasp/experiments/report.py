@@ -37,6 +37,7 @@ from beltgrasp.experiments.metrics import (
     stage_times,
     table1_rows,
 )
+from beltgrasp.experiments.soak_summary import SOAK_FILE, soak_markdown
 
 log = logging.getLogger(__name__)
 
@@ -348,8 +349,10 @@ AVERAGE_NOTE = (
 )
 
 
-def render_markdown(records: Sequence[dict[str, Any]], sweep: dict[str, Any]) -> str:
-    """The whole ``table1.md``."""
+def render_markdown(
+    records: Sequence[dict[str, Any]], sweep: dict[str, Any], soak: dict[str, Any] | None = None
+) -> str:
+    """The whole ``table1.md`` (with a Faults section when ``soak``, a soak's summary, is given)."""
     rows = table1_rows(records)
     parts = ["# Table 1: SR and ER for grasping moving clutter", ""]
     parts += _header_lines(records, sweep)
@@ -368,6 +371,8 @@ def render_markdown(records: Sequence[dict[str, Any]], sweep: dict[str, Any]) ->
         mine = [r for r in records if execution_of(r) == e]
         parts += [f"### {EXECUTION_TITLES.get(e, e)}", "", _failures_markdown(failure_counts(mine)), ""]
     parts += ["## World seconds per stage and episode", "", _stages_markdown(stage_times(records)), ""]
+    if soak is not None:
+        parts += ["## Faults", "", SOAK_NOTE, "", soak_markdown(soak), ""]
     crashed = crashed_episodes(records)
     if crashed:
         parts += ["## Crashed episodes", ""]
@@ -432,6 +437,25 @@ _CSS = (
 )
 
 
+SOAK_NOTE = (
+    "A soak: each episode had one fault injected (beltgrasp.experiments.faults). Per fault: its "
+    "episodes, what came of their attempts, and what was injected."
+)
+
+
+def _soak_summary(out_dir: Path) -> dict[str, Any] | None:
+    """The folder's ``soak.json``, or None (not a soak, or unreadable: the report goes on without it)."""
+    path = out_dir / SOAK_FILE
+    if not path.is_file():
+        return None
+    try:
+        data = json.loads(path.read_text())
+    except (OSError, ValueError) as exc:
+        log.warning("%s is unreadable (%s); the report has no Faults section", path, exc)
+        return None
+    return data if isinstance(data, dict) else None
+
+
 def render_html(
     out_dir: Path,
     records: Sequence[dict[str, Any]],
@@ -456,6 +480,11 @@ def render_html(
     body.append("<h2>World seconds per stage</h2>")
     body.append(f'<img alt="stage times" src="{_data_uri(images["stage_times"], "image/png")}">')
     body.append(_md_table_to_html(_stages_markdown(stage_times(records))))
+    soak = _soak_summary(out_dir)
+    if soak is not None:
+        body.append("<h2>Faults</h2>")
+        body.append(f"<p>{html.escape(SOAK_NOTE)}</p>")
+        body.append(_md_table_to_html(soak_markdown(soak)))
     crashed = crashed_episodes(records)
     if crashed:
         body.append("<h2>Crashed episodes</h2><ul>")
@@ -507,7 +536,7 @@ def render_report(
         out_dir / "stage_times.png",
         out_dir / "report.html",
     )
-    files.table_md.write_text(render_markdown(recs, sweep), encoding="utf-8")
+    files.table_md.write_text(render_markdown(recs, sweep, _soak_summary(out_dir)), encoding="utf-8")
     write_table1_csv(rows, files.table_csv)
     plot_sr_er(rows, files.sr_er_png)
     plot_failures(failure_counts(recs), files.failures_png)

@@ -13,6 +13,7 @@ The layout is the same for ``scene``, ``run``, ``plan``, ``match``, ``speed`` an
     [clock]                # compute_time_scale, time_measure
     [pipeline]             # the task cycle; one sub-table per stage: [pipeline.static], [pipeline.speed], ...
     [episode]              # what an episode records
+    [faults]               # faults injected into the twin's episodes (beltgrasp.experiments.faults)
 
 An unknown key anywhere is an error that names it (:mod:`beltgrasp.config`).
 """
@@ -25,6 +26,7 @@ from typing import Any
 
 from beltgrasp.cell import Cell
 from beltgrasp.config import load_toml, replace_from_dict
+from beltgrasp.experiments.faults import FaultsConfig
 from beltgrasp.pipeline import PipelineConfig
 from beltgrasp.world.clock import ClockConfig
 from beltgrasp.world.config import ArmConfig, CameraConfig, SimConfig, WorkcellConfig
@@ -63,6 +65,7 @@ class Settings:
         clock: the world clock.
         pipeline: the task cycle's stages.
         episode: what an episode records.
+        faults: faults injected into an episode in the twin (none by default).
     """
 
     cell: Cell = field(default_factory=Cell)
@@ -72,6 +75,7 @@ class Settings:
     clock: ClockConfig = field(default_factory=ClockConfig)
     pipeline: PipelineConfig = field(default_factory=PipelineConfig)
     episode: EpisodeRecording = field(default_factory=EpisodeRecording)
+    faults: FaultsConfig = field(default_factory=FaultsConfig)
 
     @property
     def workcell(self) -> WorkcellConfig:

@@ -255,6 +255,34 @@ class ObjectTrack:
         gate = _chi2_gate(self._config.departure.gate_probability, 2)
         return VelocityChange(_frozen(delta), d2, gate, d2 > gate)
 
+    def follow_belt(
+        self, t_s: float, shift_x_m: float, shift_std_m: float, speed_m_s: float, speed_std_m_s: float
+    ) -> None:
+        """Carry the track to ``t_s`` and move it with a belt whose speed was seen to change.
+
+        Another object on the belt showed it: the clutter rides the belt as one, so this object is
+        ``shift_x_m`` further along than its own track says (the travel the old speed missed), and from
+        now moves at ``speed_m_s``. Its x variance grows by ``shift_std_m²``; vx takes ``speed_std_m_s²``
+        and loses its correlations. An open departure window is closed: its hypotheses predate this.
+
+        Raises:
+            InputDataError: ``t_s`` is not finite or is before the last update, or a value is not finite
+                or a std is not > 0.
+        """
+        t = self._checked_time(t_s, "belt change")
+        values = (shift_x_m, shift_std_m, speed_m_s, speed_std_m_s)
+        if not all(math.isfinite(v) for v in values) or shift_std_m <= 0.0 or speed_std_m_s <= 0.0:
+            raise InputDataError(f"a belt change needs finite values and stds > 0, got {values}")
+        s, P = _propagate(self._s, self._P, t - self._t_s, self._config.noise)
+        s[_X] += shift_x_m
+        s[_VX] = speed_m_s
+        P[_VX, :] = 0.0
+        P[:, _VX] = 0.0
+        P[_VX, _VX] = speed_std_m_s**2
+        P[_X, _X] += shift_std_m**2
+        self._s, self._P, self._t_s = s, 0.5 * (P + P.T), t
+        self._window = None
+
     def update(self, t_s: float, measurement: Measurement) -> UpdateResult:
         """Carry the track to ``t_s`` and fold in ``measurement`` (departures: :class:`DeparturePolicy`).
 

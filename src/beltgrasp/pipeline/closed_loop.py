@@ -67,6 +67,7 @@ class ClosedLoopActions(WorldGraspActions):
             "checks": [],
         }
         self._approach: tuple[FloatArray, JointTrajectory] | None = None
+        self._departure_xy_m = np.zeros(2)  # how far this wait's looks moved the target's track
 
     checks_motions = True
     """Every move to a pregrasp is checked against the clutter's predicted places."""
@@ -149,6 +150,7 @@ class ClosedLoopActions(WorldGraspActions):
         # target's predicted offset): corrected, it moves with the target's tracked pose.
         T_model_grasp = invert(self._planned_model_pose(T_world_grasp, t_close_s)) @ T_world_grasp
         last_view = None
+        last_stamp_s: float | None = None
         # Look in the last part of the wait: the object arrives at the grasp at the end of the
         # approach, so the latest frames see it nearest to where the jaws will close (and the
         # earliest may not see it at all: it is still upstream, out of the camera's view).
@@ -159,9 +161,23 @@ class ClosedLoopActions(WorldGraspActions):
                 view, rr = self._look(frame, obj)
             if rr is not None and rr.ok and self.loop.on_reregistered is not None:
                 self.loop.on_reregistered(self.name, rr.T_world_model, obj.scale, frame.stamp_s)
-            last_view = view
+            last_view, last_stamp_s = view, frame.stamp_s
             if frames >= cl.max_frames:
                 break
+        if last_stamp_s is not None:
+            # The target far from its track along the belt: the belt's speed changed (a step, a
+            # drift); every track and the later targets' plans move with the new speed.
+            change = self.loop.check_belt(self.name, last_stamp_s, self._departure_xy_m)
+            if change is not None:
+                log.warning(
+                    "%s: the belt ran at %.4f m/s, not %.4f (the target was %.1f mm off along it); "
+                    "every track now moves at the new speed",
+                    self.name,
+                    change["to_m_s"],
+                    change["from_m_s"],
+                    1e3 * change["departure_x_m"],
+                )
+                self.log["belt_change"] = change
         w.clock.wait_until(t_end, "wait_for_object")
         self.raise_if_stopped()
         # Close where the target will be when the approach ends: the approach is planned first,
@@ -235,6 +251,7 @@ class ClosedLoopActions(WorldGraspActions):
                 use_yaw=yaw_ok,
             )
             self.loop.tracks.update(self.name, frame.stamp_s, m)
+            self._departure_xy_m += track.estimate.position_xy_m - T_pred[:2, 3]
         entry: dict[str, Any] = {"stamp_s": round(frame.stamp_s, 4), "points": view.n_target, "how": how}
         if reacquired:
             entry["reacquire"] = reacquired

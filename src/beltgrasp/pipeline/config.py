@@ -108,6 +108,10 @@ class ClosedLoopConfig:
             box held across its narrow side is no miss).
         miss_min_width_m: ... or below this opening, whatever the planned width.
         max_retries: tries of the same target after a miss (while the belt allows).
+        belt_change_tolerance_m: a look at the pregrasp that finds the target this far (along the
+            belt) from where its track put it, and mostly along the belt, means the belt ran at
+            another speed than assumed: the speed is re-estimated from the departure and every
+            object's track moves with it, so later targets are planned on the new speed (0: never).
         tracker: the objects' Kalman tracks.
         view: cutting the target out of a pregrasp frame.
         reregistration: re-registering the reference to it.
@@ -131,6 +135,7 @@ class ClosedLoopConfig:
     miss_width_fraction: float = 0.15
     miss_min_width_m: float = 0.004
     max_retries: int = 1
+    belt_change_tolerance_m: float = 0.012
     tracker: ObjectTrackerConfig = field(default_factory=ObjectTrackerConfig)
     view: PregraspViewConfig = field(default_factory=PregraspViewConfig)
     reregistration: ReregistrationConfig = field(default_factory=ReregistrationConfig)
@@ -142,6 +147,8 @@ class ClosedLoopConfig:
     def __post_init__(self) -> None:
         if self.observe_fps_hz <= 0.0 or self.max_frames < 1 or self.max_retries < 0:
             raise ValueError("observe_fps_hz must be > 0, max_frames >= 1 and max_retries >= 0")
+        if self.belt_change_tolerance_m < 0.0:
+            raise ValueError("belt_change_tolerance_m must be >= 0 (0 turns the check off)")
 
 
 @dataclass(frozen=True)

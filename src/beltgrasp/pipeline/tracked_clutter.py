@@ -90,6 +90,9 @@ class TrackedClutter:
     speed_m_s: float
     on_reregistered: Reregistered | None = None
     placed: set[str] = field(default_factory=set)
+    speed_std_m_s: float = 1e-4
+    belt_checked_s: float = 0.0
+    belt_changes: list[dict[str, float]] = field(default_factory=list)
 
     @classmethod
     def start(
@@ -146,7 +149,62 @@ class TrackedClutter:
             )
             points = entry.object.collision_points_world - plan.offset_m  # back at the global view
             objects[entry.name] = TrackedObject(entry.name, model, match.scale, T, points, entry)
-        return cls(world, config, tracks, objects, plan, speed.speed_m_s, on_reregistered)
+        return cls(
+            world,
+            config,
+            tracks,
+            objects,
+            plan,
+            speed.speed_m_s,
+            on_reregistered,
+            speed_std_m_s=max(speed.std_m_s, 1e-4),
+            belt_checked_s=speed.t_2_s,
+        )
+
+    def check_belt(self, name: str, t_s: float, departure_xy_m: FloatArray) -> dict[str, float] | None:
+        """After a look at target ``name`` at ``t_s``: did the belt run at another speed than assumed?
+
+        ``departure_xy_m`` is how far the look moved the target's track from where it predicted the
+        target at ``t_s``. A departure beyond ``belt_change_tolerance_m`` along the belt, and mostly
+        along it, is read as the belt's: the speed changed at some time since it was last confirmed
+        (``belt_checked_s``), and the clutter rides the belt as one. So the speed becomes
+        ``v + dx / (t - belt_checked_s)`` (at least the change; a later look refines it), and every
+        other object's track is moved by ``dx`` and on at the new speed. A smaller departure
+        confirms the speed up to ``t_s``.
+
+        Returns:
+            The change applied (``at_s``, ``from_m_s``, ``to_m_s``, ``departure_x_m``), or None.
+        """
+        tol = self.config.closed_loop.belt_change_tolerance_m
+        dx, dy = float(departure_xy_m[0]), float(departure_xy_m[1])
+        elapsed = t_s - self.belt_checked_s
+        if tol <= 0.0 or abs(dx) <= tol or abs(dy) > 0.5 * abs(dx) or elapsed <= 0.0:
+            if tol > 0.0 and abs(dx) <= tol:
+                self.belt_checked_s = max(self.belt_checked_s, t_s)
+            return None
+        v_old = self.speed_m_s
+        v_new = v_old + dx / elapsed
+        if v_new <= 0.0:  # the belt stopped, or the look was wrong: no speed to plan on
+            return None
+        std = max(abs(dx) / elapsed, self.speed_std_m_s)  # the change's timing is not known
+        for other in self.tracks:
+            if other in self.placed:
+                continue
+            shift = 0.0 if other == name else dx
+            self.tracks.get(other).follow_belt(
+                max(t_s, self.tracks.get(other).t_s), shift, max(abs(dx) / 2.0, 1e-3), v_new, std
+            )
+        self.speed_m_s = v_new
+        self.speed_std_m_s = std
+        self.belt_checked_s = t_s
+        change = {
+            "at_s": round(t_s, 4),
+            "from_m_s": round(v_old, 5),
+            "to_m_s": round(v_new, 5),
+            "departure_x_m": round(dx, 4),
+        }
+        self.belt_changes.append(change)
+        return change
 
     def motion_for(self, name: str, t_2_s: float) -> TrackedMotion:
         """Algorithm 1's motion model for target ``name``, future states counted from ``t_2_s``."""

@@ -114,7 +114,9 @@ class SimCamera:
             skipped = int(busy // period)
             if skipped:
                 clock.record("sense:frames_dropped", self._w.data.time, skipped * period, "compute")
-            k += 1 + skipped
+            # World time may also have passed by a wait (a frame delivered late, an idle consumer):
+            # the frame slots already past are gone too, so two frames never share a stamp.
+            k = max(k + 1 + skipped, math.ceil((self._w.data.time - t_start) / period - 1e-9))
 
     def close(self) -> None:
         """Release the renderer."""
