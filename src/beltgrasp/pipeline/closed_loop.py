@@ -35,6 +35,7 @@ from beltgrasp.grasping.dynamic_planner import GraspDecision
 from beltgrasp.grasping.motion_check import motion_is_clear
 from beltgrasp.grasping.verification import verify_grasp
 from beltgrasp.matching.reregistration import reregister
+from beltgrasp.perception.clutter_shift import fit_clutter_shift
 from beltgrasp.perception.object_track_types import PoseMeasurement
 from beltgrasp.perception.pregrasp_view import cut_out_target, predicted_box, tcp_at_capture
 from beltgrasp.pipeline.actions import WorldGraspActions
@@ -67,7 +68,6 @@ class ClosedLoopActions(WorldGraspActions):
             "checks": [],
         }
         self._approach: tuple[FloatArray, JointTrajectory] | None = None
-        self._departure_xy_m = np.zeros(2)  # how far this wait's looks moved the target's track
 
     checks_motions = True
     """Every move to a pregrasp is checked against the clutter's predicted places."""
@@ -150,7 +150,6 @@ class ClosedLoopActions(WorldGraspActions):
         # target's predicted offset): corrected, it moves with the target's tracked pose.
         T_model_grasp = invert(self._planned_model_pose(T_world_grasp, t_close_s)) @ T_world_grasp
         last_view = None
-        last_stamp_s: float | None = None
         # Look in the last part of the wait: the object arrives at the grasp at the end of the
         # approach, so the latest frames see it nearest to where the jaws will close (and the
         # earliest may not see it at all: it is still upstream, out of the camera's view).
@@ -161,23 +160,12 @@ class ClosedLoopActions(WorldGraspActions):
                 view, rr = self._look(frame, obj)
             if rr is not None and rr.ok and self.loop.on_reregistered is not None:
                 self.loop.on_reregistered(self.name, rr.T_world_model, obj.scale, frame.stamp_s)
-            last_view, last_stamp_s = view, frame.stamp_s
+            last_view = view
+            if frames == 1 and cl.belt_change_tolerance_m > 0.0:
+                with w.clock.compute("closed_loop:belt_check"):
+                    self._check_belt(view)
             if frames >= cl.max_frames:
                 break
-        if last_stamp_s is not None:
-            # The target far from its track along the belt: the belt's speed changed (a step, a
-            # drift); every track and the later targets' plans move with the new speed.
-            change = self.loop.check_belt(self.name, last_stamp_s, self._departure_xy_m)
-            if change is not None:
-                log.warning(
-                    "%s: the belt ran at %.4f m/s, not %.4f (the target was %.1f mm off along it); "
-                    "every track now moves at the new speed",
-                    self.name,
-                    change["to_m_s"],
-                    change["from_m_s"],
-                    1e3 * change["departure_x_m"],
-                )
-                self.log["belt_change"] = change
         w.clock.wait_until(t_end, "wait_for_object")
         self.raise_if_stopped()
         # Close where the target will be when the approach ends: the approach is planned first,
@@ -251,7 +239,6 @@ class ClosedLoopActions(WorldGraspActions):
                 use_yaw=yaw_ok,
             )
             self.loop.tracks.update(self.name, frame.stamp_s, m)
-            self._departure_xy_m += track.estimate.position_xy_m - T_pred[:2, 3]
         entry: dict[str, Any] = {"stamp_s": round(frame.stamp_s, 4), "points": view.n_target, "how": how}
         if reacquired:
             entry["reacquire"] = reacquired
@@ -273,6 +260,28 @@ class ClosedLoopActions(WorldGraspActions):
             entry.update({"ok": False, "reason": "too few target points in view"})
         self.log["reregistrations"].append(entry)
         return view, rr
+
+    def _check_belt(self, view: Any) -> None:
+        """Fit the whole view to the clutter's predicted points, shifted along the belt: a clear shift
+        means the belt changed speed, and every track moves with it (``TrackedClutter.check_belt``)."""
+        observed = np.vstack([view.target_points_world, view.other_points_world])
+        fit = fit_clutter_shift(
+            observed, self.loop.clutter_points_at(view.stamp_s), self.cfg.closed_loop.belt_check
+        )
+        self.log.setdefault("belt_checks", []).append(fit.to_dict())
+        if not fit.found:
+            return
+        change = self.loop.check_belt(view.stamp_s, fit.shift_x_m)
+        if change is not None:
+            log.warning(
+                "%s: the clutter is %.1f mm along the belt from its tracks: the belt runs at %.4f m/s, "
+                "not %.4f; every track moves at the new speed",
+                self.name,
+                1e3 * fit.shift_x_m,
+                change["to_m_s"],
+                change["from_m_s"],
+            )
+            self.log["belt_change"] = change
 
     def _planned_model_pose(self, T_world_grasp: FloatArray, t_close_s: float) -> FloatArray:
         """Where the plan put the target for this grasp: its global pose moved like the grasp was."""

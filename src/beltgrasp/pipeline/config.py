@@ -20,6 +20,7 @@ from beltgrasp.matching.matcher import (
 from beltgrasp.matching.prescreen import PrescreenConfig
 from beltgrasp.matching.reregistration import ReregistrationConfig
 from beltgrasp.perception.clouds import CloudConfig
+from beltgrasp.perception.clutter_shift import ClutterShiftConfig
 from beltgrasp.perception.object_track_config import ObjectTrackerConfig
 from beltgrasp.perception.pregrasp_view import PregraspViewConfig
 from beltgrasp.perception.speed_types import SpeedConfig
@@ -108,10 +109,11 @@ class ClosedLoopConfig:
             box held across its narrow side is no miss).
         miss_min_width_m: ... or below this opening, whatever the planned width.
         max_retries: tries of the same target after a miss (while the belt allows).
-        belt_change_tolerance_m: a look at the pregrasp that finds the target this far (along the
-            belt) from where its track put it, and mostly along the belt, means the belt ran at
-            another speed than assumed: the speed is re-estimated from the departure and every
-            object's track moves with it, so later targets are planned on the new speed (0: never).
+        belt_change_tolerance_m: the first frame of each wait at a pregrasp is fit to the clutter's
+            predicted points shifted along the belt (``belt_check``); a clear shift beyond this means
+            the belt ran at another speed than assumed: the speed is re-estimated from the shift and
+            every track moves with it, so the target and later ones are planned on it (0: never).
+        belt_check: that fit.
         tracker: the objects' Kalman tracks.
         view: cutting the target out of a pregrasp frame.
         reregistration: re-registering the reference to it.
@@ -135,7 +137,8 @@ class ClosedLoopConfig:
     miss_width_fraction: float = 0.15
     miss_min_width_m: float = 0.004
     max_retries: int = 1
-    belt_change_tolerance_m: float = 0.012
+    belt_change_tolerance_m: float = 0.02
+    belt_check: ClutterShiftConfig = field(default_factory=ClutterShiftConfig)
     tracker: ObjectTrackerConfig = field(default_factory=ObjectTrackerConfig)
     view: PregraspViewConfig = field(default_factory=PregraspViewConfig)
     reregistration: ReregistrationConfig = field(default_factory=ReregistrationConfig)

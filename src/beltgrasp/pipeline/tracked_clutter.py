@@ -161,39 +161,34 @@ class TrackedClutter:
             belt_checked_s=speed.t_2_s,
         )
 
-    def check_belt(self, name: str, t_s: float, departure_xy_m: FloatArray) -> dict[str, float] | None:
-        """After a look at target ``name`` at ``t_s``: did the belt run at another speed than assumed?
+    def check_belt(self, t_s: float, shift_x_m: float) -> dict[str, float] | None:
+        """The clutter was seen ``shift_x_m`` along the belt from where the tracks put it at ``t_s``
+        (:func:`beltgrasp.perception.clutter_shift.fit_clutter_shift`): did the belt change speed?
 
-        ``departure_xy_m`` is how far the look moved the target's track from where it predicted the
-        target at ``t_s``. A departure beyond ``belt_change_tolerance_m`` along the belt, and mostly
-        along it, is read as the belt's: the speed changed at some time since it was last confirmed
-        (``belt_checked_s``), and the clutter rides the belt as one. So the speed becomes
-        ``v + dx / (t - belt_checked_s)`` (at least the change; a later look refines it), and every
-        other object's track is moved by ``dx`` and on at the new speed. A smaller departure
-        confirms the speed up to ``t_s``.
+        A shift beyond ``belt_change_tolerance_m`` is the belt's: its speed changed at some time since
+        it was last confirmed (``belt_checked_s``), and the clutter rides it as one. So the speed
+        becomes ``v + dx / (t - belt_checked_s)`` (at least the change; a later check refines it),
+        and every track still on the belt is moved by ``dx`` and on at the new speed: later targets
+        are planned on it. A smaller shift confirms the speed up to ``t_s``.
 
         Returns:
-            The change applied (``at_s``, ``from_m_s``, ``to_m_s``, ``departure_x_m``), or None.
+            The change applied (``at_s``, ``from_m_s``, ``to_m_s``, ``shift_x_m``), or None.
         """
         tol = self.config.closed_loop.belt_change_tolerance_m
-        dx, dy = float(departure_xy_m[0]), float(departure_xy_m[1])
         elapsed = t_s - self.belt_checked_s
-        if tol <= 0.0 or abs(dx) <= tol or abs(dy) > 0.5 * abs(dx) or elapsed <= 0.0:
-            if tol > 0.0 and abs(dx) <= tol:
+        if tol <= 0.0 or abs(shift_x_m) <= tol or elapsed <= 0.0:
+            if tol > 0.0 and abs(shift_x_m) <= tol:
                 self.belt_checked_s = max(self.belt_checked_s, t_s)
             return None
         v_old = self.speed_m_s
-        v_new = v_old + dx / elapsed
-        if v_new <= 0.0:  # the belt stopped, or the look was wrong: no speed to plan on
+        v_new = v_old + shift_x_m / elapsed
+        if v_new <= 0.0:  # the belt stopped, or the fit was wrong: no speed to plan on
             return None
-        std = max(abs(dx) / elapsed, self.speed_std_m_s)  # the change's timing is not known
-        for other in self.tracks:
-            if other in self.placed:
-                continue
-            shift = 0.0 if other == name else dx
-            self.tracks.get(other).follow_belt(
-                max(t_s, self.tracks.get(other).t_s), shift, max(abs(dx) / 2.0, 1e-3), v_new, std
-            )
+        std = max(abs(shift_x_m) / elapsed, self.speed_std_m_s)  # when it changed is not known
+        for name in self.tracks:
+            if name not in self.placed:
+                track = self.tracks.get(name)
+                track.follow_belt(max(t_s, track.t_s), shift_x_m, max(abs(shift_x_m) / 4.0, 1e-3), v_new, std)
         self.speed_m_s = v_new
         self.speed_std_m_s = std
         self.belt_checked_s = t_s
@@ -201,7 +196,7 @@ class TrackedClutter:
             "at_s": round(t_s, 4),
             "from_m_s": round(v_old, 5),
             "to_m_s": round(v_new, 5),
-            "departure_x_m": round(dx, 4),
+            "shift_x_m": round(shift_x_m, 4),
         }
         self.belt_changes.append(change)
         return change
