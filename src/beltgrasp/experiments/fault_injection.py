@@ -23,6 +23,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from beltgrasp.errors import ServiceUnavailableError
 from beltgrasp.experiments.faults import FaultsConfig
 from beltgrasp.interfaces import Camera, RGBDFrame
 from beltgrasp.perception.segmentation import Detection, Segmenter
@@ -32,6 +33,9 @@ log = logging.getLogger(__name__)
 
 CAPTURE_PERIOD_S = 1.0 / 30.0
 """How long a single capture waits for the next frame when one is dropped (the D435 at 30 Hz)."""
+
+MAX_DROPPED_CAPTURES = 30
+"""Frames a capture waits for (one second at 30 Hz) before it gives up: the camera is down."""
 
 SCRAMBLE_DEPTH_M = 0.12
 """Half-range of the depth noise on an object whose registration is made to fail, metres (what a
@@ -95,11 +99,22 @@ class FaultyCamera:
         return getattr(self._inner, name)
 
     def capture(self, **kwargs: Any) -> RGBDFrame:
-        """One frame; a dropped one is replaced by the next, a period later."""
+        """One frame; a dropped one is replaced by the next, a period later.
+
+        Raises:
+            ServiceUnavailableError: :data:`MAX_DROPPED_CAPTURES` frames in a row were dropped.
+        """
         clock = self._world.clock
+        dropped = 0
         while self._cfg.frame_drop_p > 0.0 and self._rng.random() < self._cfg.frame_drop_p:
             self._log.add("frame_drop", clock.now_s(), source="capture")
             clock.wait(CAPTURE_PERIOD_S, "fault:frame_drop")
+            dropped += 1
+            if dropped >= MAX_DROPPED_CAPTURES:
+                raise ServiceUnavailableError(
+                    f"the camera delivered no frame in {dropped} frame periods "
+                    f"({dropped * CAPTURE_PERIOD_S:.1f} s): check its cable and stream"
+                )
         return self._deliver(self._inner.capture(**kwargs))
 
     def stream(self, duration_s: float, fps: float, **kwargs: Any) -> Iterator[RGBDFrame]:
@@ -246,7 +261,8 @@ def _world_hooks(world: SimWorld, config: FaultsConfig, rng: np.random.Generator
     """Hook the belt-speed step, the slide and the worker kill into the simulator's steps."""
     step = _AfterT2(world, float(rng.uniform(0.0, config.speed_step_within_s)))
     step_on = rng.random() < config.speed_step_p
-    step_sign = 1.0 if rng.random() < 0.5 else -1.0
+    drawn_sign = 1.0 if rng.random() < 0.5 else -1.0
+    step_sign = float(config.speed_step_sign) if config.speed_step_sign else drawn_sign
     slide = _AfterT2(world, float(rng.uniform(0.0, config.slide_within_s)))
     slide_on = rng.random() < config.slide_p
     slide_angle = float(rng.uniform(-np.pi, np.pi))

@@ -83,7 +83,8 @@ class FaultsConfig:
         llm: how the LLM endpoint misbehaves ("" for not at all); the soak serves the endpoint and
             points the pre-screen at it.
         speed_step_p: probability that the belt speed steps in this episode.
-        speed_step_fraction: the step, as a fraction of the speed (its sign is drawn: ±).
+        speed_step_fraction: the step, as a fraction of the speed.
+        speed_step_sign: +1 faster, -1 slower, 0 drawn (either, evenly).
         speed_step_within_s: the step comes at a uniform time within this after ``t_2``, seconds.
         slide_p: probability that one object slides in this episode.
         slide_m: how far it slides on the belt, metres (in a uniformly drawn direction).
@@ -105,6 +106,7 @@ class FaultsConfig:
     llm: Literal["", "down", "slow", "garbage"] = ""
     speed_step_p: float = 0.0
     speed_step_fraction: float = 0.3
+    speed_step_sign: int = 0
     speed_step_within_s: float = 4.0
     slide_p: float = 0.0
     slide_m: float = 0.02
@@ -122,6 +124,8 @@ class FaultsConfig:
             raise ValueError("faults: depth_patches must be >= 0 and depth_patch_px >= 1")
         if not 0.0 <= self.speed_step_fraction < 1.0:
             raise ValueError(f"faults.speed_step_fraction must be in [0, 1), got {self.speed_step_fraction}")
+        if self.speed_step_sign not in (-1, 0, 1):
+            raise ValueError(f"faults.speed_step_sign must be -1, 0 or 1, got {self.speed_step_sign}")
         if self.slide_m < 0.0:
             raise ValueError(f"faults.slide_m must be >= 0, got {self.slide_m}")
         if self.worker_kill_at_s >= 0.0 and not self.worker_kill_marker:
