@@ -67,7 +67,7 @@ def _camera(scene: EpisodeScene, **faults: Any) -> tuple[FaultyCamera, FaultLog]
 def test_a_bad_fault_setting_is_a_config_error_naming_its_key() -> None:
     with pytest.raises(ConfigError, match="frame_drop_p"):
         Settings().with_overrides({"faults": {"frame_drop_p": 1.5}})
-    with pytest.raises(ConfigError, match="faults.typo"):
+    with pytest.raises(ConfigError, match=r"faults\.typo"):
         Settings().with_overrides({"faults": {"typo": 1}})
     with pytest.raises(ValueError, match="worker_kill_marker"):
         FaultsConfig(worker_kill_at_s=2.0)
