@@ -449,3 +449,19 @@ def test_bad_starts_and_configs_raise() -> None:
         TrackerNoise(position_accel_psd_m2_s3=-1.0)
     with pytest.raises(ConfigError, match="position_m"):
         MeasurementStd(0.0, 0.03)
+
+
+def test_following_the_belt_moves_the_track_and_sets_its_speed() -> None:
+    track = ObjectTrack.init_from_observation(0.0, make_transform(np.eye(3), (X0_M, Y0_M, Z0_M)), 0.055)
+    before = track.predict(2.0)
+    # The belt was seen to have run slower: the object is 3 cm behind at t = 2 s, and moves at 4 cm/s.
+    track.follow_belt(2.0, -0.03, 0.005, 0.04, 0.002)
+    now = track.estimate
+    assert now.x_m == pytest.approx(before.x_m - 0.03, abs=1e-9) and now.y_m == pytest.approx(before.y_m)
+    assert now.vx_m_s == pytest.approx(0.04) and now.std[3] == pytest.approx(0.002)
+    assert track.predict(3.0).x_m == pytest.approx(now.x_m + 0.04, abs=1e-9)
+    assert now.std[0] > before.std[0]  # less sure where it is: the shift's own error added
+    with pytest.raises(InputDataError, match="before"):
+        track.follow_belt(1.0, 0.0, 0.001, 0.05, 0.001)
+    with pytest.raises(InputDataError, match="stds > 0"):
+        track.follow_belt(3.0, 0.0, 0.0, 0.05, 0.001)

@@ -87,3 +87,28 @@ def test_jaws_closing_on_nothing_are_noticed_and_the_target_tried_again(
     assert first["closed_width_m"] < 0.01
     # The target is tried again (it counts once for ER, performed by the missed try).
     assert attempt["try"] == 1 and attempt["performed"]
+
+
+@pytest.mark.parametrize("sign", [-1, 1])
+def test_a_belt_speed_step_after_t2_is_seen_at_the_pregrasp_and_both_targets_are_grasped(
+    database: ObjectDatabase, sign: int
+) -> None:
+    # The belt runs 30% slower (or faster) from a moment after t_2: open loop, the second target is
+    # planned where the old speed puts it, centimetres off. The loop fits the view at the pregrasp
+    # to the clutter's predicted points, finds them off along the belt, and re-plans on a new speed.
+    step = {"speed_step_p": 1.0, "speed_step_sign": sign, "speed_step_within_s": 1.0}
+    settings = _settings("closed").with_overrides({"faults": step})
+    ep = run_episode("P1-C1-A1", SPEED, database, None, None, 0, settings)
+    (injected,) = ep["faults"]["injected"]
+    true_m_s = injected["to_m_s"]
+    changes = [a["closed_loop"]["belt_change"] for a in ep["attempts"] if "belt_change" in a["closed_loop"]]
+    assert changes, [a["closed_loop"].get("belt_checks") for a in ep["attempts"]]
+    assert changes[-1]["to_m_s"] == pytest.approx(true_m_s, rel=0.1)
+    assert changes[0]["at_s"] > injected["at_s"]
+    assert [a["outcome"] for a in ep["attempts"]] == ["success", "success"], ep["attempts"]
+
+
+def test_without_a_step_the_belt_checks_confirm_the_speed(undisturbed: dict[str, Any]) -> None:
+    checks = undisturbed["closed_loop"]["belt_checks"]
+    assert checks and all(abs(c["shift_x_m"]) < 0.012 for c in checks), checks
+    assert "belt_change" not in undisturbed["closed_loop"]

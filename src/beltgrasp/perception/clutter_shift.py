@@ -37,7 +37,9 @@ class ClutterShiftConfig:
         fine_step_m: the second pass's step, around the first's best.
         max_points: observed points used (a seeded subsample beyond it).
         min_points: fewer observed points than this and nothing is fit.
-        min_score: the best shift must fit at least this share of the observed points...
+        min_score: the best shift must fit at least this share of the observed points (a clutter
+            knocked about by an earlier grasp fits no shift well: 0.4-0.5 at its best in the twin, where
+            a belt off its speed fits at 0.9-1.0, as does an undisturbed clutter at no shift)...
         min_gain: ... and this share more than no shift.
     """
 
@@ -47,7 +49,7 @@ class ClutterShiftConfig:
     fine_step_m: float = 0.001
     max_points: int = 1500
     min_points: int = 150
-    min_score: float = 0.35
+    min_score: float = 0.6
     min_gain: float = 0.05
 
     def __post_init__(self) -> None:

@@ -114,6 +114,8 @@ class ClosedLoopConfig:
             the belt ran at another speed than assumed: the speed is re-estimated from the shift and
             every track moves with it, so the target and later ones are planned on it (0: never).
         belt_check: that fit.
+        belt_change_max_fraction: a new speed further than this share from the old is not believed
+            (no drive steps that far; the fit found something else): the tracks are left as they are.
         tracker: the objects' Kalman tracks.
         view: cutting the target out of a pregrasp frame.
         reregistration: re-registering the reference to it.
@@ -139,6 +141,7 @@ class ClosedLoopConfig:
     max_retries: int = 1
     belt_change_tolerance_m: float = 0.02
     belt_check: ClutterShiftConfig = field(default_factory=ClutterShiftConfig)
+    belt_change_max_fraction: float = 0.6
     tracker: ObjectTrackerConfig = field(default_factory=ObjectTrackerConfig)
     view: PregraspViewConfig = field(default_factory=PregraspViewConfig)
     reregistration: ReregistrationConfig = field(default_factory=ReregistrationConfig)
@@ -150,8 +153,8 @@ class ClosedLoopConfig:
     def __post_init__(self) -> None:
         if self.observe_fps_hz <= 0.0 or self.max_frames < 1 or self.max_retries < 0:
             raise ValueError("observe_fps_hz must be > 0, max_frames >= 1 and max_retries >= 0")
-        if self.belt_change_tolerance_m < 0.0:
-            raise ValueError("belt_change_tolerance_m must be >= 0 (0 turns the check off)")
+        if self.belt_change_tolerance_m < 0.0 or self.belt_change_max_fraction <= 0.0:
+            raise ValueError("belt_change_tolerance_m must be >= 0 (0: off), belt_change_max_fraction > 0")
 
 
 @dataclass(frozen=True)

@@ -8,6 +8,7 @@ points, will be at a given time, and gives Algorithm 1 its motion model (:class:
 
 from __future__ import annotations
 
+import logging
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
@@ -26,6 +27,8 @@ from beltgrasp.perception.speed_types import SpeedEstimate
 from beltgrasp.pipeline.config import PipelineConfig
 
 FloatArray = NDArray[np.float64]
+
+log = logging.getLogger(__name__)
 
 Reregistered = Callable[[str, FloatArray, float, float], None]
 """``(object name, T_world_model, scale, stamp_s)``: told of every accepted re-registration, at once
@@ -182,7 +185,14 @@ class TrackedClutter:
             return None
         v_old = self.speed_m_s
         v_new = v_old + shift_x_m / elapsed
-        if v_new <= 0.0:  # the belt stopped, or the fit was wrong: no speed to plan on
+        if abs(v_new - v_old) > self.config.closed_loop.belt_change_max_fraction * v_old:
+            log.info(
+                "a clutter shift of %.1f mm in %.2f s would put the belt at %.4f m/s, not %.4f: not believed",
+                1e3 * shift_x_m,
+                elapsed,
+                v_new,
+                v_old,
+            )
             return None
         std = max(abs(shift_x_m) / elapsed, self.speed_std_m_s)  # when it changed is not known
         for name in self.tracks:
