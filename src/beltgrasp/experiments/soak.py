@@ -32,7 +32,7 @@ from beltgrasp.experiments.journal import Journal, json_default
 from beltgrasp.experiments.metrics import default_targets, episode_key, record_key, speed_label
 from beltgrasp.experiments.pool import EpisodeFn, EpisodeTask, episode_config, run_local
 from beltgrasp.experiments.report import EPISODES_FILE, render_report
-from beltgrasp.experiments.soak_summary import NO_FAULT, SOAK_FILE, soak_markdown, summarize
+from beltgrasp.experiments.soak_summary import NO_FAULT, SOAK_FILE, summarize
 from beltgrasp.objects.scenarios import scenario_ids
 
 log = logging.getLogger(__name__)
@@ -199,9 +199,24 @@ class SoakResult:
 
 
 def run_soak(
-    out_dir: Path | str, config: SoakConfig, *, episode_fn: EpisodeFn | None = None, progress: bool = True
+    out_dir: Path | str,
+    config: SoakConfig,
+    *,
+    episode_fn: EpisodeFn | None = None,
+    prepare_grasps: bool = True,
+    render: bool = True,
+    progress: bool = True,
 ) -> SoakResult:
     """Run (or resume) a soak into ``out_dir``: episodes, journal check, ``soak.json`` and the report.
+
+    Args:
+        out_dir: the soak folder.
+        config: what to run.
+        episode_fn: run per task instead of the real episode (a picklable top-level function; tests).
+        prepare_grasps: pre-plan the database's grasps before the workers start (off only for
+            episode functions that need none).
+        render: write the report at the end.
+        progress: show a progress bar.
 
     Raises:
         ConfigError: another process holds the folder's journal.
@@ -236,7 +251,8 @@ def run_soak(
                     journal.append(record)
                     bar.update(1)
 
-                _prepare_grasps(config, workers, progress)
+                if prepare_grasps:
+                    _prepare_grasps(config, workers, progress)
                 run_local(chunk, workers, episode_fn, on_record)
                 ran += len(chunk)
             if cut and len(chunk) >= 2:
@@ -248,8 +264,8 @@ def run_soak(
     wall_s = time.perf_counter() - t0
     summary = _summary(out, planned, cuts, wall_s, ran, config)
     (out / SOAK_FILE).write_text(json.dumps(summary, indent=2, default=json_default))
-    render_report(out, videos=0)
-    log.info("soak summary:\n%s", soak_markdown(summary))
+    if render:
+        render_report(out, videos=0)
     return SoakResult(out, summary)
 
 
