@@ -41,7 +41,7 @@ def test_bad_soak_settings_say_what_to_use() -> None:
         SoakConfig(episodes=5, faults=("frame_dorp",))
     with pytest.raises(ConfigError, match="episodes"):
         SoakConfig(episodes=0)
-    with pytest.raises(ConfigError, match="faults.frame_drop_p"):
+    with pytest.raises(ConfigError, match=r"faults\.frame_drop_p"):
         SoakConfig(episodes=1, config_overrides={"faults": {"frame_drop_p": 2.0}})
     assert parse_faults("all") == FAULTS
     assert parse_faults("llm, slide,llm") == ("llm", "slide")

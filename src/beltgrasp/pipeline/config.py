@@ -114,6 +114,10 @@ class ClosedLoopConfig:
             the belt ran at another speed than assumed: the speed is re-estimated from the shift and
             every track moves with it, so the target and later ones are planned on it (0: never).
         belt_check: that fit.
+        belt_change_min_fraction: ... and the speed it implies is at least this share off the old
+            one: the neighbours' tracks carry their global-view registration error (a median 6 mm,
+            p90 2 cm), so in the twin's undisturbed episodes the fit finds up to 2.3 cm at times, but
+            never as a change of 10% (a belt change of concern, a drive's step, is 30%).
         belt_change_max_fraction: a new speed further than this share from the old is not believed
             (no drive steps that far; the fit found something else): the tracks are left as they are.
         tracker: the objects' Kalman tracks.
@@ -139,8 +143,9 @@ class ClosedLoopConfig:
     miss_width_fraction: float = 0.15
     miss_min_width_m: float = 0.004
     max_retries: int = 1
-    belt_change_tolerance_m: float = 0.02
+    belt_change_tolerance_m: float = 0.03
     belt_check: ClutterShiftConfig = field(default_factory=ClutterShiftConfig)
+    belt_change_min_fraction: float = 0.1
     belt_change_max_fraction: float = 0.6
     tracker: ObjectTrackerConfig = field(default_factory=ObjectTrackerConfig)
     view: PregraspViewConfig = field(default_factory=PregraspViewConfig)
@@ -153,8 +158,13 @@ class ClosedLoopConfig:
     def __post_init__(self) -> None:
         if self.observe_fps_hz <= 0.0 or self.max_frames < 1 or self.max_retries < 0:
             raise ValueError("observe_fps_hz must be > 0, max_frames >= 1 and max_retries >= 0")
-        if self.belt_change_tolerance_m < 0.0 or self.belt_change_max_fraction <= 0.0:
-            raise ValueError("belt_change_tolerance_m must be >= 0 (0: off), belt_change_max_fraction > 0")
+        if self.belt_change_tolerance_m < 0.0 or not 0.0 <= self.belt_change_min_fraction < (
+            self.belt_change_max_fraction
+        ):
+            raise ValueError(
+                "belt_change_tolerance_m must be >= 0 (0: off), 0 <= belt_change_min_fraction < "
+                "belt_change_max_fraction"
+            )
 
 
 @dataclass(frozen=True)

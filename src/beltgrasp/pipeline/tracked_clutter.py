@@ -168,11 +168,12 @@ class TrackedClutter:
         """The clutter was seen ``shift_x_m`` along the belt from where the tracks put it at ``t_s``
         (:func:`beltgrasp.perception.clutter_shift.fit_clutter_shift`): did the belt change speed?
 
-        A shift beyond ``belt_change_tolerance_m`` is the belt's: its speed changed at some time since
-        it was last confirmed (``belt_checked_s``), and the clutter rides it as one. So the speed
-        becomes ``v + dx / (t - belt_checked_s)`` (at least the change; a later check refines it),
-        and every track still on the belt is moved by ``dx`` and on at the new speed: later targets
-        are planned on it. A smaller shift confirms the speed up to ``t_s``.
+        A shift beyond ``belt_change_tolerance_m`` that implies a speed change of at least
+        ``belt_change_min_fraction`` (and at most ``belt_change_max_fraction``) is the belt's: its speed
+        changed at some time since it was last confirmed (``belt_checked_s``), and the clutter rides it
+        as one. So the speed becomes ``v + dx / (t - belt_checked_s)`` (at least the change; a later
+        check refines it), and every track still on the belt is moved by ``dx`` and on at the new speed:
+        later targets are planned on it. A shift within the tolerance confirms the speed up to ``t_s``.
 
         Returns:
             The change applied (``at_s``, ``from_m_s``, ``to_m_s``, ``shift_x_m``), or None.
@@ -185,7 +186,11 @@ class TrackedClutter:
             return None
         v_old = self.speed_m_s
         v_new = v_old + shift_x_m / elapsed
-        if abs(v_new - v_old) > self.config.closed_loop.belt_change_max_fraction * v_old:
+        cl = self.config.closed_loop
+        fraction = abs(v_new - v_old) / v_old
+        if fraction < cl.belt_change_min_fraction:
+            return None  # within what the neighbours' registrations err by: the speed stands
+        if fraction > cl.belt_change_max_fraction:
             log.info(
                 "a clutter shift of %.1f mm in %.2f s would put the belt at %.4f m/s, not %.4f: not believed",
                 1e3 * shift_x_m,
