@@ -87,4 +87,4 @@ def test_a_soak_of_20_real_episodes_with_every_fault(tmp_path: Path) -> None:
     # episode may end before.
     for name in ("frame_drop", "frame_late", "depth_patches", "llm", "worker_kill"):
         assert faults[name]["injections"].get(name, 0) >= 1, (name, faults[name])
-    assert "<h2>Faults</h2>" in (tmp_path / "report.html").read_text()
+    assert "<h2>Faults</h2>" in (tmp_path / "report.html").read_text() and (tmp_path / "faults.png").is_file()

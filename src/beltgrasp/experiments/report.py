@@ -232,6 +232,36 @@ def plot_sr_er(rows: Sequence[CellRow], path: Path) -> Path:
     return _save(plt, fig, path)
 
 
+def plot_soak(summary: dict[str, Any], path: Path) -> Path:
+    """Per fault of a soak, what came of its attempts (stacked shares), with its episodes and crashes."""
+    plt = _plt()
+    faults = summary.get("faults", {})
+    names = list(faults)
+    classes = sorted({o for s in faults.values() for o in s["outcomes"]}, key=lambda o: (o != "success", o))
+    fig, ax = plt.subplots(figsize=(9.0, 0.45 * len(names) + 1.4))
+    left = [0.0] * len(names)
+    others = ["#d62728", "#ff7f0e", "#9467bd", "#8c564b", "#e377c2", "#7f7f7f", "#bcbd22", "#17becf"]
+    for k, outcome in enumerate(classes):
+        shares = []
+        for n in names:
+            total = sum(faults[n]["outcomes"].values()) or 1
+            shares.append(100.0 * faults[n]["outcomes"].get(outcome, 0) / total)
+        colour = "#2ca02c" if outcome == "success" else others[(k - 1) % len(others)]
+        ax.barh(range(len(names)), shares, left=left, label=outcome.replace("_", " "), color=colour)
+        left = [a + b for a, b in zip(left, shares, strict=True)]
+    ax.set_yticks(range(len(names)))
+    ax.set_yticklabels(
+        [f"{n} ({faults[n]['episodes']} ep, {faults[n]['crashed']} crashed)" for n in names], fontsize=8
+    )
+    ax.invert_yaxis()
+    ax.set_xlim(0, 100)
+    ax.set_xlabel("% of attempts")
+    ax.set_title("Soak: outcome of the attempts per injected fault")
+    ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0))
+    fig.tight_layout()
+    return _save(plt, fig, path)
+
+
 def plot_failures(failures: dict[float, Any], path: Path) -> Path:
     """Attempt outcomes per speed (grouped bars)."""
     plt = _plt()
@@ -485,6 +515,8 @@ def render_html(
         body.append("<h2>Faults</h2>")
         body.append(f"<p>{html.escape(SOAK_NOTE)}</p>")
         body.append(_md_table_to_html(soak_markdown(soak)))
+        if "faults" in images:
+            body.append(f'<img alt="outcomes per fault" src="{_data_uri(images["faults"], "image/png")}">')
     crashed = crashed_episodes(records)
     if crashed:
         body.append("<h2>Crashed episodes</h2><ul>")
@@ -527,6 +559,7 @@ def render_report(
     out_dir.mkdir(parents=True, exist_ok=True)
     recs = latest_records(records if records is not None else load_records(out_dir / EPISODES_FILE))
     sweep = _sweep_summary(out_dir)
+    soak = _soak_summary(out_dir)
     rows = table1_rows(recs)
     files = ReportFiles(
         out_dir / "table1.md",
@@ -536,12 +569,14 @@ def render_report(
         out_dir / "stage_times.png",
         out_dir / "report.html",
     )
-    files.table_md.write_text(render_markdown(recs, sweep, _soak_summary(out_dir)), encoding="utf-8")
+    files.table_md.write_text(render_markdown(recs, sweep, soak), encoding="utf-8")
     write_table1_csv(rows, files.table_csv)
     plot_sr_er(rows, files.sr_er_png)
     plot_failures(failure_counts(recs), files.failures_png)
     plot_stage_times(stage_times(recs), files.stage_times_png)
     images = {"sr_er": files.sr_er_png, "failures": files.failures_png, "stage_times": files.stage_times_png}
+    if soak is not None and soak.get("faults"):
+        images["faults"] = plot_soak(soak, out_dir / "faults.png")
     files.html.write_text(render_html(out_dir, recs, sweep, images, videos), encoding="utf-8")
     log.info("wrote %s, %s, plots and %s", files.table_md, files.table_csv, files.html)
     return files
