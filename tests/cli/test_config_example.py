@@ -37,7 +37,7 @@ def _commands_with_config(
     return out
 
 
-REQUIRED = {"--out": "x", "--scenario": "P1-C1-A1", "--model": "005_tomato_soup_can"}
+REQUIRED = {"--out": "x", "--scenario": "P1-C1-A1", "--model": "005_tomato_soup_can", "--episodes": "3"}
 
 
 def _argv(parser: argparse.ArgumentParser, path: tuple[str, ...], config: Path) -> list[str]:

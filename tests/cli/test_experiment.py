@@ -82,3 +82,15 @@ def test_command_line_becomes_a_sweep_config() -> None:
 
 
 # ---------------------------------------------------------------------------------------------- running
+
+
+def test_soak_flags_are_checked_before_anything_runs(
+    tmp_path: Path, caplog: pytest.LogCaptureFixture
+) -> None:
+    from beltgrasp.cli import main
+
+    out = tmp_path / "soak"
+    assert main(["experiment", "soak", "--out", str(out), "--episodes", "3", "--faults", "frame_dorp"]) == 2
+    assert "unknown fault(s) frame_dorp" in caplog.text and "frame_drop" in caplog.text
+    assert main(["experiment", "soak", "--out", str(out), "--episodes", "0"]) == 2
+    assert not (out / "episodes.jsonl").exists()

@@ -240,7 +240,18 @@ def _add_soak_args(sp: argparse.ArgumentParser) -> None:
     sp.add_argument(
         "--segment", type=int, default=25, help="episodes between journal cuts (journal_cut; default 25)"
     )
-    sp.add_argument("--config", type=Path, default=None, help="TOML settings file")
+    _add_settings_args(sp)
+    sp.set_defaults(func=_cmd_soak)
+
+
+def _add_settings_args(sp: argparse.ArgumentParser) -> None:
+    """``--config`` and the clock flags, read by :func:`_overrides`."""
+    sp.add_argument(
+        "--config",
+        type=Path,
+        default=None,
+        help="TOML settings file (the layout of every command's --config)",
+    )
     sp.add_argument(
         "--time-measure",
         choices=("wall", "process"),
@@ -248,9 +259,11 @@ def _add_soak_args(sp: argparse.ArgumentParser) -> None:
         help="how compute is timed (default wall)",
     )
     sp.add_argument(
-        "--compute-time-scale", type=float, default=None, help="world s per compute s (1 default)"
+        "--compute-time-scale",
+        type=float,
+        default=None,
+        help="world s per compute s (1 default; 0 freezes the world)",
     )
-    sp.set_defaults(func=_cmd_soak)
 
 
 def _add_sweep_args(sp: argparse.ArgumentParser, preset: str) -> None:
@@ -277,24 +290,7 @@ def _add_sweep_args(sp: argparse.ArgumentParser, preset: str) -> None:
     sp.add_argument(
         "--targets", type=int, default=None, help="objects per episode (default 2 at 5.5 cm/s, 1 faster)"
     )
-    sp.add_argument(
-        "--config",
-        type=Path,
-        default=None,
-        help="TOML settings file (the layout of every command's --config)",
-    )
-    sp.add_argument(
-        "--time-measure",
-        choices=("wall", "process"),
-        default=None,
-        help="how compute is timed (default wall)",
-    )
-    sp.add_argument(
-        "--compute-time-scale",
-        type=float,
-        default=None,
-        help="world s per compute s (1 default; 0 freezes the world)",
-    )
+    _add_settings_args(sp)
     sp.add_argument("--retry-crashed", action="store_true", help="run crashed episodes again on resume")
     sp.add_argument(
         "--executions",
