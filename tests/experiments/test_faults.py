@@ -269,7 +269,8 @@ def test_a_worker_killed_mid_episode_is_run_again_in_a_fresh_pool(tmp_path: Path
     records: list[dict[str, Any]] = []
     run_local([task], 1, None, records.append)
     (record,) = records
-    assert marker.is_file(), "the first run was killed"
+    (mark,) = marker.parent.glob("episode0.*")  # one per episode: named after it
+    assert "P1-C2-A1" in mark.name and mark.read_text().startswith("killed at world time"), mark
     assert not record["crashed"], record.get("error")
     (event,) = record["faults"]["injected"]
     assert event["fault"] == "worker_kill" and event["killed"] is False and "re-run" in event["note"]

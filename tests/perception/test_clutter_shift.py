@@ -42,7 +42,8 @@ def test_the_whole_clutter_off_along_the_belt_is_found_within_2mm(shift_m: float
     rng = np.random.default_rng(5)
     # The camera sees part of it (the upper 60%), with 1.5 mm of noise, shifted along the belt.
     seen = np.vstack(_clutter(100))
-    seen = seen[seen[:, 1] > -0.02] + np.array([shift_m, 0.0, 0.0]) + rng.normal(0, 0.0015, (1, 3))
+    seen = seen[seen[:, 1] > -0.02]
+    seen = seen + np.array([shift_m, 0.0, 0.0]) + rng.normal(0.0, 0.0015, seen.shape)
     fit = fit_clutter_shift(seen, predicted)
     assert fit.found and fit.shift_x_m == pytest.approx(shift_m, abs=0.002)
     assert fit.score > 0.8 and fit.score - fit.score_unshifted > 0.3

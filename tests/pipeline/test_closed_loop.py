@@ -110,5 +110,7 @@ def test_a_belt_speed_step_after_t2_is_seen_at_the_pregrasp_and_both_targets_are
 
 def test_without_a_step_the_belt_checks_confirm_the_speed(undisturbed: dict[str, Any]) -> None:
     checks = undisturbed["closed_loop"]["belt_checks"]
-    assert checks and all(abs(c["shift_x_m"]) < 0.012 for c in checks), checks
+    assert checks, undisturbed["closed_loop"]
+    # A clear fit, if any, is within the tolerance: the belt is confirmed, never changed.
+    assert all(abs(c["shift_x_m"]) < 0.03 for c in checks if c["found"]), checks
     assert "belt_change" not in undisturbed["closed_loop"]

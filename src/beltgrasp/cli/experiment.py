@@ -211,7 +211,7 @@ def _cmd_soak(args: argparse.Namespace) -> int:
         workers=args.workers,
         seed=args.seed,
         speeds_cm_s=tuple(parse_speeds(args.speeds)),
-        execution=parse_executions(args.execution)[0],
+        execution=args.execution,
         segment=args.segment,
         config_overrides=_overrides(args),
     )

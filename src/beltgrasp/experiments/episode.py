@@ -176,7 +176,8 @@ def _run_in(
     rec = settings.episode
     world = scene.world
     applied = install(world, disturbances)
-    pipeline_world, segmenter, faults = inject(world, scene.segmenter, settings.faults, seed)
+    episode_name = f"{scenario_id}_{speed_cm_s:g}_s{seed}_{settings.pipeline.execution.mode}"
+    pipeline_world, segmenter, faults = inject(world, scene.segmenter, settings.faults, seed, episode_name)
     if settings.faults.llm:
         faults.add("llm", world.clock.now_s(), mode=settings.faults.llm)
     judge = EpisodeJudge(world)

@@ -14,6 +14,7 @@ import dataclasses
 import logging
 import multiprocessing
 import os
+import re
 import signal
 from collections.abc import Iterator
 from dataclasses import dataclass, field
@@ -154,12 +155,12 @@ class FaultyCamera:
     def _scramble(self, frame: RGBDFrame, depth: NDArray[np.float32]) -> NDArray[np.float32]:
         ids = frame.instance_ids
         assert ids is not None
-        if self._scrambled is None:  # drawn at the first frame with objects in it: the global view
-            present = [int(i) for i in np.unique(ids[ids >= 0])]
+        present = [int(i) for i in np.unique(ids[ids >= 0])]
+        if self._scrambled is None and present:  # drawn at the first frame with objects: the global view
             self._scrambled = {i for i in present if self._rng.random() < self._cfg.registration_fail_p}
             for i in sorted(self._scrambled):
                 self._log.add("registration", frame.stamp_s, instance=i)
-        if not self._scrambled:
+        if not self._scrambled:  # None (no object seen yet) or empty (none drawn)
             return depth
         out = depth.copy()
         mask = np.isin(ids, sorted(self._scrambled)) & (out > 0.0)
@@ -246,19 +247,24 @@ class _AfterT2:
 
     def due(self) -> bool:
         if self.at_s is None:
-            timeline = self._world.clock.timeline
-            for entry in timeline[self._seen :]:
+            new = self._world.clock.timeline_since(self._seen)
+            self._seen += len(new)
+            for entry in new:
                 if entry.stage == "sense:stream":
                     self._streamed = True
                 elif self._streamed and entry.kind == "motion" and entry.stage != "motion:to_local_view":
                     self.at_s = entry.start_s + self._delay_s
                     break
-            self._seen = len(timeline)
         return self.at_s is not None and self._world.data.time >= self.at_s
 
 
-def _world_hooks(world: SimWorld, config: FaultsConfig, rng: np.random.Generator, faults: FaultLog) -> None:
-    """Hook the belt-speed step, the slide and the worker kill into the simulator's steps."""
+def _world_hooks(
+    world: SimWorld, config: FaultsConfig, rng: np.random.Generator, faults: FaultLog, episode: str
+) -> None:
+    """Hook the belt-speed step, the slide and the worker kill into the simulator's steps.
+
+    The kill's marker is per episode (``episode`` names it), so each episode of a sweep with the
+    fault is killed once, and its re-run is not."""
     step = _AfterT2(world, float(rng.uniform(0.0, config.speed_step_within_s)))
     step_on = rng.random() < config.speed_step_p
     drawn_sign = 1.0 if rng.random() < 0.5 else -1.0
@@ -279,8 +285,7 @@ def _world_hooks(world: SimWorld, config: FaultsConfig, rng: np.random.Generator
             faults.add("speed_step", now, from_m_s=round(v, 5), to_m_s=round(v_new, 5))
         if not state["slide"] and slide.due():
             state["slide"] = True
-            held = set(world.held_instances())
-            loose = [i for i in range(len(world.placed_objects)) if i not in held]
+            loose = _on_the_belt(world)
             if loose:
                 i = loose[min(int(slide_pick * len(loose)), len(loose) - 1)]
                 d = config.slide_m * np.array([np.cos(slide_angle), np.sin(slide_angle), 0.0])
@@ -288,9 +293,26 @@ def _world_hooks(world: SimWorld, config: FaultsConfig, rng: np.random.Generator
                 faults.add("slide", now, instance=i, delta_xyz_m=[round(float(x), 4) for x in d])
         if not state["kill"] and now >= config.worker_kill_at_s:
             state["kill"] = True
-            _kill_worker(Path(config.worker_kill_marker), now, faults)
+            _kill_worker(_marker(config.worker_kill_marker, episode), now, faults)
 
     world.add_step_hook(hook)
+
+
+def _on_the_belt(world: SimWorld) -> list[int]:
+    """The objects lying on the belt now (not held, not in the box, not fallen off)."""
+    belt = world.cell.belt
+    held = set(world.held_instances())
+    out = []
+    for i in range(len(world.placed_objects)):
+        p = world.object_pose(i)[:3, 3]
+        on = (
+            belt.upstream_x_m <= p[0] <= belt.downstream_x_m
+            and abs(p[1] - belt.center_y_m) <= belt.width_m / 2.0
+            and belt.top_z_m - 0.01 <= p[2] <= belt.top_z_m + 0.25
+        )
+        if on and i not in held:
+            out.append(i)
+    return out
 
 
 def _kill_worker(marker: Path, now_s: float, faults: FaultLog) -> None:
@@ -308,12 +330,19 @@ def _kill_worker(marker: Path, now_s: float, faults: FaultLog) -> None:
     os.kill(os.getpid(), signal.SIGKILL)
 
 
+def _marker(base: str, episode: str) -> Path:
+    """The kill marker of one episode: ``base`` with the episode's name appended (path-safe)."""
+    safe = re.sub(r"[^A-Za-z0-9._-]+", "_", episode)
+    return Path(f"{base}.{safe}") if safe else Path(base)
+
+
 def inject(
-    world: SimWorld, segmenter: Segmenter, config: FaultsConfig, episode_seed: int
+    world: SimWorld, segmenter: Segmenter, config: FaultsConfig, episode_seed: int, episode: str = ""
 ) -> tuple[FaultyWorld | SimWorld, Segmenter, FaultLog]:
     """The world and segmenter to hand the pipeline, with ``config``'s faults in them, and their log.
 
-    With no fault active both come back unchanged (and the log stays empty).
+    ``episode`` names the episode (its kill marker). With no fault active both come back unchanged
+    (and the log stays empty).
     """
     faults = FaultLog()
     if not config.active:
@@ -323,7 +352,7 @@ def inject(
         FaultySegmenter(segmenter, config, rngs[1], faults) if config.segmenter_faults else segmenter
     )
     if config.world_faults:
-        _world_hooks(world, config, rngs[2], faults)
+        _world_hooks(world, config, rngs[2], faults, episode)
     if not config.camera_faults:
         return world, seg, faults
     return FaultyWorld(world, FaultyCamera(world.camera, world, config, rngs[0], faults)), seg, faults

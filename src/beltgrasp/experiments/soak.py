@@ -76,6 +76,12 @@ class SoakConfig:
                 f"unknown fault(s) {', '.join(bad) or '(none given)'}: use 'all' or a comma-separated list "
                 f"of {', '.join(known)}"
             )
+        if self.workers is not None and self.workers < 1:
+            raise ConfigError(f"a soak needs --workers >= 1, got {self.workers}")
+        if not self.speeds_cm_s or any(v <= 0.0 for v in self.speeds_cm_s):
+            raise ConfigError(f"soak speeds must be positive cm/s values, got {self.speeds_cm_s}")
+        if self.execution not in ("closed", "paper"):
+            raise ConfigError(f"a soak runs one execution, closed or paper; got {self.execution!r}")
         if self.segment < 2:
             raise ConfigError(f"soak segments need at least 2 episodes, got {self.segment}")
         episode_config(self.config_overrides, "offline")  # a bad --config fails now, not in a worker
@@ -255,10 +261,10 @@ def run_soak(
                     _prepare_grasps(config, workers, progress)
                 run_local(chunk, workers, episode_fn, on_record)
                 ran += len(chunk)
-            if cut and len(chunk) >= 2:
-                key = cut_last_line(out / EPISODES_FILE, rng)
-                if key is not None:
-                    cuts.append(key)
+                if cut and len(chunk) >= 2:  # cut while the journal's lock is still held
+                    key = cut_last_line(out / EPISODES_FILE, rng)
+                    if key is not None:
+                        cuts.append(key)
     finally:
         bar.close()
     wall_s = time.perf_counter() - t0

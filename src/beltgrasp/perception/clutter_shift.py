@@ -113,9 +113,14 @@ def fit_clutter_shift(
     best = float(coarse[int(np.argmax(scores))])
     fine = best + np.arange(-c.coarse_step_m, c.coarse_step_m + 1e-12, c.fine_step_m)
     fine_scores = np.array([score(float(s)) for s in fine])
-    # Among equal scores the shift nearest the middle of the plateau: a flat top is symmetric.
-    top = np.flatnonzero(fine_scores >= fine_scores.max() - 1e-12)
-    best = float(np.mean(fine[top]))
+    # A flat top is symmetric: the middle of the run of equal best scores around the first best.
+    at = int(np.argmax(fine_scores))
+    lo = hi = at
+    while lo > 0 and fine_scores[lo - 1] >= fine_scores[at] - 1e-12:
+        lo -= 1
+    while hi < len(fine) - 1 and fine_scores[hi + 1] >= fine_scores[at] - 1e-12:
+        hi += 1
+    best = float(0.5 * (fine[lo] + fine[hi]))
     best_score = float(fine_scores.max())
     unshifted = score(0.0)
     found = best_score >= c.min_score and best_score - unshifted >= c.min_gain

@@ -157,13 +157,10 @@ class ClosedLoopActions(WorldGraspActions):
         w.clock.wait(max(wait_s, 0.0) - window_s, "wait_for_object")
         for frames, frame in enumerate(self._depth_frames(window_s), start=1):
             with w.clock.compute("closed_loop:reregistration"):
-                view, rr = self._look(frame, obj)
+                view, rr = self._look(frame, obj, check_belt=frames == 1 and cl.belt_change_tolerance_m > 0.0)
             if rr is not None and rr.ok and self.loop.on_reregistered is not None:
                 self.loop.on_reregistered(self.name, rr.T_world_model, obj.scale, frame.stamp_s)
             last_view = view
-            if frames == 1 and cl.belt_change_tolerance_m > 0.0:
-                with w.clock.compute("closed_loop:belt_check"):
-                    self._check_belt(view)
             if frames >= cl.max_frames:
                 break
         w.clock.wait_until(t_end, "wait_for_object")
@@ -192,30 +189,42 @@ class ClosedLoopActions(WorldGraspActions):
             return self._approach[1]
         return super().approach_path(T_world_grasp, approach_s)
 
-    def _look(self, frame: Any, obj: TrackedObject) -> tuple[Any, Any]:
+    def _look(self, frame: Any, obj: TrackedObject, check_belt: bool = False) -> tuple[Any, Any]:
         """One frame: cut the target out around its predicted pose, re-register, update the track.
 
-        When that fails (the target is not where it was predicted: pushed, or the belt changed
-        speed) the target is looked for again in a wider gate, from its observed piece's centre.
-        Returns the view the check is made on and the re-registration (None when nothing was usable).
+        With ``check_belt`` the belt is checked first (:meth:`_check_belt`, before any track takes
+        this frame): if the tracks move with a new belt speed, the target is cut out again around
+        its new prediction. When the re-registration fails (the target is not where it was
+        predicted: pushed, or the belt changed speed) the target is looked for again in a wider gate,
+        from its observed piece's centre. Returns the view the check is made on and the
+        re-registration (None when nothing was usable).
         """
         w = self.world
         cl = self.cfg.closed_loop
         track = self.loop.tracks.get(self.name)
-        T_pred = self.loop.predicted_pose(self.name, frame.stamp_s)
         tcp = tcp_at_capture(frame, w.camera.T_flange_camera, w.gripper.spec)
-        box = predicted_box(T_pred, obj.model.mesh.bounds, obj.scale)
-        view = cut_out_target(
-            frame, tcp, w.gripper.spec, w.gripper.width_m(), box, w.cell.belt.top_z_m, cl.view
-        )
+
+        def cut(margin_m: float | None = None) -> tuple[FloatArray, Any, Any]:
+            T = self.loop.predicted_pose(self.name, frame.stamp_s)
+            b = predicted_box(T, obj.model.mesh.bounds, obj.scale)
+            cfg = cl.view if margin_m is None else dataclasses.replace(cl.view, margin_m=margin_m)
+            return (
+                T,
+                b,
+                cut_out_target(frame, tcp, w.gripper.spec, w.gripper.width_m(), b, w.cell.belt.top_z_m, cfg),
+            )
+
+        T_pred, box, view = cut()
+        if check_belt:
+            with w.clock.compute("closed_loop:belt_check"):
+                moved = self._check_belt(view)
+            if moved:
+                T_pred, box, view = cut()
         rr = reregister(obj.model, obj.scale, T_pred, view, cl.reregistration) if view.usable else None
         how = "predicted"
         reacquired: dict[str, Any] = {}
         if rr is None or not rr.ok:
-            wide = dataclasses.replace(cl.view, margin_m=cl.reacquire_margin_m)
-            view_w = cut_out_target(
-                frame, tcp, w.gripper.spec, w.gripper.width_m(), box, w.cell.belt.top_z_m, wide
-            )
+            _, _, view_w = cut(cl.reacquire_margin_m)
             if view_w.usable:
                 T_start = T_pred.copy()
                 T_start[:2, 3] += view_w.target_points_world[:, :2].mean(axis=0) - box.T_parent_box[:2, 3]
@@ -261,18 +270,20 @@ class ClosedLoopActions(WorldGraspActions):
         self.log["reregistrations"].append(entry)
         return view, rr
 
-    def _check_belt(self, view: Any) -> None:
+    def _check_belt(self, view: Any) -> bool:
         """Fit the whole view to the clutter's predicted points, shifted along the belt: a clear shift
-        means the belt changed speed, and every track moves with it (``TrackedClutter.check_belt``)."""
+        means the belt changed speed, and every track moves with it (``TrackedClutter.check_belt``).
+        Run before any track takes the frame. Returns whether the tracks moved."""
         observed = np.vstack([view.target_points_world, view.other_points_world])
         fit = fit_clutter_shift(
             observed, self.loop.clutter_points_at(view.stamp_s), self.cfg.closed_loop.belt_check
         )
         self.log.setdefault("belt_checks", []).append(fit.to_dict())
         if not fit.found:
-            return
+            return False
         change = self.loop.check_belt(view.stamp_s, fit.shift_x_m)
         if change is not None:
+            self.speed_m_s = self.loop.speed_m_s  # this attempt too follows the belt at its new speed
             log.warning(
                 "%s: the clutter is %.1f mm along the belt from its tracks: the belt runs at %.4f m/s, "
                 "not %.4f; every track moves at the new speed",
@@ -282,6 +293,7 @@ class ClosedLoopActions(WorldGraspActions):
                 change["from_m_s"],
             )
             self.log["belt_change"] = change
+        return change is not None
 
     def _planned_model_pose(self, T_world_grasp: FloatArray, t_close_s: float) -> FloatArray:
         """Where the plan put the target for this grasp: its global pose moved like the grasp was."""

@@ -118,6 +118,8 @@ class ClosedLoopConfig:
             one: the neighbours' tracks carry their global-view registration error (a median 6 mm,
             p90 2 cm), so in the twin's undisturbed episodes the fit finds up to 2.3 cm at times, but
             never as a change of 10% (a belt change of concern, a drive's step, is 30%).
+        belt_change_min_elapsed_s: ... and at least this long after the speed was last confirmed (a
+            shift soon after is more likely an artefact, a clutter knocked by a miss, than a speed).
         belt_change_max_fraction: a new speed further than this share from the old is not believed
             (no drive steps that far; the fit found something else): the tracks are left as they are.
         tracker: the objects' Kalman tracks.
@@ -146,6 +148,7 @@ class ClosedLoopConfig:
     belt_change_tolerance_m: float = 0.03
     belt_check: ClutterShiftConfig = field(default_factory=ClutterShiftConfig)
     belt_change_min_fraction: float = 0.1
+    belt_change_min_elapsed_s: float = 1.0
     belt_change_max_fraction: float = 0.6
     tracker: ObjectTrackerConfig = field(default_factory=ObjectTrackerConfig)
     view: PregraspViewConfig = field(default_factory=PregraspViewConfig)

@@ -178,18 +178,23 @@ class TrackedClutter:
         Returns:
             The change applied (``at_s``, ``from_m_s``, ``to_m_s``, ``shift_x_m``), or None.
         """
-        tol = self.config.closed_loop.belt_change_tolerance_m
+        cl = self.config.closed_loop
+        tol = cl.belt_change_tolerance_m
         elapsed = t_s - self.belt_checked_s
-        if tol <= 0.0 or abs(shift_x_m) <= tol or elapsed <= 0.0:
-            if tol > 0.0 and abs(shift_x_m) <= tol:
-                self.belt_checked_s = max(self.belt_checked_s, t_s)
+        if tol <= 0.0:
             return None
+        if abs(shift_x_m) <= tol:
+            self.belt_checked_s = max(self.belt_checked_s, t_s)
+            return None
+        if elapsed < cl.belt_change_min_elapsed_s:
+            return None  # too soon after the last check to read a shift as a speed
         v_old = self.speed_m_s
         v_new = v_old + shift_x_m / elapsed
-        cl = self.config.closed_loop
         fraction = abs(v_new - v_old) / v_old
-        if fraction < cl.belt_change_min_fraction:
-            return None  # within what the neighbours' registrations err by: the speed stands
+        if fraction < cl.belt_change_min_fraction and not self.belt_changes:
+            # Within what the neighbours' registrations err by: the speed stands. (Once the belt has
+            # changed, a smaller correction refines the first estimate, which undershoots.)
+            return None
         if fraction > cl.belt_change_max_fraction:
             log.info(
                 "a clutter shift of %.1f mm in %.2f s would put the belt at %.4f m/s, not %.4f: not believed",

@@ -71,6 +71,10 @@ class WorldClock:
         """Every charge so far, in order."""
         return list(self._timeline)
 
+    def timeline_since(self, start: int) -> list[TimelineEntry]:
+        """The charges from index ``start`` on (for monitors that read the timeline as it grows)."""
+        return self._timeline[start:]
+
     def record(self, stage: str, start_s: float, duration_s: float, kind: str) -> None:
         """Add an entry to the timeline (for charges made by the world itself, e.g. motions)."""
         self._timeline.append(TimelineEntry(stage, start_s, duration_s, kind))
