@@ -32,7 +32,8 @@ class ClutterShiftConfig:
     Attributes:
         radius_m: an observed point fits when a predicted one is this near (the tracks' and the
             cloud's own error, a few millimetres).
-        search_m: shifts tried, either way along the belt.
+        search_m: shifts tried, either way along the belt (a 30% step at 5.5 cm/s is 13-15 cm off by
+            the second target).
         coarse_step_m: the first pass's step.
         fine_step_m: the second pass's step, around the first's best.
         max_points: observed points used (a seeded subsample beyond it).
@@ -44,7 +45,7 @@ class ClutterShiftConfig:
     """
 
     radius_m: float = 0.008
-    search_m: float = 0.15
+    search_m: float = 0.25
     coarse_step_m: float = 0.004
     fine_step_m: float = 0.001
     max_points: int = 1500
