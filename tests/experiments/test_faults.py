@@ -133,7 +133,7 @@ def test_depth_patches_are_holes_where_logged_and_nowhere_else(scene: EpisodeSce
     assert float(np.mean(frame.depth_m[outside] == 0.0)) == pytest.approx(own, abs=0.01)
 
 
-def test_a_scrambled_object_fails_registration_with_a_reason_and_the_others_match(
+def test_a_scrambled_object_is_refused_with_a_reason_and_the_others_match(
     scene: EpisodeScene, database: ObjectDatabase
 ) -> None:
     from beltgrasp.matching.matcher import match_objects
@@ -153,8 +153,8 @@ def test_a_scrambled_object_fails_registration_with_a_reason_and_the_others_matc
         belt_z_m=belt_z,
     )
     for det, res in zip(detections, results, strict=True):
-        if det.instance_index in scrambled:
-            assert not res.ok and "registration failed" in str(res.error)
+        if det.instance_index in scrambled:  # refused at once, not after seconds of registration
+            assert not res.ok and "does not lie on a surface" in str(res.error), res.error
         else:
             assert res.ok, res.error
 

@@ -81,3 +81,17 @@ def test_erosion_shrinks_the_mask() -> None:
     m[2:8, 2:8] = True
     assert erode_mask(m, 1).sum() == 16
     assert erode_mask(m, 0).sum() == 36
+
+
+def test_depth_scattered_off_any_surface_is_refused() -> None:
+    # A specular object: its depth all over the place (±12 cm along the rays), not on its surface.
+    frame = _frame()
+    mask = frame.instance_ids == 0
+    rng = np.random.default_rng(1)
+    depth = frame.depth_m.copy()
+    depth[mask] += rng.uniform(-0.12, 0.12, int(mask.sum())).astype(np.float32)
+    scattered = RGBDFrame(frame.rgb, depth, frame.T_world_camera, frame.intrinsics, 0.0, frame.instance_ids)
+    det = Detection.from_mask(mask, "box", 0.9, 0)
+    with pytest.raises(InputDataError, match="does not lie on a surface"):
+        object_cloud(scattered, det)
+    assert len(object_cloud(frame, det)) > 100  # the same object with its true depth is kept

@@ -16,8 +16,8 @@ fault               injected as                                                t
                                                                                tracker and registration skip
 ``segment_miss``    the segmenter misses an object at the global view          not planned; the rest are
 ``segment_split``   the segmenter splits an object's mask in two               each half matched on its own
-``registration``    an object's depth is scrambled (specular, transparent), so its match fails with a reason;
-                    its registration fails                                     the others go on
+``registration``    an object's depth is scrambled (specular, transparent), so its cloud is refused at once
+                    its registration would fail                                (not a surface); others go on
 ``llm``             the LLM endpoint is down, past its timeout, or answers     the offline pre-screen takes
                     garbage (the soak serves it, :mod:`.llm_standin`)          over, with a warning
 ``speed_step``      the belt speed steps by ±``speed_step_fraction`` at a      the loop sees the departure,

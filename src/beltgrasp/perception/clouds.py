@@ -40,6 +40,10 @@ class CloudConfig:
         normal_radius_m: search radius of the normal estimation.
         normal_max_nn: most neighbours used per normal.
         min_points: fewer points than this after filtering is an error (too little seen).
+        max_voxel_fraction: more voxels than this share of the back-projected pixels is an error:
+            the depth does not lie on a surface (a specular or transparent object scatters it). A
+            surface seen from the global view fills 0.27-0.40 voxels per pixel in the twin, a
+            scattered one 0.87-0.91; registering a scattered cloud took 26 s and failed anyway.
     """
 
     erode_px: int = 1
@@ -49,6 +53,7 @@ class CloudConfig:
     normal_radius_m: float = 0.015
     normal_max_nn: int = 30
     min_points: int = 30
+    max_voxel_fraction: float = 0.7
 
     def __post_init__(self) -> None:
         if self.voxel_m <= 0.0 or self.normal_radius_m <= 0.0:
@@ -120,6 +125,12 @@ def object_cloud(frame: RGBDFrame, detection: Detection, config: CloudConfig | N
     camera = np.asarray(frame.T_world_camera, dtype=float)[:3, 3]
     pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(points))
     pcd = pcd.voxel_down_sample(config.voxel_m)
+    if n_raw >= 4 * config.min_points and len(pcd.points) > config.max_voxel_fraction * n_raw:
+        raise InputDataError(
+            f"object '{detection.category}': its depth does not lie on a surface ({len(pcd.points)} "
+            f"{config.voxel_m * 1000:.0f} mm voxels from {n_raw} pixels); a specular or transparent "
+            "object? It is left out"
+        )
     if len(pcd.points) > config.outlier_neighbours:
         pcd, _ = pcd.remove_statistical_outlier(config.outlier_neighbours, config.outlier_std_ratio)
     if len(pcd.points) < config.min_points:
