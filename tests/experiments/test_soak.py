@@ -62,7 +62,9 @@ def test_a_journal_cut_after_each_segment_is_dropped_and_its_episode_run_again(
     assert json.loads((tmp_path / SOAK_FILE).read_text())["faults"]["none"]["episodes"] == 7
     # Resumed when done: nothing runs again, nothing is cut, nothing is written twice.
     again = run_soak(tmp_path, config, episode_fn=fake_episode, **QUICK)
-    assert again.summary["episodes_run"] == 0 and again.summary["journal"]["duplicated"] == 0
+    assert again.summary["this_run"]["episodes"] == 0 and again.summary["journal"]["duplicated"] == 0
+    # The runs are summed: the cuts and episodes of the first run are still counted.
+    assert again.summary["journal"]["cuts"] == journal["cuts"] and again.summary["runs"] == 2
     assert (tmp_path / EPISODES_FILE).read_bytes().splitlines() == lines
 
 

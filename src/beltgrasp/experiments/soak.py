@@ -237,9 +237,7 @@ def run_soak(
     workers = config.workers or os.cpu_count() or 1
     cut = "journal_cut" in config.faults
     rng = np.random.default_rng([config.seed, 4242])
-    cuts: list[str] = []
-    t0 = time.perf_counter()
-    ran = 0
+    runs = _Runs(out)
     bar = tqdm(total=len(tasks), desc="soak", unit="ep", disable=not progress, smoothing=0.0)
     try:
         while True:
@@ -255,20 +253,20 @@ def run_soak(
                 def on_record(record: dict[str, Any]) -> None:
                     record["fault"] = fault_of.get(str(record.get("key")), NO_FAULT)
                     journal.append(record)
+                    runs.add_episode()
                     bar.update(1)
 
                 if prepare_grasps:
                     _prepare_grasps(config, workers, progress)
                 run_local(chunk, workers, episode_fn, on_record)
-                ran += len(chunk)
                 if cut and len(chunk) >= 2:  # cut while the journal's lock is still held
                     key = cut_last_line(out / EPISODES_FILE, rng)
                     if key is not None:
-                        cuts.append(key)
+                        runs.add_cut(key)
     finally:
         bar.close()
-    wall_s = time.perf_counter() - t0
-    summary = _summary(out, planned, cuts, wall_s, ran, config)
+        runs.save()
+    summary = _summary(out, planned, runs, config)
     (out / SOAK_FILE).write_text(json.dumps(summary, indent=2, default=json_default))
     if render:
         render_report(out, videos=0)
@@ -290,11 +288,54 @@ def _prepare_grasps(config: SoakConfig, workers: int, progress: bool) -> None:
     _GRASPS_READY.add(key)
 
 
-def _summary(
-    out: Path, planned: dict[str, EpisodeTask], cuts: list[str], wall_s: float, ran: int, config: SoakConfig
-) -> dict[str, Any]:
+RUNS_FILE = "soak_runs.json"
+"""Every run of a soak folder (its wall time, episodes and journal cuts), saved after each episode,
+so a soak stopped and resumed still sums its cuts and its episodes per hour."""
+
+
+class _Runs:
+    """The soak's runs on disk (``soak_runs.json``), this run's entry last."""
+
+    def __init__(self, out: Path) -> None:
+        self.path = out / RUNS_FILE
+        self.previous: list[dict[str, Any]] = []
+        if self.path.is_file():
+            try:
+                loaded = json.loads(self.path.read_text())
+                self.previous = [r for r in loaded.get("runs", []) if isinstance(r, dict)]
+            except (OSError, ValueError, AttributeError) as exc:
+                log.warning("%s is unreadable (%s); earlier runs are not summed", self.path, exc)
+        self._t0 = time.perf_counter()
+        self.entry: dict[str, Any] = {"started_unix_s": round(time.time(), 1), "wall_s": 0.0, "episodes": 0}
+        self.entry["cut_keys"] = []
+
+    def add_episode(self) -> None:
+        self.entry["episodes"] += 1
+        self.save()
+
+    def add_cut(self, key: str) -> None:
+        self.entry["cut_keys"].append(key)
+        self.save()
+
+    def save(self) -> None:
+        self.entry["wall_s"] = round(time.perf_counter() - self._t0, 1)
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = self.path.with_suffix(".json.tmp")
+        tmp.write_text(json.dumps({"runs": [*self.previous, self.entry]}, indent=1))
+        os.replace(tmp, self.path)
+
+    @property
+    def all(self) -> list[dict[str, Any]]:
+        return [*self.previous, self.entry]
+
+
+def _summary(out: Path, planned: dict[str, EpisodeTask], runs: _Runs, config: SoakConfig) -> dict[str, Any]:
     """The per-fault summary and the journal's integrity: every planned episode once, none lost."""
     raw = [json.loads(line) for line in (out / EPISODES_FILE).read_bytes().splitlines() if line.strip()]
+    # Summed over every run of the folder (a soak stopped and resumed).
+    cuts = [k for r in runs.all for k in r.get("cut_keys", [])]
+    wall_s = float(sum(float(r.get("wall_s") or 0.0) for r in runs.all))
+    ran = int(sum(int(r.get("episodes") or 0) for r in runs.all))
     keys = Counter(record_key(r) for r in raw)
     mine = [r for r in raw if record_key(r) in planned]
     return {
@@ -316,7 +357,9 @@ def _summary(
             "cut_keys": cuts,
         },
         "crashed": sum(1 for r in mine if r.get("crashed")),
+        "runs": len(runs.all),
         "wall_s": round(wall_s, 1),
         "episodes_run": ran,
         "episodes_per_hour": round(3600.0 * ran / wall_s, 1) if wall_s > 0 else None,
+        "this_run": {"wall_s": runs.entry["wall_s"], "episodes": runs.entry["episodes"]},
     }

@@ -83,7 +83,8 @@ def soak_markdown(summary: dict[str, Any]) -> str:
         lines.append(
             f"Journal: {j.get('planned')} planned, {j.get('records')} records, {j.get('missing')} missing, "
             f"{j.get('duplicated')} duplicated; {j.get('cuts')} last lines cut short and run again. "
-            f"Wall {summary.get('wall_s', 0.0) / 60.0:.1f} min this run, "
-            f"{summary.get('episodes_per_hour') or 0:.0f} episodes per hour."
+            f"{summary.get('episodes_run', 0)} episodes run in {summary.get('wall_s', 0.0) / 60.0:.1f} min "
+            f"over {summary.get('runs', 1)} run(s): {summary.get('episodes_per_hour') or 0:.0f} episodes "
+            "per hour."
         )
     return "\n".join(lines)
