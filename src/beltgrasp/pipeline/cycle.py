@@ -269,6 +269,20 @@ def back_off(world: World, actions: WorldGraspActions, config: PipelineConfig, w
     world.gripper.open(actions.pre_close_width(width_m), blocking=True)
 
 
+def halt(world: World) -> None:
+    """Stop the arm where it is: every way out of the cycle but its end leaves the arm still.
+
+    A stop that fails itself (a controller that no longer answers) is logged, not raised: the cycle's
+    own error is the one to report.
+    """
+    try:
+        if world.arm.is_moving():
+            log.warning("stopping the arm: the task cycle ended in mid-motion")
+        world.arm.stop()
+    except Exception as exc:  # the arm's own trouble must not hide the cycle's
+        log.error("could not stop the arm: %s", exc)
+
+
 def plan_cycle(
     world: World,
     segmenter: Segmenter,
@@ -296,6 +310,10 @@ def plan_cycle(
     except (BeltgraspError, InputDataError) as exc:
         log.warning("task cycle stopped: %s", exc)
         result.error = f"{type(exc).__name__}: {exc}"
+        halt(world)
+    except BaseException:
+        halt(world)  # a bug or an interrupt: the arm stops before the error goes on
+        raise
     return result
 
 
@@ -313,7 +331,8 @@ def run_task_cycle(
     ``on_reregistered`` (closed-loop execution) is told of every accepted re-registration at the
     pregrasp, at the moment of its frame.
 
-    Stages that fail end the cycle with ``error`` set and everything done so far kept.
+    Stages that fail end the cycle with ``error`` set and everything done so far kept; every way out
+    but the end (an error, a bug, an interrupt) stops the arm first (:func:`halt`).
     """
     cfg = config or PipelineConfig()
     result = plan_cycle(world, segmenter, database, cfg)
@@ -351,4 +370,8 @@ def run_task_cycle(
     except (BeltgraspError, InputDataError) as exc:
         log.warning("task cycle stopped: %s", exc)
         result.error = f"{type(exc).__name__}: {exc}"
+        halt(world)
+    except BaseException:
+        halt(world)
+        raise
     return result
