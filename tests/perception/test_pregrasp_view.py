@@ -170,3 +170,14 @@ def test_config_rejects_nonsense() -> None:
         PregraspViewConfig(voxel_m=0.0)
     with pytest.raises(ValueError):
         PregraspViewConfig(max_points=10, min_points=20)
+
+
+def test_depth_scattered_into_no_smooth_piece_gives_an_unusable_view(scene: dict[str, Any]) -> None:
+    """Every gate pixel on a jump (alternate pixels 3 cm nearer, as a glare scatters depth): no
+    piece, nothing cut out, and no crash (the soak met this: an IndexError)."""
+    frame = scene["shot"].frame
+    depth = frame.depth_m.copy()
+    v, u = np.indices(depth.shape)
+    depth[((u + v) % 2 == 0) & (depth > 0)] -= np.float32(0.03)
+    view = cut(scene, scene["T_box"], frame=dataclasses.replace(frame, depth_m=depth))
+    assert not view.usable and view.n_target == 0

@@ -457,7 +457,9 @@ def cut_out_target(
             normals, normal_ok = _grid_normals(smooth, clean, config.normal_baseline_px, max_step)
             labels = _pieces(smooth, p[2], valid, gate, normals, normal_ok, max_step, config)
             on_piece = labels >= 0
-            sizes = np.bincount(labels[on_piece])
+            # minlength 1: a gate whose every pixel borders a jump or a crease (depth scattered by a
+            # glare) has no piece at all, and then nothing is the target's (the soak found this).
+            sizes = np.bincount(labels[on_piece], minlength=1)
             votes = np.bincount(labels[core & on_piece], minlength=len(sizes))
             piece = labels == int(np.argmax(votes)) if votes.any() else np.zeros_like(gate)
             n_target_px = int(piece.sum())
