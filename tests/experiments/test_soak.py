@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import logging
 from collections import Counter
@@ -90,3 +91,21 @@ def test_a_soak_of_20_real_episodes_with_every_fault(tmp_path: Path) -> None:
     for name in ("frame_drop", "frame_late", "depth_patches", "llm", "worker_kill"):
         assert faults[name]["injections"].get(name, 0) >= 1, (name, faults[name])
     assert "<h2>Faults</h2>" in (tmp_path / "report.html").read_text() and (tmp_path / "faults.png").is_file()
+
+
+def test_a_crashed_episode_is_run_again_with_retry_crashed_and_counted_once(tmp_path: Path) -> None:
+    from sweep_fakes import raising_episode
+
+    # raising_episode raises on P2-C1-A2: find a soak whose plan holds it.
+    config = next(
+        c
+        for c in (SoakConfig(episodes=12, faults=("none",), workers=1, seed=s) for s in range(200))
+        if any(t.scenario == "P2-C1-A2" for t, _ in plan_soak(c, tmp_path))
+    )
+    first = run_soak(tmp_path, config, episode_fn=raising_episode, **QUICK).summary
+    assert first["crashed"] >= 1
+    again = run_soak(
+        tmp_path, dataclasses.replace(config, retry_crashed=True), episode_fn=fake_episode, **QUICK
+    ).summary
+    assert again["crashed"] == 0 and again["journal"]["duplicated"] == 0
+    assert again["journal"]["retried_crashes"] == first["crashed"] and again["journal"]["records"] == 12

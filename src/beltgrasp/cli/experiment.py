@@ -214,6 +214,7 @@ def _cmd_soak(args: argparse.Namespace) -> int:
         execution=args.execution,
         segment=args.segment,
         config_overrides=_overrides(args),
+        retry_crashed=args.retry_crashed,
     )
     result = run_soak(Path(args.out), config)
     print(soak_markdown(result.summary))
@@ -240,6 +241,7 @@ def _add_soak_args(sp: argparse.ArgumentParser) -> None:
     sp.add_argument(
         "--segment", type=int, default=25, help="episodes between journal cuts (journal_cut; default 25)"
     )
+    sp.add_argument("--retry-crashed", action="store_true", help="run crashed episodes again on resume")
     _add_settings_args(sp)
     sp.set_defaults(func=_cmd_soak)
 

@@ -19,7 +19,6 @@ import json
 import logging
 import os
 import time
-from collections import Counter
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -55,6 +54,7 @@ class SoakConfig:
         execution: how grasps are executed.
         segment: episodes per segment when ``journal_cut`` is among the faults.
         config_overrides: settings every episode runs with (``--config``, the clock flags).
+        retry_crashed: run the episodes whose record is a crash again (once), as a sweep does.
     """
 
     episodes: int
@@ -65,6 +65,7 @@ class SoakConfig:
     execution: str = "closed"
     segment: int = 25
     config_overrides: dict[str, Any] = field(default_factory=dict)
+    retry_crashed: bool = False
 
     def __post_init__(self) -> None:
         if self.episodes < 1:
@@ -241,7 +242,7 @@ def run_soak(
     bar = tqdm(total=len(tasks), desc="soak", unit="ep", disable=not progress, smoothing=0.0)
     try:
         while True:
-            with Journal(out / EPISODES_FILE, retry_crashed=False) as journal:
+            with Journal(out / EPISODES_FILE, retry_crashed=config.retry_crashed) as journal:
                 done = journal.finished_keys()
                 bar.n = len(done & planned.keys())
                 bar.refresh()
@@ -336,8 +337,12 @@ def _summary(out: Path, planned: dict[str, EpisodeTask], runs: _Runs, config: So
     cuts = [k for r in runs.all for k in r.get("cut_keys", [])]
     wall_s = float(sum(float(r.get("wall_s") or 0.0) for r in runs.all))
     ran = int(sum(int(r.get("episodes") or 0) for r in runs.all))
-    keys = Counter(record_key(r) for r in raw)
-    mine = [r for r in raw if record_key(r) in planned]
+    by_key: dict[str, list[dict[str, Any]]] = {}
+    for r in raw:
+        by_key.setdefault(record_key(r), []).append(r)
+    # One record per episode, or crashes followed by the one retry that replaced them.
+    twice = [k for k in planned if any(not r.get("crashed") for r in by_key.get(k, [])[:-1])]
+    mine = [by_key[k][-1] for k in planned if k in by_key]
     return {
         "config": {
             "episodes": config.episodes,
@@ -351,8 +356,9 @@ def _summary(out: Path, planned: dict[str, EpisodeTask], runs: _Runs, config: So
         "journal": {
             "planned": len(planned),
             "records": len(mine),
-            "missing": sum(1 for k in planned if keys[k] == 0),
-            "duplicated": sum(1 for k in planned if keys[k] > 1),
+            "missing": sum(1 for k in planned if k not in by_key),
+            "duplicated": len(twice),
+            "retried_crashes": sum(1 for k in planned if len(by_key.get(k, [])) > 1),
             "cuts": len(cuts),
             "cut_keys": cuts,
         },
