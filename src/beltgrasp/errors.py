@@ -45,3 +45,15 @@ class ArmStoppedError(BeltgraspError, RuntimeError):
         super().__init__(message)
         self.reason = reason
         self.details = dict(details or {})
+
+
+class SafetyEnvelopeError(BeltgraspError, ValueError):
+    """A motion would leave the cell's safety envelope (workspace, speed caps, height above the belt).
+
+    It is refused before anything is sent to the arm. ``details`` names the check, the time into the
+    motion, the value and the limit.
+    """
+
+    def __init__(self, message: str, details: dict[str, object] | None = None):
+        super().__init__(message)
+        self.details = dict(details or {})
