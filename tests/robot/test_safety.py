@@ -81,7 +81,7 @@ def test_height_above_the_belt_only_over_the_belt():
     assert 0.0005 < error.details["value"] < 0.002  # the first sample in time below the floor
     check_trajectory(traj, KIN, BELT, SafetyEnvelope(min_height_above_belt_m=0.0))
     # Beside the belt (y far off it) the same low TCP is no violation.
-    T[:3, 3] = (0.0, BELT.center_y_m - BELT.width_m, BELT.top_z_m + 0.001)
+    T[:3, 3] = (0.35, BELT.center_y_m - BELT.half_width_m - 0.07, BELT.top_z_m + 0.001)
     beside = KIN.ik_nearest(T, low)
     assert beside is not None
     check_trajectory(JointTrajectory.hold(beside), KIN, BELT, SafetyEnvelope(min_height_above_belt_m=0.05))
