@@ -37,6 +37,8 @@ class RGBDFrame:
         stamp_s: capture time on the world clock, seconds.
         instance_ids: per-pixel object index (h, w), int32, -1 where no object; simulator only
             (a real camera gives None and a segmenter must be used).
+        device_stamp_s: the camera's own timestamp of the exposure, seconds on the device's clock
+            (a real camera's; None in the twin, whose ``stamp_s`` is exact).
     """
 
     rgb: NDArray[np.uint8]
@@ -45,6 +47,7 @@ class RGBDFrame:
     intrinsics: PinholeIntrinsics
     stamp_s: float
     instance_ids: NDArray[np.int32] | None = None
+    device_stamp_s: float | None = None
 
 
 @dataclass(frozen=True)
