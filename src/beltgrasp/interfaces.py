@@ -215,7 +215,18 @@ class World(Protocol):
 
     ``cell`` is the layout the world was built or measured with (belt, box, ``p_0``, gripper): the
     pipeline plans against it, so the stages and the world cannot disagree about the cell.
+
+    A world is a context manager: ``with`` it, and on the way out (also after an error) the arm is
+    stopped and every device released (``close``).
     """
+
+    def close(self) -> None:
+        """Stop the arm and release every device. Safe to call twice."""
+        ...
+
+    def __enter__(self) -> World: ...
+
+    def __exit__(self, *exc_info: object) -> None: ...
 
     @property
     def cell(self) -> Cell: ...

@@ -140,7 +140,51 @@ def _cmd_speed(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_run_real(args: argparse.Namespace) -> int:
+    from beltgrasp.errors import ConfigError
+    from beltgrasp.experiments.real_cell import run_on_cell
+    from beltgrasp.grasping.database_grasps import plan_database
+    from beltgrasp.objects import open_database
+
+    if args.cell and args.config:
+        raise ConfigError("give the cell's TOML once: --cell FILE (or its other name, --config FILE)")
+    args.config = args.cell or args.config
+    settings = settings_from(args)
+    if args.recording:
+        settings = settings.with_overrides({"real": {"camera": {"recording": args.recording}}})
+    if not args.dry_run and settings.real.camera.recording:
+        raise ConfigError(
+            "a recording cannot drive a real run: add --dry-run, or clear [real.camera] recording"
+        )
+    database = open_database(args.database)
+    plan_database(args.database, config=settings.pipeline.antipodal, gripper=settings.cell.gripper)
+    targets = 2 if args.targets is None else args.targets
+    out = Path(args.out)
+    what = "dry run (nothing is sent to the arm or the gripper)" if args.dry_run else "RUN ON THE REAL CELL"
+    log.info("%s -> %s", what, out)
+    record = run_on_cell(settings, database, out, args.segmenter, targets, dry_run=args.dry_run)
+    log.info(
+        "detected %d, matched %d, planned %d%s",
+        record["n_detected"],
+        sum(1 for m in record["matches"] if m.get("reference")),
+        0 if record["plan"] is None else len(record["plan"]["sequence"]),
+        f"; stopped: {record['error']}" if record["error"] else "",
+    )
+    if args.dry_run:
+        log.info(
+            "%d motions checked against the safety envelope and not sent", len(record["motions_not_sent"])
+        )
+    log.info("wrote %s in %s", ", ".join(["cycle.json", *record["pictures"]]), out)
+    return 0 if record["error"] is None else 1
+
+
 def _cmd_run(args: argparse.Namespace) -> int:
+    if args.world == "real":
+        return _cmd_run_real(args)
+    if args.dry_run or args.cell or args.recording:
+        from beltgrasp.errors import ConfigError
+
+        raise ConfigError("--dry-run, --cell and --recording are for the real cell: add --world real")
     from beltgrasp.experiments.episode import run_episode
     from beltgrasp.grasping.database_grasps import plan_database
     from beltgrasp.objects import open_database
@@ -332,6 +376,26 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
         choices=("closed", "paper"),
         default=None,
         help="closed (ours: look again, check, retry) or paper (open loop after t_2); default: the config's",
+    )
+    sp.add_argument(
+        "--world",
+        choices=("sim", "real"),
+        default="sim",
+        help="sim (the MuJoCo twin, default) or real (the cell in --cell's [real] table)",
+    )
+    sp.add_argument(
+        "--dry-run",
+        action="store_true",
+        help="real cell: connect only the camera, plan, check every motion against the envelope, send none",
+    )
+    sp.add_argument(
+        "--cell", default=None, help="real cell: the cell's TOML ([cell], [arm], [real]); as --config"
+    )
+    sp.add_argument("--recording", default=None, help="real cell, dry run: play this RealSense recording")
+    sp.add_argument(
+        "--segmenter",
+        default="geometric",
+        help="real cell: geometric (RGB-D, no training; default) or model:<module>:<function>",
     )
     common(sp)
     sp.set_defaults(func=_cmd_run)

@@ -27,6 +27,7 @@ from typing import Any
 from beltgrasp.cell import Cell
 from beltgrasp.config import load_toml, replace_from_dict
 from beltgrasp.experiments.faults import FaultsConfig
+from beltgrasp.hardware.cell_world import RealCellConfig
 from beltgrasp.pipeline import PipelineConfig
 from beltgrasp.world.clock import ClockConfig
 from beltgrasp.world.config import ArmConfig, CameraConfig, SimConfig, WorkcellConfig
@@ -66,6 +67,8 @@ class Settings:
         pipeline: the task cycle's stages.
         episode: what an episode records.
         faults: faults injected into an episode in the twin (none by default).
+        real: the real cell's devices (``beltgrasp run --world real``); its layout is ``cell``'s, and
+            its arm's limits and home are ``arm``'s, the same the twin is built from.
     """
 
     cell: Cell = field(default_factory=Cell)
@@ -76,6 +79,7 @@ class Settings:
     pipeline: PipelineConfig = field(default_factory=PipelineConfig)
     episode: EpisodeRecording = field(default_factory=EpisodeRecording)
     faults: FaultsConfig = field(default_factory=FaultsConfig)
+    real: RealCellConfig = field(default_factory=RealCellConfig)
 
     @property
     def workcell(self) -> WorkcellConfig:

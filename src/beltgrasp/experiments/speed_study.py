@@ -95,6 +95,15 @@ class _StudyWorld:
     def cell(self) -> Cell:
         return self.sim.cell
 
+    def close(self) -> None:
+        self.sim.close()
+
+    def __enter__(self) -> _StudyWorld:
+        return self
+
+    def __exit__(self, *exc_info: object) -> None:
+        self.close()
+
 
 def run_trial(
     scenario_id: str, speed_m_s: float, database: ObjectDatabase, settings: Settings, seed: int

@@ -11,7 +11,8 @@ realsense_recording` carries each frame's camera pose beside it (``<recording>.p
 then wins, so a recording replays the views it was made at.
 
 A recording is any file ``rs.config.enable_device_from_file`` plays (.db3 from librealsense 2.57 on,
-or .bag). It plays frame by frame, not in real time, so no frame is skipped on a loaded machine.
+or .bag). It is read frame by frame, so no frame is skipped on a loaded machine, and paced to the cell's
+clock, so a frame never arrives before its exposure, as with the camera itself.
 """
 
 from __future__ import annotations
@@ -271,6 +272,10 @@ class RealSenseCamera:
         if not (self.config.recording and math.isfinite(self._offset_s)):
             self._offset_s = min(self._offset_s, arrival - device_ms / 1000.0)
         stamp = device_ms / 1000.0 + self._offset_s
+        if self.config.recording and stamp > arrival:
+            # A recording reads faster than it was taken: it is paced like the camera it stands for,
+            # so no frame arrives before its own exposure.
+            self._clock.wait_until(stamp, "sense:playback")
         rgb = np.array(color.get_data(), dtype=np.uint8, copy=True)
         depth_m = np.asarray(depth.get_data(), dtype=np.uint16).astype(np.float32) * np.float32(
             self._depth_scale

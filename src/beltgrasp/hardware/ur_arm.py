@@ -75,8 +75,6 @@ class URConfig:
         watchdog_min_hz: the controller stops the arm when it hears from us less often than this.
         motion_timeout_margin_s: how long past a trajectory's duration ``move`` waits before it
             calls the motion lost.
-        limits: the joint speed and acceleration limits every plan must keep (the cell's choice
-            within the UR5e's own; the twin uses the same defaults).
         T_world_base: the robot base in the world (belt) frame, from calibration.
         envelope: what every motion must keep, checked before it is sent.
     """
@@ -89,7 +87,6 @@ class URConfig:
     stop_decel_rad_s2: float = 4.0
     watchdog_min_hz: float = 10.0
     motion_timeout_margin_s: float = 1.0
-    limits: JointLimits = field(default_factory=JointLimits)
     T_world_base: PoseConfig = field(default_factory=PoseConfig)
     envelope: SafetyEnvelope = field(default_factory=SafetyEnvelope)
 
@@ -140,6 +137,7 @@ class URArm:
         kinematics: the arm's kinematics with the tool (for the envelope's TCP checks).
         belt: the belt, for the envelope's height rule.
         clock: the cell's wall clock (motions record themselves on its timeline).
+        limits: the joint limits every plan keeps (``[arm]``'s, the same the twin plans with).
         connector: makes the ur_rtde interfaces (a test passes a stand-in's).
     """
 
@@ -149,6 +147,7 @@ class URArm:
         kinematics: UR5eKinematics,
         belt: BeltConfig,
         clock: Clock,
+        limits: JointLimits | None = None,
         connector: Connector = _rtde_interfaces,
     ) -> None:
         if not config.host:
@@ -157,6 +156,7 @@ class URArm:
         self.kinematics = kinematics
         self._belt = belt
         self._clock = clock
+        self._limits = limits or JointLimits()
         self._connector = connector
         self._control: Any = None
         self._receive: Any = None
@@ -240,7 +240,7 @@ class URArm:
     @property
     def limits(self) -> JointLimits:
         """The joint limits plans must keep."""
-        return self.config.limits
+        return self._limits
 
     def joint_positions(self) -> NDArray[np.float64]:
         """The controller's actual joint angles (6,), radians."""

@@ -10,6 +10,7 @@ import math
 from dataclasses import dataclass, field
 
 from beltgrasp.cell import BeltConfig, BoxConfig, Cell
+from beltgrasp.robot.trajectory import JointLimits
 from beltgrasp.world.clock import ClockConfig
 
 
@@ -68,6 +69,11 @@ class ArmConfig:
     speed_fraction: float = 1.0
     accel_rad_s2: float = 8.0
     protective_stop_force_n: float = 150.0
+
+    def joint_limits(self) -> JointLimits:
+        """The limits every planned motion keeps, in the twin and on the real arm alike."""
+        speeds = JointLimits().scaled(self.speed_fraction).max_speed_rad_s
+        return JointLimits(speeds, tuple([self.accel_rad_s2] * 6))
 
     def __post_init__(self) -> None:
         if self.protective_stop_force_n < 0.0:

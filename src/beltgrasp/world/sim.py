@@ -25,7 +25,6 @@ from beltgrasp.errors import InputDataError
 from beltgrasp.geometry.se3 import invert, make_transform
 from beltgrasp.objects.model import PlacedObject
 from beltgrasp.robot.kinematics import UR5eKinematics
-from beltgrasp.robot.trajectory import JointLimits
 from beltgrasp.world.builder import (
     ARM_PREFIX,
     BELT_GEOM,
@@ -78,8 +77,7 @@ class SimWorld:
         self._object_body_ids = np.array([self.model.body(n).id for n in self.object_names], dtype=int)
         self._geom_to_instance = self._geom_instance_table()
         self.clock = WorldClock(lambda: float(self.data.time), self._advance, self.config.clock)
-        limits = JointLimits().scaled(self.config.arm.speed_fraction)
-        limits = JointLimits(limits.max_speed_rad_s, tuple([self.config.arm.accel_rad_s2] * 6))
+        limits = self.config.arm.joint_limits()
         self.belt = SimBelt(self, self.config.belt.ramp_s)
         self.arm = SimArm(self, limits, self.config.arm.protective_stop_force_n)
         assert cell.gripper_handles is not None
@@ -277,7 +275,8 @@ class SimWorld:
         return frames
 
     def close(self) -> None:
-        """Release renderers."""
+        """Stop the arm and release the renderers (as the real cell's World stops its arm)."""
+        self.arm.stop()
         self.camera.close()
         self.stop_video()
 
