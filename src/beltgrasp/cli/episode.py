@@ -142,7 +142,7 @@ def _cmd_speed(args: argparse.Namespace) -> int:
 
 def _cmd_run_real(args: argparse.Namespace) -> int:
     from beltgrasp.errors import ConfigError
-    from beltgrasp.experiments.real_cell import run_on_cell
+    from beltgrasp.experiments.real_cell import real_segmenter, run_on_cell
     from beltgrasp.grasping.database_grasps import plan_database
     from beltgrasp.objects import open_database
 
@@ -156,6 +156,9 @@ def _cmd_run_real(args: argparse.Namespace) -> int:
         raise ConfigError(
             "a recording cannot drive a real run: add --dry-run, or clear [real.camera] recording"
         )
+    if not args.dry_run and not settings.real.arm.host:
+        raise ConfigError("[real.arm] host is empty: set it in --cell FILE to the UR controller's address")
+    real_segmenter(args.segmenter, settings)  # a bad --segmenter fails before any device is touched
     database = open_database(args.database)
     plan_database(args.database, config=settings.pipeline.antipodal, gripper=settings.cell.gripper)
     targets = 2 if args.targets is None else args.targets
