@@ -51,7 +51,8 @@ ensure_venv() {
   if [ ! -f "$stamp" ] || [ pyproject.toml -nt "$stamp" ]; then
     echo "bootstrap: installing beltgrasp and its dependencies into .venv (first run takes a minute)"
     .venv/bin/python -m pip install -q --upgrade pip
-    .venv/bin/python -m pip install -q -e ".[dev]"
+    # real: the cell's device libraries, which the World conformance suite exercises on local stand-ins.
+    .venv/bin/python -m pip install -q -e ".[dev,real]"
     touch "$stamp"
   fi
 }
