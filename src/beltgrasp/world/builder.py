@@ -25,6 +25,7 @@ from beltgrasp.paths import cache_dir
 from beltgrasp.robot.camera_poses import D435_HOUSING_BEHIND_M, D435_HOUSING_HALF_M
 from beltgrasp.robot.gripper import GripperSpec, gripper_preset
 from beltgrasp.world import contacts
+from beltgrasp.world.calibration_board import CalibrationBoard, add_calibration_board
 from beltgrasp.world.config import WorkcellConfig
 from beltgrasp.world.gripper_model import GripperHandles, add_gripper, configure_contact_options
 
@@ -404,8 +405,11 @@ def add_object(
         contacts.OBJECT.apply(g)
 
 
-def build_cell(cfg: WorkcellConfig, objects: list[PlacedObject]) -> CellSpec:
-    """The workcell's model specification with ``objects`` at their poses (not yet compiled)."""
+def build_cell(
+    cfg: WorkcellConfig, objects: list[PlacedObject], board: CalibrationBoard | None = None
+) -> CellSpec:
+    """The workcell's model specification with ``objects`` at their poses (not yet compiled), and a
+    calibration ``board`` if given."""
     gripper = gripper_preset(cfg.cell.gripper)
     spec = mujoco.MjSpec()
     spec.modelname = "beltgrasp_workcell"
@@ -419,6 +423,8 @@ def build_cell(cfg: WorkcellConfig, objects: list[PlacedObject]) -> CellSpec:
     _add_lights(spec, cfg)
     handles = _add_arm(spec, cfg, gripper)
     _add_overview_camera(spec, cfg)
+    if board is not None:
+        add_calibration_board(spec, board)
     names = []
     used: set[str] = set()
     for i, placed in enumerate(objects):

@@ -31,6 +31,7 @@ from beltgrasp.world.builder import (
     VIEW_CAMERA,
     build_cell,
 )
+from beltgrasp.world.calibration_board import CalibrationBoard
 from beltgrasp.world.clock import WorldClock
 from beltgrasp.world.config import WorkcellConfig
 from beltgrasp.world.gripper_model import GripperController
@@ -61,9 +62,14 @@ class SimWorld:
         objects: objects to place, each at its pose in the world frame.
     """
 
-    def __init__(self, config: WorkcellConfig | None = None, objects: Sequence[PlacedObject] = ()) -> None:
+    def __init__(
+        self,
+        config: WorkcellConfig | None = None,
+        objects: Sequence[PlacedObject] = (),
+        board: CalibrationBoard | None = None,
+    ) -> None:
         self.config = config or WorkcellConfig()
-        cell = build_cell(self.config, list(objects))
+        cell = build_cell(self.config, list(objects), board)
         self.spec = cell.spec
         try:
             self.model = cell.spec.compile()
