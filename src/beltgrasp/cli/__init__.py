@@ -29,7 +29,7 @@ def _setup_logging(verbose: bool) -> None:
 
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser (exposed for tests and docs)."""
-    from beltgrasp.cli import episode, experiment, grasps
+    from beltgrasp.cli import calibrate, episode, experiment, grasps
 
     p = argparse.ArgumentParser(
         prog="beltgrasp",
@@ -40,6 +40,7 @@ def build_parser() -> argparse.ArgumentParser:
     episode.register(sub)
     grasps.register(sub)
     experiment.register(sub)
+    calibrate.register(sub)
     return p
 
 

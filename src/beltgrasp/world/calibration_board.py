@@ -1,7 +1,8 @@
-"""A calibration board in the twin: a printed image (a ChArUco board) on a thin, visual-only plate.
+"""A calibration board in the twin: a printed image (a ChArUco board) on a thin plate.
 
 Calibration runs in the twin as on the cell: the arm visits views of the board and the camera finds it.
-The plate collides with nothing, so it can lie on the belt without the belt carrying it.
+A fixed plate collides with nothing, so it can lie on the belt without the belt carrying it; a plate that
+rides the belt is a free body the belt carries, as a marker laid on a real belt is.
 """
 
 from __future__ import annotations
@@ -29,11 +30,13 @@ class CalibrationBoard:
         image: the print, grey (h, w) or RGB (h, w, 3), uint8; its top row along the plate's +y edge.
         size_m: the printed size (x, y), metres.
         T_world_board: the plate's centre and axes in the world.
+        rides_belt: a free body the belt carries (else fixed and visual only).
     """
 
     image: NDArray[np.uint8]
     size_m: tuple[float, float]
     T_world_board: NDArray[np.float64]
+    rides_belt: bool = False
 
 
 def add_calibration_board(spec: mujoco.MjSpec, board: CalibrationBoard) -> None:
@@ -58,4 +61,9 @@ def add_calibration_board(spec: mujoco.MjSpec, board: CalibrationBoard) -> None:
         size=[board.size_m[0] / 2.0, board.size_m[1] / 2.0, _PLATE_HALF_THICKNESS_M],
         material="calibration_board",
     )
-    contacts.VISUAL.apply(geom)
+    if board.rides_belt:
+        body.add_freejoint()
+        geom.mass = 0.2
+        contacts.OBJECT.apply(geom)
+    else:
+        contacts.VISUAL.apply(geom)

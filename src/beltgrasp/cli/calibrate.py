@@ -1,0 +1,120 @@
+"""The ``calibrate`` commands: ``hand-eye`` (the wrist camera's mount), ``belt`` (its plane, direction)."""
+
+from __future__ import annotations
+
+import argparse
+import logging
+from pathlib import Path
+
+from beltgrasp.cli.common import config_arg, positive_int, settings_from
+
+log = logging.getLogger("beltgrasp")
+
+
+def _point(text: str) -> tuple[float, float, float]:
+    try:
+        values = tuple(float(v) for v in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r}: write X,Y,Z in metres, e.g. 0.05,0.45,0.002") from None
+    if len(values) != 3:
+        raise argparse.ArgumentTypeError(f"{text!r}: three numbers X,Y,Z")
+    return values[0], values[1], values[2]
+
+
+def _cell_file(args: argparse.Namespace) -> Path | None:
+    if args.cell is not None and args.config is not None:
+        from beltgrasp.errors import ConfigError
+
+        raise ConfigError("give the cell's TOML once: --cell FILE (or --config FILE)")
+    args.config = args.cell or args.config
+    return None if args.config is None else Path(args.config)
+
+
+def _cmd_hand_eye(args: argparse.Namespace) -> int:
+    import numpy as np
+
+    from beltgrasp.calibration.hand_eye import HandEyeConfig
+    from beltgrasp.experiments.calibrate import run_hand_eye
+
+    cell = _cell_file(args)
+    settings = settings_from(args) if cell is None or cell.exists() else settings_from(argparse.Namespace())
+    board_at = None if args.board_at is None else np.asarray(args.board_at)
+    record = run_hand_eye(
+        settings, args.world, Path(args.out), cell, board_at, config=HandEyeConfig(views=args.views)
+    )
+    log.info(
+        "T_flange_camera xyz %s m, rotvec %s rad, from %d views; residual %.2f mm, %.3f°; "
+        "reprojection %.2f px",
+        [round(v, 4) for v in record["T_flange_camera"]["xyz_m"]],
+        [round(v, 4) for v in record["T_flange_camera"]["rotvec_rad"]],
+        record["views_used"],
+        record["residual_position_mm"],
+        record["residual_angle_deg"],
+        record["reprojection_px"],
+    )
+    if "error_vs_twin_mm" in record:
+        log.info(
+            "against the twin's mount: %.3f mm, %.4f°",
+            record["error_vs_twin_mm"],
+            record["error_vs_twin_deg"],
+        )
+    log.info(
+        "wrote calibration.json, hand_eye_view.png in %s%s", args.out, f"; updated {cell}" if cell else ""
+    )
+    return 0
+
+
+def _cmd_belt(args: argparse.Namespace) -> int:
+    from beltgrasp.experiments.calibrate import run_belt
+
+    cell = _cell_file(args)
+    settings = settings_from(args) if cell is None or cell.exists() else settings_from(argparse.Namespace())
+
+    def ask() -> None:
+        input("Lay the ChArUco board flat on the running belt, upstream of the camera, then press Enter: ")
+
+    record = run_belt(
+        settings, args.world, Path(args.out), cell, place_board=ask if args.world == "real" else None
+    )
+    log.info(
+        "belt top %.4f m (plane RMS %.2f mm), tilt %.3f°, heading %.3f°, "
+        "measured speed %.4f m/s (commanded %.4f)",
+        record["top_z_m"],
+        record["plane_rms_mm"],
+        record["tilt_deg"],
+        record["heading_deg"],
+        record["measured_speed_m_s"],
+        record["commanded_speed_m_s"],
+    )
+    log.info("wrote calibration.json, belt_view.png in %s%s", args.out, f"; updated {cell}" if cell else "")
+    return 0
+
+
+def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
+    cal = sub.add_parser("calibrate", help="calibrate the cell: hand-eye, belt").add_subparsers(
+        dest="calibration", required=True
+    )
+    for name, func, text in (
+        ("hand-eye", _cmd_hand_eye, "the wrist camera's pose on the flange, from views of a ChArUco board"),
+        (
+            "belt",
+            _cmd_belt,
+            "the belt's plane and direction (the world frame), from depth and a board it carries",
+        ),
+    ):
+        sp = cal.add_parser(name, help=text)
+        sp.add_argument(
+            "--world", choices=("sim", "real"), default="sim", help="sim (the twin, default) or real"
+        )
+        sp.add_argument("--cell", type=Path, default=None, help="the cell's TOML to write the result into")
+        sp.add_argument("--out", default=f"out/calibrate-{name}", help="output directory")
+        config_arg(sp)
+        if name == "hand-eye":
+            sp.add_argument("--views", type=positive_int, default=12, help="arm poses to visit (default 12)")
+            sp.add_argument(
+                "--board-at",
+                type=_point,
+                default=None,
+                help="X,Y,Z of the board's centre (world, m); real cell",
+            )
+        sp.set_defaults(func=func)
