@@ -38,9 +38,10 @@ class SafetyEnvelope:
         workspace_min_m: lower corner (x, y, z) of the box the TCP must stay in, world frame, metres.
         workspace_max_m: upper corner of that box.
         max_joint_speed_rad_s: speed cap for every joint, rad/s (the UR5e's own limit is π).
-        max_tcp_speed_m_s: cap on the TCP's linear speed, m/s. The default sits above the fastest move
-            the task cycle plans in the twin (about 1.9 m/s, measured in tests/robot/test_safety.py)
-            and below the UR's default TCP speed limit of 5 m/s.
+        max_tcp_speed_m_s: cap on the TCP's linear speed, m/s. The default sits above the fastest moves
+            the task cycle plans in the twin (1.9-2.5 m/s at full joint speed, measured with
+            tests/robot/test_safety.py). Check the controller's own tool speed limit: where it is
+            lower, lower ``[arm] speed_fraction`` rather than let the controller stop the arm.
         min_height_above_belt_m: over the belt (its footprint grown by ``belt_margin_m``), the TCP must
             stay this far above the belt's top surface. A grasp on a 2 cm block puts the TCP about
             1 cm above it; the fingertips reach lower, which the twin's contact forces judge.
@@ -51,7 +52,7 @@ class SafetyEnvelope:
     workspace_min_m: tuple[float, float, float] = (-1.0, -1.0, -0.05)
     workspace_max_m: tuple[float, float, float] = (1.0, 1.0, 1.2)
     max_joint_speed_rad_s: float = math.pi
-    max_tcp_speed_m_s: float = 2.5
+    max_tcp_speed_m_s: float = 3.0
     min_height_above_belt_m: float = 0.002
     belt_margin_m: float = 0.02
     check_period_s: float = 0.01
@@ -146,7 +147,7 @@ def check_trajectory(
             tcp[i, j],
             limit,
             f"the TCP leaves the workspace along {'xyz'[j]}",
-            "check the target pose and the cell's calibration, or widen [real.envelope] workspace",
+            "check the target pose and the cell's calibration, or widen [real.arm.envelope] workspace",
         )
     if len(t) > 1:
         v = np.linalg.norm(np.diff(tcp, axis=0), axis=1) / np.diff(t)
@@ -158,7 +159,7 @@ def check_trajectory(
                 v[i],
                 envelope.max_tcp_speed_m_s,
                 "the TCP moves too fast",
-                "slow the motion or raise [real.envelope] max_tcp_speed_m_s",
+                "slow the motion or raise [real.arm.envelope] max_tcp_speed_m_s",
             )
     over_belt = belt.contains_xy(tcp, margin_m=envelope.belt_margin_m)
     floor = belt.top_z_m + envelope.min_height_above_belt_m
