@@ -2,12 +2,18 @@
 
 On a real frame there are no simulator ids, and no detector weights load on these machines. The clutter
 lies on a known plane, so its pixels are the ones whose points rise above the belt's top, inside its
-footprint. Those pixels are cut apart where neighbouring depths jump (an object's silhouette against
-whatever is behind it), and each connected piece large enough is one instance.
+footprint. The depth is smoothed inside them, and they are cut apart:
 
-Its limits, on purpose written down: objects that touch at the same depth (two boxes side by side of
-one height) stay one instance, since nothing in depth separates them; a textured object is not split
-(colour is not used). The category is "unknown", so the pre-screen ranks database models by shape
+- where neighbouring depths jump (an object's silhouette against whatever is behind it);
+- along concave seams: where two surfaces meet in a valley, as two touching objects do, whereas the
+  faces of one convex object meet in ridges (the convexity rule of LCCP, Stein et al. 2014).
+
+Each connected piece large enough is one instance, and the cut pixels go back to the pieces they touch.
+
+Its limits, on purpose written down: objects that touch with no valley between them (two boxes of one
+height side by side, seen from above) stay one instance; a textured object is not split (colour is not
+used); the thresholds were set on a few views in the twin (``benchmarks/segmentation.py`` measures it
+on all 150). The category is "unknown", so the pre-screen ranks database models by shape
 alone (:func:`~beltgrasp.matching.prescreen_categories.category_distance` is 1 for every model).
 
 The confidence ``S_c`` says how clearly a piece stands apart: the fraction of its boundary that borders
@@ -44,6 +50,12 @@ class GeometricSegmenterConfig:
             of their depth, lie on different surfaces.
         depth_jump_fraction: the depth-proportional part of the jump threshold (depth noise grows with z).
         min_pixels: pieces smaller than this are dropped (noise, slivers).
+        concave_angle_deg: neighbouring surfaces that meet in a valley (a concave seam) sharper than
+            this are different objects (two objects touching make a valley; one convex object's faces
+            meet in ridges); 0 turns the rule off.
+        normal_stride_px: pixel spacing of the points the surface normals and seams are taken from.
+        smoothing_px: size of the box filter the depth is smoothed with (inside the foreground)
+            before normals are taken (depth noise grows as z²).
     """
 
     min_height_m: float = 0.008
@@ -52,6 +64,9 @@ class GeometricSegmenterConfig:
     depth_jump_m: float = 0.004
     depth_jump_fraction: float = 0.004
     min_pixels: int = 120
+    concave_angle_deg: float = 25.0
+    normal_stride_px: int = 4
+    smoothing_px: int = 7
 
     def __post_init__(self) -> None:
         for name in ("min_height_m", "max_height_m", "depth_jump_m"):
@@ -60,6 +75,10 @@ class GeometricSegmenterConfig:
                 raise ConfigError(f"GeometricSegmenterConfig.{name} must be positive, got {value}")
         if self.min_height_m >= self.max_height_m:
             raise ConfigError("GeometricSegmenterConfig.min_height_m must be below max_height_m")
+        if not 0.0 <= self.concave_angle_deg < 90.0 or self.normal_stride_px < 1 or self.smoothing_px < 1:
+            raise ConfigError(
+                "GeometricSegmenterConfig: concave_angle_deg in [0, 90); normal_stride_px, smoothing_px >= 1"
+            )
         if self.belt_margin_m < 0.0 or self.depth_jump_fraction < 0.0 or self.min_pixels < 1:
             raise ConfigError("GeometricSegmenterConfig: margins and fractions must be >= 0, min_pixels >= 1")
 
@@ -114,28 +133,106 @@ class GeometricSegmenter:
             edges |= np.roll(jump, 1, axis=axis)  # both sides of the jump
         return edges
 
+    def smoothed_depth(self, frame: RGBDFrame, fg: NDArray[np.bool_]) -> NDArray[np.float32]:
+        """Depth box-filtered inside the foreground only (the belt behind does not bleed in); 0 outside."""
+        k = (self.config.smoothing_px, self.config.smoothing_px)
+        depth = np.where(fg, np.asarray(frame.depth_m, dtype=np.float32), 0.0).astype(np.float32)
+        weight = cv2.blur(fg.astype(np.float32), k)
+        smooth = np.where(fg & (weight > 0.2), cv2.blur(depth, k) / np.maximum(weight, 1e-6), 0.0)
+        return smooth.astype(np.float32)
+
+    def concave_seams(self, frame: RGBDFrame, fg: NDArray[np.bool_]) -> NDArray[np.bool_]:
+        """Foreground pixels on a valley between two surfaces sharper than ``concave_angle_deg``."""
+        c = self.config
+        seams = np.zeros(fg.shape, dtype=bool)
+        if c.concave_angle_deg <= 0.0:
+            return seams
+        smooth_frame = RGBDFrame(
+            frame.rgb, self.smoothed_depth(frame, fg), frame.T_world_camera, frame.intrinsics, frame.stamp_s
+        )
+        world, valid = _world_points(smooth_frame)
+        valid &= fg
+        s = c.normal_stride_px
+        du = np.zeros_like(world)
+        dv = np.zeros_like(world)
+        du[:, :-s] = world[:, s:] - world[:, :-s]
+        dv[:-s, :] = world[s:, :] - world[:-s, :]
+        normals = np.cross(du, dv)
+        norm = np.linalg.norm(normals, axis=-1)
+        ok = valid & (norm > 0)
+        ok[:, -s:] = False
+        ok[-s:, :] = False
+        ok[:, :-s] &= valid[:, s:]
+        ok[:-s, :] &= valid[s:, :]
+        normals = normals / np.maximum(norm, 1e-12)[..., None]
+        to_camera = np.asarray(frame.T_world_camera)[:3, 3] - world
+        normals = np.where(np.sum(normals * to_camera, axis=-1, keepdims=True) < 0, -normals, normals)
+        cos_limit = math.cos(math.radians(c.concave_angle_deg))
+        for axis in (0, 1):
+            # Compare each pixel's normal with the one 2s away (across a seam between them).
+            shift = 2 * s
+            a = slice(None, -shift)
+            b = slice(shift, None)
+            if axis == 0:
+                na, nb, pa, pb, oa, ob = (
+                    normals[a, :],
+                    normals[b, :],
+                    world[a, :],
+                    world[b, :],
+                    ok[a, :],
+                    ok[b, :],
+                )
+            else:
+                na, nb, pa, pb, oa, ob = (
+                    normals[:, a],
+                    normals[:, b],
+                    world[:, a],
+                    world[:, b],
+                    ok[:, a],
+                    ok[:, b],
+                )
+            cos = np.sum(na * nb, axis=-1)
+            # Convexity (as in LCCP): the seam between a and b is concave when (n_a - n_b)·(p_a - p_b) < 0.
+            concave = np.sum((na - nb) * (pa - pb), axis=-1) < 0.0
+            seam = oa & ob & concave & (cos < cos_limit)
+            half = shift // 2
+            if axis == 0:
+                seams[half : half + seam.shape[0], :] |= seam
+            else:
+                seams[:, half : half + seam.shape[1]] |= seam
+        return cv2.dilate(seams.astype(np.uint8), np.ones((3, 3), np.uint8)).astype(bool) & fg
+
     def segment(self, frame: RGBDFrame) -> list[Detection]:
-        """One detection per piece of foreground between depth jumps, largest first."""
+        """One detection per piece of foreground between depth jumps and concave seams, largest first."""
         c = self.config
         fg = self.foreground(frame)
-        edges = self.depth_edges(frame.depth_m)
-        count, labels = cv2.connectedComponents((fg & ~edges).astype(np.uint8), connectivity=4)
+        smooth = self.smoothed_depth(frame, fg)
+        cuts = self.depth_edges(smooth) | self.concave_seams(frame, fg)
+        count, labels = cv2.connectedComponents((fg & ~cuts).astype(np.uint8), connectivity=4)
+        sizes = np.bincount(labels.ravel(), minlength=count)
+        small = sizes < c.min_pixels
+        small[0] = True
+        labels[small[labels]] = 0
+        # The cut pixels (and slivers) go to the piece they touch: pieces grow into the foreground
+        # a pixel ring at a time, so every foreground pixel next to a piece ends in one.
+        seeds = labels.copy()
+        kernel = np.ones((3, 3), np.uint8)
+        for _ in range(2 * max(c.smoothing_px, c.normal_stride_px)):
+            free = fg & (labels == 0)
+            if not free.any():
+                break
+            grown = cv2.dilate(labels.astype(np.float32), kernel).astype(labels.dtype)
+            labels = np.where(free, grown, labels)
         detections = []
-        for label in range(1, count):
-            piece = labels == label
-            n = int(piece.sum())
-            if n < c.min_pixels:
-                continue
-            # Give the piece back its edge pixels on the foreground (its own silhouette's rim).
-            grown = cv2.dilate(piece.astype(np.uint8), np.ones((3, 3), np.uint8)).astype(bool)
-            mask = piece | (grown & fg & edges & (labels == 0))
-            rim = grown & ~piece
-            beside_others = rim & (labels > 0) & (labels != label)
-            beside_edges = rim & edges & fg & ~mask
-            contested = int(beside_others.sum() + beside_edges.sum())
-            confidence = 1.0 - contested / max(int(rim.sum()), 1)
-            detections.append(
-                Detection.from_mask(mask, UNKNOWN_CATEGORY, float(np.clip(confidence, 0.0, 1.0)))
-            )
+        for label in np.flatnonzero(~small):
+            mask = labels == label
+            # S_c: the share of the piece's rim on the belt (or beyond the view), not against another piece.
+            rim = cv2.dilate(mask.astype(np.uint8), kernel).astype(bool) & ~mask
+            against_others = rim & (labels > 0)
+            confidence = 1.0 - int(against_others.sum()) / max(int(rim.sum()), 1)
+            if (seeds == label).sum() >= c.min_pixels:
+                detections.append(
+                    Detection.from_mask(mask, UNKNOWN_CATEGORY, float(np.clip(confidence, 0.0, 1.0)))
+                )
         detections.sort(key=lambda d: -d.n_pixels)
         return detections

@@ -1,0 +1,70 @@
+"""The training-free segmenter on views rendered in the twin, against the simulator's own masks."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from beltgrasp.errors import ConfigError
+from beltgrasp.perception.geometric_segmenter import (
+    UNKNOWN_CATEGORY,
+    GeometricSegmenter,
+    GeometricSegmenterConfig,
+)
+
+
+def _view(scenario: str):
+    from beltgrasp.experiments.episode import episode_world
+    from beltgrasp.experiments.settings import Settings
+    from beltgrasp.objects import open_database
+    from beltgrasp.perception.segmentation import filter_belt_roi, filter_contained
+    from beltgrasp.pipeline.config import PipelineConfig
+    from beltgrasp.pipeline.stages import move_camera_to
+    from beltgrasp.robot.camera_poses import diagonal_view
+
+    settings = Settings().with_overrides(
+        {"clock": {"compute_time_scale": 0.0}, "episode": {"record_video": False}}
+    )
+    cfg = PipelineConfig()
+    with episode_world(scenario, 5.5, open_database("builtin"), settings) as scene:
+        move_camera_to(scene.world, diagonal_view(cfg.global_eye_m, cfg.global_target_m), "view")
+        frame = scene.world.camera.capture()
+        lo, hi = scene.world.cell.belt_roi()
+        truth = filter_contained(filter_belt_roi(frame, scene.segmenter.segment(frame), lo, hi))
+        return frame, [t.mask for t in truth], scene.world.cell.belt
+
+
+def _best_iou(mask, detections):
+    return max(((mask & d.mask).sum() / (mask | d.mask).sum() for d in detections), default=0.0)
+
+
+def test_objects_apart_on_the_belt_are_one_detection_each():
+    frame, truth, belt = _view("P2-C3-A3")
+    detections = GeometricSegmenter(belt).segment(frame)
+    assert len(detections) == len(truth) == 3
+    assert all(_best_iou(m, detections) > 0.8 for m in truth)
+    assert all(d.category == UNKNOWN_CATEGORY and 0.0 <= d.confidence <= 1.0 for d in detections)
+    assert frame.instance_ids is not None  # the twin's ids exist, and the segmenter never reads them
+
+
+def test_the_foreground_is_what_stands_on_the_belt():
+    frame, truth, belt = _view("P3-C2-A10")
+    fg = GeometricSegmenter(belt).foreground(frame)
+    objects = np.logical_or.reduce(truth)
+    assert (fg & objects).sum() / objects.sum() > 0.9
+    assert (fg & ~objects).sum() / fg.sum() < 0.1
+
+
+def test_touching_objects_of_different_heights_are_cut_at_their_seam():
+    """P3-C2-A10: five objects, several touching; each comes out as its own piece."""
+    frame, truth, belt = _view("P3-C2-A10")
+    detections = GeometricSegmenter(belt).segment(frame)
+    assert len(detections) == len(truth)
+    assert np.median([_best_iou(m, detections) for m in truth]) > 0.8
+
+
+def test_bad_configs_are_refused():
+    with pytest.raises(ConfigError, match="min_height_m"):
+        GeometricSegmenterConfig(min_height_m=0.5, max_height_m=0.3)
+    with pytest.raises(ConfigError, match="depth_jump_m"):
+        GeometricSegmenterConfig(depth_jump_m=0.0)
