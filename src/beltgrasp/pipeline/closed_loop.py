@@ -280,6 +280,10 @@ class ClosedLoopActions(WorldGraspActions):
         )
         self.log.setdefault("belt_checks", []).append(fit.to_dict())
         if not fit.found:
+            if fit.score_unshifted >= self.cfg.closed_loop.belt_check.min_score:
+                # The clutter is where its tracks put it: the speed is confirmed up to this frame, so
+                # a later change is measured over the time since (not since the last shift seen).
+                self.loop.check_belt(view.stamp_s, 0.0)
             return False
         change = self.loop.check_belt(view.stamp_s, fit.shift_x_m)
         if change is not None:
