@@ -67,6 +67,34 @@ class TimelineEntry:
     kind: str
 
 
+class Timeline:
+    """The charges on a clock, in order: both worlds' clocks keep one, so their timelines read alike."""
+
+    def __init__(self) -> None:
+        self._entries: list[TimelineEntry] = []
+
+    @property
+    def timeline(self) -> list[TimelineEntry]:
+        """Every charge so far, in order."""
+        return list(self._entries)
+
+    def timeline_since(self, start: int) -> list[TimelineEntry]:
+        """The charges from index ``start`` on (for monitors that read the timeline as it grows)."""
+        return self._entries[start:]
+
+    def record(self, stage: str, start_s: float, duration_s: float, kind: str) -> None:
+        """Add an entry (for charges made by the world itself: motions, frames)."""
+        self._entries.append(TimelineEntry(stage, start_s, duration_s, kind))
+
+    def totals_s(self) -> dict[str, float]:
+        """Seconds charged per stage (top-level charges only)."""
+        out: dict[str, float] = {}
+        for e in self._entries:
+            if e.kind != "compute-detail":
+                out[e.stage] = out.get(e.stage, 0.0) + e.duration_s
+        return out
+
+
 @runtime_checkable
 class Clock(Protocol):
     """World time, and the charge for computing in it."""

@@ -11,10 +11,10 @@ import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 
-from beltgrasp.interfaces import TimelineEntry
+from beltgrasp.interfaces import Timeline
 
 
-class WallClock:
+class WallClock(Timeline):
     """Seconds since the clock was made, on a monotonic wall clock.
 
     Args:
@@ -30,25 +30,12 @@ class WallClock:
         self._time = time_fn
         self._sleep = sleep_fn
         self._t0 = time_fn()
-        self._timeline: list[TimelineEntry] = []
+        Timeline.__init__(self)
         self._depth = 0
 
     def now_s(self) -> float:
         """Seconds since this clock started."""
         return self._time() - self._t0
-
-    @property
-    def timeline(self) -> list[TimelineEntry]:
-        """Everything recorded so far, in order."""
-        return list(self._timeline)
-
-    def timeline_since(self, start: int) -> list[TimelineEntry]:
-        """The entries from index ``start`` on."""
-        return self._timeline[start:]
-
-    def record(self, stage: str, start_s: float, duration_s: float, kind: str) -> None:
-        """Add an entry (motions and frames record themselves with this)."""
-        self._timeline.append(TimelineEntry(stage, start_s, duration_s, kind))
 
     def measure(self) -> float:
         """The compute-time measure: wall seconds, the same the world moves by."""

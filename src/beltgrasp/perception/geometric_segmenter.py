@@ -208,7 +208,8 @@ class GeometricSegmenter:
         fg = self.foreground(frame)
         smooth = self.smoothed_depth(frame, fg)
         cuts = self.depth_edges(smooth) | self.concave_seams(frame, fg)
-        count, labels = cv2.connectedComponents((fg & ~cuts).astype(np.uint8), connectivity=4)
+        count, found = cv2.connectedComponents((fg & ~cuts).astype(np.uint8), connectivity=4)
+        labels = np.asarray(found, dtype=np.int32)
         sizes = np.bincount(labels.ravel(), minlength=count)
         small = sizes < c.min_pixels
         small[0] = True

@@ -16,7 +16,7 @@ from contextlib import contextmanager
 from dataclasses import dataclass
 from typing import Literal
 
-from beltgrasp.interfaces import TimelineEntry
+from beltgrasp.interfaces import Timeline
 
 log = logging.getLogger(__name__)
 
@@ -40,7 +40,7 @@ class ClockConfig:
             raise ValueError(f"compute_time_scale must be >= 0, got {self.compute_time_scale}")
 
 
-class WorldClock:
+class WorldClock(Timeline):
     """World time over a world that can be advanced.
 
     Args:
@@ -58,26 +58,13 @@ class WorldClock:
         self._now = now_fn
         self._advance = advance_fn
         self.config = config or ClockConfig()
-        self._timeline: list[TimelineEntry] = []
+        Timeline.__init__(self)
         self._measure = time.perf_counter if self.config.time_measure == "wall" else time.process_time
         self._depth = 0
 
     def now_s(self) -> float:
         """Current world time, seconds."""
         return self._now()
-
-    @property
-    def timeline(self) -> list[TimelineEntry]:
-        """Every charge so far, in order."""
-        return list(self._timeline)
-
-    def timeline_since(self, start: int) -> list[TimelineEntry]:
-        """The charges from index ``start`` on (for monitors that read the timeline as it grows)."""
-        return self._timeline[start:]
-
-    def record(self, stage: str, start_s: float, duration_s: float, kind: str) -> None:
-        """Add an entry to the timeline (for charges made by the world itself, e.g. motions)."""
-        self._timeline.append(TimelineEntry(stage, start_s, duration_s, kind))
 
     def measure(self) -> float:
         """Compute seconds so far as the world is charged them: the wall or process measure times
@@ -134,11 +121,3 @@ class WorldClock:
             return
         self.record(stage, self.now_s(), seconds, kind)
         self._advance(seconds)
-
-    def totals_s(self) -> dict[str, float]:
-        """World seconds charged per stage (top-level charges only)."""
-        out: dict[str, float] = {}
-        for e in self._timeline:
-            if e.kind != "compute-detail":
-                out[e.stage] = out.get(e.stage, 0.0) + e.duration_s
-        return out
