@@ -19,21 +19,8 @@ from beltgrasp.hardware.realsense_recording import write_recording
 
 @pytest.fixture(scope="module")
 def twin_frames() -> list[RGBDFrame]:
-    """Five frames of a clutter on the running belt, from the twin's wrist camera at the global view."""
-    from beltgrasp.experiments.episode import episode_world
-    from beltgrasp.experiments.settings import Settings
-    from beltgrasp.objects import open_database
-    from beltgrasp.pipeline.config import PipelineConfig
-    from beltgrasp.pipeline.stages import move_camera_to
-    from beltgrasp.robot.camera_poses import diagonal_view
-
-    settings = Settings().with_overrides(
-        {"clock": {"compute_time_scale": 0.0}, "episode": {"record_video": False}}
-    )
-    cfg = PipelineConfig()
-    with episode_world("P1-C2-A1", 5.5, open_database("builtin"), settings) as scene:
-        move_camera_to(scene.world, diagonal_view(cfg.global_eye_m, cfg.global_target_m), "view")
-        return list(scene.world.camera.stream(5 / 30, 30.0))
+    """Six frames of a clutter on the running belt, from the twin's wrist camera at the global view."""
+    return twin_view_frames("P1-C2-A1", 6)
 
 
 def play(path: Path, **config) -> RealSenseCamera:
