@@ -14,6 +14,8 @@ from beltgrasp.hardware.wall_clock import WallClock
 from beltgrasp.interfaces import Camera, RGBDFrame
 
 pytest.importorskip("pyrealsense2")
+from cell_standins import twin_view_frames
+
 from beltgrasp.hardware.realsense_recording import write_recording
 
 
