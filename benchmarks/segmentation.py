@@ -9,11 +9,11 @@ Measured per segmenter: instance count right (share of views), matched IoU (medi
 per frame (median, p90). Ours (``GeometricSegmenterConfig()``) runs beside the baseline measured in the same
 run on the same frames: the same segmenter cutting at depth jumps only (``concave_angle_deg = 0``).
 
-    python benchmarks/segmentation.py --out segmentation.json [--limit N]
+    python benchmarks/segmentation.py --out segmentation.json [--limit N] [--depth-model simple|d435]
 
 The issue's targets (count right in >= 90% of views, median IoU >= 0.85, <= 0.3 s per frame) are
 written beside the figures. Category accuracy is not measured: this segmenter's category is "unknown".
-The depth is the twin's simple model (z^2 noise and random holes), not a D435's edge behaviour.
+``--depth-model d435`` renders the depth with the D435 edge model (shadows, flying pixels, 1 mm units).
 """
 
 from __future__ import annotations
@@ -127,7 +127,7 @@ def main() -> None:
             "processor": platform.processor(),
             "cpus": os.cpu_count(),
         },
-        "depth_model": "the twin's simple model (z^2 noise, random holes)",
+        "depth_model": args.depth_model,
         "targets": TARGETS,
         "summary": {name: summary(r) for name, r in rows.items()},
         "views": rows,

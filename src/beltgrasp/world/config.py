@@ -8,10 +8,12 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import Literal
 
 from beltgrasp.cell import BeltConfig, BoxConfig, Cell
 from beltgrasp.robot.trajectory import JointLimits
 from beltgrasp.world.clock import ClockConfig
+from beltgrasp.world.depth_model import D435EdgeConfig
 
 
 @dataclass(frozen=True)
@@ -31,6 +33,10 @@ class CameraConfig:
             (stereo error ∝ z²; 0.0037/m is the D435's z²·subpixel/(focal·baseline)).
         hole_fraction: share of pixels dropped at random to zero depth (sensor dropouts).
         seed: seed of the noise generator.
+        depth_model: "simple" (the noise and holes above) or "d435", which adds what a D435 does at
+            edges: occlusion shadows, flying pixels and 1 mm quantisation
+            (:mod:`beltgrasp.world.depth_model`, with ``d435_edges``'s parameters).
+        d435_edges: the edge model's parameters.
     """
 
     width_px: int = 640
@@ -43,6 +49,8 @@ class CameraConfig:
     depth_noise_per_m: float = 0.0037
     hole_fraction: float = 0.002
     seed: int = 0
+    depth_model: Literal["simple", "d435"] = "simple"
+    d435_edges: D435EdgeConfig = field(default_factory=D435EdgeConfig)
 
 
 @dataclass(frozen=True)

@@ -18,6 +18,7 @@ from beltgrasp.geometry.camera import PinholeIntrinsics
 from beltgrasp.geometry.se3 import make_transform, translation
 from beltgrasp.interfaces import RGBDFrame
 from beltgrasp.world.builder import WRIST_CAMERA
+from beltgrasp.world.depth_model import apply_d435_edges
 from beltgrasp.world.device_host import DeviceHost
 from beltgrasp.world.rendering import render_rgbd_ids
 
@@ -88,6 +89,8 @@ class SimCamera:
         if c.hole_fraction > 0.0:
             invalid |= self._rng.random(z.shape, dtype=np.float32) < c.hole_fraction
         noisy[invalid] = 0.0
+        if c.depth_model == "d435":
+            noisy = apply_d435_edges(noisy, self._intrinsics.fx_px, self._rng, c.d435_edges)
         return noisy
 
     def stream(
