@@ -12,6 +12,7 @@ from beltgrasp.calibration.hand_eye import HandEyeConfig, solve_hand_eye
 from beltgrasp.errors import ConfigError, InputDataError
 from beltgrasp.experiments.calibrate import run_hand_eye
 from beltgrasp.experiments.settings import Settings, load_settings
+from beltgrasp.geometry.pose_config import PoseConfig
 from beltgrasp.geometry.se3 import invert, rotation_angle
 
 
@@ -47,7 +48,10 @@ def test_hand_eye_in_the_twin_recovers_the_mount_and_writes_the_cell(tmp_path):
     """Acceptance: within 2 mm and 0.5° of the twin's mount, from board views rendered in the twin."""
     cell = tmp_path / "cell.toml"
     cell.write_text('# our cell\n[real.arm]\nhost = "192.168.1.10"  # the controller\n')
-    record = run_hand_eye(Settings(), "sim", tmp_path / "out", cell, config=HandEyeConfig(views=8))
+    # A mount that is off, as real ones are: 8 mm along x, 1.5-3 degrees about each axis.
+    mount = {"mount_xyz_m": [0.083, -0.004, 0.121], "mount_rotvec_rad": [0.03, -0.05, 0.04]}
+    settings = Settings().with_overrides({"camera": mount})
+    record = run_hand_eye(settings, "sim", tmp_path / "out", cell, config=HandEyeConfig(views=8))
     assert record["views_used"] >= 6
     assert record["error_vs_twin_mm"] < 2.0 and record["error_vs_twin_deg"] < 0.5
     assert record["residual_position_mm"] < 2.0
@@ -60,7 +64,7 @@ def test_hand_eye_in_the_twin_recovers_the_mount_and_writes_the_cell(tmp_path):
     np.testing.assert_allclose(
         written.real.camera.T_flange_camera.xyz_m, record["T_flange_camera"]["xyz_m"], atol=1e-6
     )
-    truth = Settings().real.camera.T_flange_camera.matrix()  # the twin's mount is the default
+    truth = PoseConfig(tuple(mount["mount_xyz_m"]), tuple(mount["mount_rotvec_rad"])).matrix()
     got = written.real.camera.T_flange_camera.matrix()
     assert np.linalg.norm(got[:3, 3] - truth[:3, 3]) < 0.002
     assert np.degrees(rotation_angle(got[:3, :3], truth[:3, :3])) < 0.5

@@ -27,6 +27,9 @@ class CameraConfig:
         fov_y_deg: vertical field of view.
         mount_xyz_m: camera centre in the robot flange frame; its optical axis is the flange's z
             (the approach axis), image x along the flange's x, image y along the flange's y.
+        mount_rotvec_rad: a rotation of the camera on its mount (a rotation vector in the flange
+            frame; zero by default). A real mount is never exact: hand-eye calibration is tested on
+            a twin whose camera is turned by this.
         depth_min_m: closest measurable depth; nearer pixels read 0 (a hole).
         depth_max_m: farthest measurable depth; farther pixels read 0.
         depth_noise_per_m: depth noise standard deviation grows as ``depth_noise_per_m · z²``
@@ -44,6 +47,7 @@ class CameraConfig:
     fov_x_deg: float = 69.0
     fov_y_deg: float = 42.0
     mount_xyz_m: tuple[float, float, float] = (0.075, 0.0, 0.125)
+    mount_rotvec_rad: tuple[float, float, float] = (0.0, 0.0, 0.0)
     depth_min_m: float = 0.105
     depth_max_m: float = 3.0
     depth_noise_per_m: float = 0.0037

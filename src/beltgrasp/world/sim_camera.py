@@ -15,7 +15,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from beltgrasp.geometry.camera import PinholeIntrinsics
-from beltgrasp.geometry.se3 import make_transform, translation
+from beltgrasp.geometry.pose_config import PoseConfig
+from beltgrasp.geometry.se3 import make_transform
 from beltgrasp.interfaces import RGBDFrame
 from beltgrasp.world.builder import WRIST_CAMERA
 from beltgrasp.world.depth_model import apply_d435_edges
@@ -44,8 +45,8 @@ class SimCamera:
 
     @property
     def T_flange_camera(self) -> NDArray[np.float64]:
-        """The optical frame's axes are the flange's; it sits at the configured mount point."""
-        return translation(self._cfg.mount_xyz_m)
+        """The optical frame at the configured mount point, turned by the mount's rotation (default none)."""
+        return PoseConfig(self._cfg.mount_xyz_m, self._cfg.mount_rotvec_rad).matrix()
 
     def _get_renderer(self) -> mujoco.Renderer:
         if self._renderer is None:
