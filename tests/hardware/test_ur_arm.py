@@ -176,3 +176,29 @@ def test_connection_errors_and_misuse_are_clear(state):
     with pytest.raises(ValueError, match="from the arm's actual configuration"):
         arm.start(plan_point_to_point(away, away + 0.1, JointLimits()))
     arm.close()
+
+
+def test_a_stop_from_another_thread_ends_the_move_with_a_clear_error(state):
+    """A move() that is stopped does not report the motion done: its caller gets ArmStoppedError."""
+    import threading
+
+    arm = make_arm(state)
+    traj = a_move(arm.joint_positions(), limits=JointLimits().scaled(0.2))
+    raised: list[BaseException] = []
+
+    def run() -> None:
+        try:
+            arm.move(traj, "motion:long")
+        except BaseException as exc:  # the test inspects it below
+            raised.append(exc)
+
+    mover = threading.Thread(target=run)
+    mover.start()
+    time.sleep(0.3 * traj.duration_s)
+    arm.stop()
+    mover.join(timeout=5.0)
+    assert len(raised) == 1 and isinstance(raised[0], ArmStoppedError)
+    assert raised[0].reason == "stopped" and "stopped at" in str(raised[0])
+    assert not arm.is_moving() and arm.joint_positions()[0] < traj.end[0] - 0.02
+    arm.move(a_move(arm.joint_positions(), dq=(-0.05, 0, 0, 0, 0, 0)))  # it moves again afterwards
+    arm.close()

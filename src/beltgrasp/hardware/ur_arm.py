@@ -125,6 +125,15 @@ def _rtde_interfaces(host: str, frequency_hz: float) -> tuple[Any, Any, Any]:
     return control, receive, dashboard
 
 
+@dataclass
+class _Motion:
+    """One streamed trajectory: its thread, and how it ended (``error`` None: it ran to its end)."""
+
+    duration_s: float
+    thread: threading.Thread = field(default_factory=threading.Thread)
+    error: Exception | None = None
+
+
 Connector = Callable[[str, float], tuple[Any, Any, Any]]
 """Makes the (control, receive, dashboard) interfaces for a host and rate; ur_rtde's by default."""
 
@@ -164,9 +173,8 @@ class URArm:
         self._lock = threading.Lock()  # one caller of the control interface at a time
         self._stop_motion = threading.Event()
         self._closing = threading.Event()
-        self._motion: threading.Thread | None = None
+        self._motion: _Motion | None = None
         self._keepalive: threading.Thread | None = None
-        self._motion_error: Exception | None = None
         self._end_s = 0.0
 
     # -- lifecycle --------------------------------------------------------------------------------
@@ -213,7 +221,7 @@ class URArm:
     def _keep_alive(self) -> None:
         period = 0.25 / self.config.watchdog_min_hz
         while not self._closing.wait(period):
-            if self._motion is not None and self._motion.is_alive():
+            if self.is_moving():
                 continue  # the motion's set-points kick the watchdog
             with self._lock:
                 try:
@@ -287,18 +295,20 @@ class URArm:
             )
         check_trajectory(trajectory, self.kinematics, self._belt, self.config.envelope)
         self._stop_motion.clear()
-        self._motion_error = None
         start_s = self._clock.now_s()
         self._end_s = start_s + trajectory.duration_s
-        self._motion = threading.Thread(
-            target=self._stream, args=(trajectory, start_s), name="ur-servo", daemon=True
+        motion = _Motion(trajectory.duration_s)
+        motion.thread = threading.Thread(
+            target=self._stream, args=(motion, trajectory, start_s), name="ur-servo", daemon=True
         )
-        self._motion.start()
+        self._motion = motion
+        motion.thread.start()
         return self._end_s
 
-    def _stream(self, trajectory: JointTrajectory, start_s: float) -> None:
+    def _stream(self, motion: _Motion, trajectory: JointTrajectory, start_s: float) -> None:
         c = self.config
         dt = 1.0 / c.frequency_hz
+        t = 0.0
         try:
             while not self._stop_motion.is_set():
                 with self._lock:
@@ -316,8 +326,14 @@ class URArm:
                     self._control.waitPeriod(period)
                 if t >= trajectory.duration_s:
                     break
+            else:
+                motion.error = ArmStoppedError(
+                    f"the motion was stopped at {t:.3f} s of {trajectory.duration_s:.3f} s (by stop())",
+                    reason="stopped",
+                    details={"t_s": t, "duration_s": trajectory.duration_s},
+                )
         except Exception as exc:  # handed to the caller of move(); the arm is stopped below
-            self._motion_error = exc
+            motion.error = exc
         finally:
             with self._lock:
                 try:
@@ -327,13 +343,14 @@ class URArm:
 
     def is_moving(self) -> bool:
         """Whether a trajectory is still being streamed."""
-        return self._motion is not None and self._motion.is_alive()
+        return self._motion is not None and self._motion.thread.is_alive()
 
     def move(self, trajectory: JointTrajectory, stage: str = "motion") -> None:
         """Execute ``trajectory`` and return when it is done.
 
         Raises:
-            ArmStoppedError: a protective or emergency stop came before or during it.
+            ArmStoppedError: a protective or emergency stop came before or during it, or :meth:`stop`
+                was called from another thread (reason "stopped").
             URError: the connection dropped, or the motion did not end in time (the arm is stopped).
             SafetyEnvelopeError, ValueError: as :meth:`start`.
         """
@@ -341,14 +358,15 @@ class URArm:
         end_s = self.start(trajectory)
         motion = self._motion
         assert motion is not None
-        motion.join(timeout=max(0.0, end_s - self._clock.now_s()) + self.config.motion_timeout_margin_s)
-        if motion.is_alive():
+        motion.thread.join(
+            timeout=max(0.0, end_s - self._clock.now_s()) + self.config.motion_timeout_margin_s
+        )
+        if motion.thread.is_alive():
             self.stop()
             raise URError(f"{stage}: the motion did not end in time; the arm was stopped", reason="dropped")
         self._record(stage, start_s)
-        if self._motion_error is not None:
-            error, self._motion_error = self._motion_error, None
-            raise error
+        if motion.error is not None:
+            raise motion.error
 
     def _record(self, stage: str, start_s: float) -> None:
         record = getattr(self._clock, "record", None)
@@ -357,18 +375,15 @@ class URArm:
 
     def stop(self) -> None:
         """Stop any motion now (the streaming thread ends with servoStop) and hold still."""
-        if self._motion is not None and self._motion.is_alive():
+        if self._motion is not None and self._motion.thread.is_alive():
             self._stop_motion.set()
-            self._motion.join(timeout=1.0)
+            self._motion.thread.join(timeout=1.0)
         if self._control is not None:
             with self._lock:
                 try:
                     self._control.stopJ(self.config.stop_decel_rad_s2, False)
                 except Exception as exc:
                     log.error("UR: stopJ failed: %s", exc)
-        error, self._motion_error = self._motion_error, None
-        if error is not None and not isinstance(error, ArmStoppedError):
-            log.warning("UR: the stopped motion had failed: %s", error)
 
     def clear_fault(self) -> None:
         """Unlock a protective stop through the dashboard server (an emergency stop needs a person).
