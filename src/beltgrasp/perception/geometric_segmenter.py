@@ -56,6 +56,10 @@ class GeometricSegmenterConfig:
         normal_stride_px: pixel spacing of the points the surface normals and seams are taken from.
         smoothing_px: size of the box filter the depth is smoothed with (inside the foreground)
             before normals are taken (depth noise grows as z²).
+        min_solidity: a piece whose area is less than this share of its convex hull's is split at its
+            necks (one object is convex in the image; two touching ones seldom are); 1 turns it off.
+        neck_fraction: the split's seeds are where the piece is thicker than this share of its
+            thickest (the distance to its rim), so a neck between two cores parts them.
     """
 
     min_height_m: float = 0.008
@@ -67,6 +71,8 @@ class GeometricSegmenterConfig:
     concave_angle_deg: float = 25.0
     normal_stride_px: int = 4
     smoothing_px: int = 7
+    min_solidity: float = 0.88
+    neck_fraction: float = 0.5
 
     def __post_init__(self) -> None:
         for name in ("min_height_m", "max_height_m", "depth_jump_m"):
@@ -216,7 +222,6 @@ class GeometricSegmenter:
         labels[small[labels]] = 0
         # The cut pixels (and slivers) go to the piece they touch: pieces grow into the foreground
         # a pixel ring at a time, so every foreground pixel next to a piece ends in one.
-        seeds = labels.copy()
         kernel = np.ones((3, 3), np.uint8)
         for _ in range(2 * max(c.smoothing_px, c.normal_stride_px)):
             free = fg & (labels == 0)
@@ -224,16 +229,50 @@ class GeometricSegmenter:
                 break
             grown = cv2.dilate(labels.astype(np.float32), kernel).astype(labels.dtype)
             labels = np.where(free, grown, labels)
+        labels = self.split_at_necks(labels, frame.rgb)
         detections = []
-        for label in np.flatnonzero(~small):
+        for label in np.unique(labels[labels > 0]):
             mask = labels == label
             # S_c: the share of the piece's rim on the belt (or beyond the view), not against another piece.
             rim = cv2.dilate(mask.astype(np.uint8), kernel).astype(bool) & ~mask
             against_others = rim & (labels > 0)
             confidence = 1.0 - int(against_others.sum()) / max(int(rim.sum()), 1)
-            if (seeds == label).sum() >= c.min_pixels:
+            if mask.sum() >= c.min_pixels:
                 detections.append(
                     Detection.from_mask(mask, UNKNOWN_CATEGORY, float(np.clip(confidence, 0.0, 1.0)))
                 )
         detections.sort(key=lambda d: -d.n_pixels)
         return detections
+
+    def split_at_necks(self, labels: NDArray[np.int32], rgb: NDArray[np.uint8]) -> NDArray[np.int32]:
+        """Pieces that are far from convex, split by a watershed from their thick cores (OpenCV's
+        ``watershed`` on the colour image, so the cut follows what edges there are)."""
+        c = self.config
+        out = labels.copy()
+        next_label = int(labels.max()) + 1
+        bgr = np.ascontiguousarray(rgb[:, :, ::-1])
+        for label in np.unique(labels[labels > 0]):
+            mask = (labels == label).astype(np.uint8)
+            contours, _ = cv2.findContours(mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
+            hull_area = sum(cv2.contourArea(cv2.convexHull(ct)) for ct in contours)
+            if hull_area <= 0 or mask.sum() / hull_area >= c.min_solidity:
+                continue
+            dist = cv2.distanceTransform(mask, cv2.DIST_L2, 5)
+            count, cores = cv2.connectedComponents((dist > c.neck_fraction * dist.max()).astype(np.uint8))
+            if count < 3:  # fewer than two cores: nothing to split
+                continue
+            markers = np.asarray(cores, dtype=np.int32)
+            markers[mask == 0] = count  # everything else is one more basin, kept apart
+            markers = np.asarray(cv2.watershed(bgr, markers), dtype=np.int32)
+            parts = [(markers == k) & (mask > 0) for k in range(1, count)]
+            if min(int(p.sum()) for p in parts) < c.min_pixels:
+                continue
+            for k, part in enumerate(parts):
+                out[part] = label if k == 0 else next_label
+                next_label += 0 if k == 0 else 1
+            # Watershed lines (-1) inside the piece go to the part beside them.
+            line = (markers == -1) & (mask > 0)
+            if line.any():
+                grown = cv2.dilate(np.where(line, 0, out).astype(np.float32), np.ones((3, 3), np.uint8))
+                out[line] = grown.astype(np.int32)[line]
+        return out
