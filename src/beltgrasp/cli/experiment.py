@@ -129,6 +129,8 @@ def _overrides(args: argparse.Namespace) -> dict[str, Any]:
         clock["compute_time_scale"] = args.compute_time_scale
     if clock:
         data.setdefault("clock", {}).update(clock)
+    if getattr(args, "segmenter", None):
+        data["segmenter"] = args.segmenter
     return data
 
 
@@ -265,6 +267,12 @@ def _add_settings_args(sp: argparse.ArgumentParser) -> None:
         type=float,
         default=None,
         help="world s per compute s (1 default; 0 freezes the world)",
+    )
+    sp.add_argument(
+        "--segmenter",
+        choices=("sim", "geometric"),
+        default=None,
+        help="sim (the simulator's masks, default) or geometric (from RGB-D alone, as on the real cell)",
     )
 
 

@@ -39,9 +39,11 @@ from beltgrasp.experiments.records import (
 )
 from beltgrasp.experiments.scenarios import load_scenario
 from beltgrasp.experiments.settings import Settings
+from beltgrasp.experiments.truth_labels import TruthLabelledSegmenter
 from beltgrasp.objects.database import ObjectDatabase
 from beltgrasp.objects.scenarios import Scenario
-from beltgrasp.perception.segmentation import ObjectTruth, SimSegmenter, SimSegmenterConfig
+from beltgrasp.perception.geometric_segmenter import GeometricSegmenter
+from beltgrasp.perception.segmentation import ObjectTruth, Segmenter, SimSegmenter, SimSegmenterConfig
 from beltgrasp.pipeline import CycleResult, run_task_cycle
 from beltgrasp.world.builder import EPISODE_CAMERA
 from beltgrasp.world.sim import SimWorld
@@ -177,7 +179,10 @@ def _run_in(
     world = scene.world
     applied = install(world, disturbances)
     episode_name = f"{scenario_id}_{speed_cm_s:g}_s{seed}_{settings.pipeline.execution.mode}"
-    pipeline_world, segmenter, faults = inject(world, scene.segmenter, settings.faults, seed, episode_name)
+    segmenter: Segmenter = scene.segmenter
+    if settings.segmenter == "geometric":
+        segmenter = TruthLabelledSegmenter(GeometricSegmenter(world.cell.belt), scene.segmenter)
+    pipeline_world, segmenter, faults = inject(world, segmenter, settings.faults, seed, episode_name)
     if settings.faults.llm:
         faults.add("llm", world.clock.now_s(), mode=settings.faults.llm)
     judge = EpisodeJudge(world)

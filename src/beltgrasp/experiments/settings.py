@@ -22,7 +22,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 from beltgrasp.cell import Cell
 from beltgrasp.config import load_toml, replace_from_dict
@@ -67,6 +67,9 @@ class Settings:
         pipeline: the task cycle's stages.
         episode: what an episode records.
         faults: faults injected into an episode in the twin (none by default).
+        segmenter: what segments the twin's frames: "sim" (the simulator's ids, exact masks) or
+            "geometric" (:class:`~beltgrasp.perception.geometric_segmenter.GeometricSegmenter`, from
+            RGB-D alone, as on the real cell; the judge still learns which true object each piece is).
         real: the real cell's devices (``beltgrasp run --world real``); its layout is ``cell``'s, and
             its arm's limits and home are ``arm``'s, the same the twin is built from.
     """
@@ -79,6 +82,7 @@ class Settings:
     pipeline: PipelineConfig = field(default_factory=PipelineConfig)
     episode: EpisodeRecording = field(default_factory=EpisodeRecording)
     faults: FaultsConfig = field(default_factory=FaultsConfig)
+    segmenter: Literal["sim", "geometric"] = "sim"
     real: RealCellConfig = field(default_factory=RealCellConfig)
 
     @property
