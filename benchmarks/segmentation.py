@@ -81,9 +81,16 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", type=Path, required=True, help="JSON file to write")
     ap.add_argument("--limit", type=int, default=None, help="only the first N scenarios")
+    ap.add_argument(
+        "--depth-model", choices=("simple", "d435"), default="simple", help="the twin's depth model"
+    )
     args = ap.parse_args()
     settings = Settings().with_overrides(
-        {"clock": {"compute_time_scale": 0.0}, "episode": {"record_video": False}}
+        {
+            "clock": {"compute_time_scale": 0.0},
+            "episode": {"record_video": False},
+            "camera": {"depth_model": args.depth_model},
+        }
     )
     cfg = PipelineConfig()
     database = open_database("builtin")
