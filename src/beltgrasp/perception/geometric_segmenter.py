@@ -57,7 +57,9 @@ class GeometricSegmenterConfig:
         smoothing_px: size of the box filter the depth is smoothed with (inside the foreground)
             before normals are taken (depth noise grows as z²).
         min_solidity: a piece whose area is less than this share of its convex hull's is split at its
-            necks (one object is convex in the image; two touching ones seldom are); 1 turns it off.
+            necks (one object is convex in the image; two touching ones seldom are); 0 turns it off.
+            Off by default: at 0.88, over the 150 global views, the views with the count right went
+            from 37% to 35% (more over-splits of P2 and P3 than fixed merges of P1).
         neck_fraction: the split's seeds are where the piece is thicker than this share of its
             thickest (the distance to its rim), so a neck between two cores parts them.
     """
@@ -71,7 +73,7 @@ class GeometricSegmenterConfig:
     concave_angle_deg: float = 25.0
     normal_stride_px: int = 4
     smoothing_px: int = 7
-    min_solidity: float = 0.88
+    min_solidity: float = 0.0
     neck_fraction: float = 0.5
 
     def __post_init__(self) -> None:
