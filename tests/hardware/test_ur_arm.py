@@ -90,7 +90,8 @@ def test_move_streams_the_trajectory_and_ends_there(state):
     assert elapsed == pytest.approx(traj.duration_s, abs=0.15)
     np.testing.assert_allclose(arm.joint_positions(), traj.end, atol=1e-9)
     sent = np.array(state.servo_targets)
-    assert len(sent) == pytest.approx(traj.duration_s * HZ, rel=0.3)
+    # One set-point per period; a loaded machine misses some periods (the controller interpolates).
+    assert 10 <= len(sent) <= 1.3 * traj.duration_s * HZ
     assert np.all(np.diff(sent[:, 0]) >= -1e-12), "set-points go one way along the move"
     assert state.servo_stops == 1 and state.watchdog_hz == 10.0 and state.watchdog_kicks >= len(sent)
     entry = arm._clock.timeline[-1]

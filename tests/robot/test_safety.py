@@ -112,13 +112,14 @@ def test_the_task_cycles_motions_in_the_twin_keep_the_default_envelope():
     settings = Settings().with_overrides(
         {"clock": {"time_measure": "process"}, "episode": {"record_video": False}}
     )
-    sent: list[JointTrajectory] = []
+    sent: list[tuple[str, JointTrajectory]] = []
     with episode_world("P1-C2-A1", 11.0, open_database("builtin"), settings) as scene:
         arm = scene.world.arm
         start = arm.start
 
         def checked_start(trajectory: JointTrajectory) -> float:
-            sent.append(trajectory)
+            timeline = scene.world.clock.timeline
+            sent.append((timeline[-1].stage if timeline else "start", trajectory))  # what came before it
             return start(trajectory)
 
         arm.start = checked_start  # type: ignore[method-assign]
@@ -128,5 +129,8 @@ def test_the_task_cycles_motions_in_the_twin_keep_the_default_envelope():
         result = run_task_cycle(scene.world, scene.segmenter, scene.database, 2, settings.pipeline)
     assert result.attempts, result.error
     assert len(sent) >= 6  # the views, the approach, the carry
-    for trajectory in sent:
-        check_trajectory(trajectory, kin, settings.cell.belt, SafetyEnvelope())
+    for after, trajectory in sent:
+        try:
+            check_trajectory(trajectory, kin, settings.cell.belt, SafetyEnvelope())
+        except SafetyEnvelopeError as exc:
+            raise AssertionError(f"the motion after {after!r}, at {result.attempts}: {exc}") from exc
