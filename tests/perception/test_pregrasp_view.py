@@ -159,10 +159,15 @@ def test_a_target_not_where_predicted_is_not_usable(scene: dict[str, Any]) -> No
 
 def test_a_frame_without_depth_is_an_input_error(scene: dict[str, Any]) -> None:
     frame = scene["shot"].frame
-    with pytest.raises(InputDataError, match="no valid pixel"):
-        cut(scene, scene["T_box"], frame=dataclasses.replace(frame, depth_m=np.zeros_like(frame.depth_m)))
     with pytest.raises(InputDataError, match="no usable depth"):
         cut(scene, scene["T_box"], frame=dataclasses.replace(frame, depth_m=frame.depth_m[:10]))
+
+
+def test_a_frame_of_holes_only_is_a_view_with_nothing_in_it(scene: dict[str, Any]) -> None:
+    """All depth nearer than the minimum range: nothing to use, and no error to end the cycle."""
+    frame = scene["shot"].frame
+    view = cut(scene, scene["T_box"], frame=dataclasses.replace(frame, depth_m=np.zeros_like(frame.depth_m)))
+    assert not view.usable and view.n_target == 0 and view.n_other == 0
 
 
 def test_config_rejects_nonsense() -> None:

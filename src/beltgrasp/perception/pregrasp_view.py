@@ -29,6 +29,7 @@ at these distances; at 2 mm the jump test fails). 4-7 ms of CPU at 640x480 on th
 
 from __future__ import annotations
 
+import logging
 from dataclasses import dataclass
 
 import numpy as np
@@ -42,6 +43,8 @@ from beltgrasp.interfaces import RGBDFrame
 from beltgrasp.robot.gripper import Box, GripperSpec
 
 FloatArray = NDArray[np.float64]
+
+log = logging.getLogger(__name__)
 
 
 @dataclass(frozen=True)
@@ -394,7 +397,8 @@ def cut_out_target(
         (the target out of view, hidden, or not where it was predicted).
 
     Raises:
-        InputDataError: the frame has no depth (none, the wrong shape, or no valid pixel).
+        InputDataError: the frame has no depth image (none, or the wrong shape). A depth image with
+            no valid pixel gives a view that is not usable, with nothing in it.
     """
     config = config or PregraspViewConfig()
     K = frame.intrinsics
@@ -406,8 +410,11 @@ def cut_out_target(
             f"{(K.height_px, K.width_px)}); capture with depth enabled"
         )
     if not np.any(depth > 0.0):
-        raise InputDataError(
-            "the pregrasp frame's depth image has no valid pixel (all holes); check the camera"
+        # Everything nearer than the camera's minimum range (a tall object right under the hand) or
+        # a covered lens: this frame shows nothing, and the loop goes on without it. (The soak found
+        # two episodes that this ended, when it was an error.)
+        log.warning(
+            "a pregrasp frame has no valid depth pixel (all nearer than the minimum range?); not used"
         )
     T_world_camera = np.asarray(frame.T_world_camera, dtype=float)
     T_camera_world = invert(T_world_camera)
