@@ -110,6 +110,7 @@ class RealSenseCamera:
         self._clock = clock
         self._pose_at = pose_at
         self._pipeline: Any = None
+        self._rs_config: Any = None
         self._align: Any = None
         self._depth_scale = 0.0
         self._intrinsics: PinholeIntrinsics | None = None
@@ -167,6 +168,7 @@ class RealSenseCamera:
         if _intrinsics(depth) != self._intrinsics or _has_offset(depth, color):
             self._align = rs.align(rs.stream.color)
         self._pipeline = pipeline
+        self._rs_config = cfg
         log.info(
             "camera %s: %dx%d, fx %.1f px, depth scale %.6f m%s",
             c.recording or c.serial or "RealSense",
@@ -238,10 +240,18 @@ class RealSenseCamera:
         if self._pipeline is None:
             raise ServiceUnavailableError("the camera is not connected: call connect() first")
         timeout_ms = round(self.config.frame_timeout_s * 1000)
+        restarted = False
         while True:
             try:
                 frames = self._pipeline.wait_for_frames(timeout_ms)
             except RuntimeError as exc:
+                if self.config.recording and self._last_device_ms == -math.inf and not restarted:
+                    # rs.pipeline's playback can lose the first frames to its own start-up (a
+                    # one-frame recording gave nothing about one time in six): play it once more.
+                    restarted = True
+                    self._pipeline.stop()
+                    self._pipeline.start(self._rs_config).get_device().as_playback().set_real_time(False)
+                    continue
                 source = (
                     f"the recording {self.config.recording} has no more frames"
                     if self.config.recording
