@@ -24,13 +24,12 @@ import numpy as np
 from numpy.typing import NDArray
 
 from beltgrasp.calibration.charuco import CharucoBoardConfig, board_view
+from beltgrasp.calibration.views import move_camera
 from beltgrasp.errors import ConfigError, InputDataError
 from beltgrasp.geometry.camera import depth_to_world_points
 from beltgrasp.geometry.se3 import invert, look_at
 from beltgrasp.interfaces import RGBDFrame, World
-from beltgrasp.robot.camera_poses import tcp_for_camera
 from beltgrasp.robot.kinematics import UR5eKinematics
-from beltgrasp.robot.trajectory import plan_point_to_point
 
 log = logging.getLogger(__name__)
 
@@ -182,15 +181,9 @@ def calibrate_belt(
     belt = world.cell.belt
     eye = np.array([cfg.view_x_m, belt.center_y_m, belt.top_z_m + cfg.view_height_m])
     T_world_camera = look_at(eye, eye - np.array([0.0, 0.0, 1.0]), up_hint=(-1.0, 0.0, 0.0))
-    T_tcp = tcp_for_camera(T_world_camera, world.camera.T_flange_camera, kinematics.T_flange_tcp)
-    q = kinematics.ik_nearest(T_tcp, world.arm.joint_positions())
-    if q is None:
+    if not move_camera(world, kinematics, T_world_camera, cfg.speed_fraction, "calibration:belt_view"):
         raise InputDataError(f"the view over the belt at x = {cfg.view_x_m} m is out of the arm's reach")
     arm = world.arm
-    arm.move(
-        plan_point_to_point(arm.joint_positions(), q, arm.limits.scaled(cfg.speed_fraction)),
-        "calibration:belt_view",
-    )
     points = np.concatenate(
         [
             depth_to_world_points(f.depth_m, f.intrinsics, f.T_world_camera)

@@ -20,12 +20,11 @@ from numpy.typing import NDArray
 from scipy.spatial.transform import Rotation
 
 from beltgrasp.calibration.charuco import CharucoBoardConfig, board_view
+from beltgrasp.calibration.views import move_camera
 from beltgrasp.errors import ConfigError, InputDataError
 from beltgrasp.geometry.se3 import look_at
 from beltgrasp.interfaces import World
-from beltgrasp.robot.camera_poses import tcp_for_camera
 from beltgrasp.robot.kinematics import UR5eKinematics
-from beltgrasp.robot.trajectory import plan_point_to_point
 
 log = logging.getLogger(__name__)
 
@@ -155,15 +154,11 @@ def calibrate_hand_eye(
     """
     cfg = config or HandEyeConfig()
     arm, camera = world.arm, world.camera
-    limits = arm.limits.scaled(cfg.speed_fraction)
     flanges, boards, reprojection = [], [], []
     for i, T_world_camera in enumerate(view_poses(np.asarray(board_center_world, dtype=float), cfg)):
-        T_tcp = tcp_for_camera(T_world_camera, camera.T_flange_camera, kinematics.T_flange_tcp)
-        q = kinematics.ik_nearest(T_tcp, arm.joint_positions())
-        if q is None:
+        if not move_camera(world, kinematics, T_world_camera, cfg.speed_fraction, f"calibration:view{i}"):
             log.warning("hand-eye view %d is out of reach; skipped", i)
             continue
-        arm.move(plan_point_to_point(arm.joint_positions(), q, limits), f"calibration:view{i}")
         world.clock.wait(cfg.settle_s, "calibration:settle")
         frame = camera.capture()
         view = board_view(frame, board)

@@ -6,7 +6,7 @@ import argparse
 import logging
 from pathlib import Path
 
-from beltgrasp.cli.common import config_arg, positive_int, settings_from
+from beltgrasp.cli.common import cell_settings, config_arg, positive_int
 
 log = logging.getLogger("beltgrasp")
 
@@ -21,23 +21,13 @@ def _point(text: str) -> tuple[float, float, float]:
     return values[0], values[1], values[2]
 
 
-def _cell_file(args: argparse.Namespace) -> Path | None:
-    if args.cell is not None and args.config is not None:
-        from beltgrasp.errors import ConfigError
-
-        raise ConfigError("give the cell's TOML once: --cell FILE (or --config FILE)")
-    args.config = args.cell or args.config
-    return None if args.config is None else Path(args.config)
-
-
 def _cmd_hand_eye(args: argparse.Namespace) -> int:
     import numpy as np
 
     from beltgrasp.calibration.hand_eye import HandEyeConfig
     from beltgrasp.experiments.calibrate import run_hand_eye
 
-    cell = _cell_file(args)
-    settings = settings_from(args) if cell is None or cell.exists() else settings_from(argparse.Namespace())
+    settings, cell = cell_settings(args, may_be_new=True)
     board_at = None if args.board_at is None else np.asarray(args.board_at)
     record = run_hand_eye(
         settings, args.world, Path(args.out), cell, board_at, config=HandEyeConfig(views=args.views)
@@ -67,8 +57,7 @@ def _cmd_hand_eye(args: argparse.Namespace) -> int:
 def _cmd_belt(args: argparse.Namespace) -> int:
     from beltgrasp.experiments.calibrate import run_belt
 
-    cell = _cell_file(args)
-    settings = settings_from(args) if cell is None or cell.exists() else settings_from(argparse.Namespace())
+    settings, cell = cell_settings(args, may_be_new=True)
 
     def ask() -> None:
         input("Lay the ChArUco board flat on the running belt, upstream of the camera, then press Enter: ")

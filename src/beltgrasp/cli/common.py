@@ -88,3 +88,21 @@ def common(sp: argparse.ArgumentParser) -> None:
     """``--database`` and ``--config``."""
     database_arg(sp)
     config_arg(sp)
+
+
+def cell_settings(args: argparse.Namespace, may_be_new: bool = False) -> tuple[Settings, Path | None]:
+    """The settings of the cell's TOML, given as ``--cell FILE`` or ``--config FILE`` (once), and its path.
+
+    With ``may_be_new`` a file that does not exist yet gives the defaults (a calibration creates it).
+
+    Raises:
+        ConfigError: both flags were given.
+    """
+    from beltgrasp.errors import ConfigError
+
+    if args.cell is not None and args.config is not None:
+        raise ConfigError("give the cell's TOML once: --cell FILE (or its other name, --config FILE)")
+    path = args.cell if args.cell is not None else args.config
+    path = None if path is None else Path(path)
+    args.config = None if path is None or (may_be_new and not path.exists()) else path
+    return settings_from(args), path

@@ -10,6 +10,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from beltgrasp.cli.common import (
+    cell_settings,
     common,
     config_arg,
     finite_positive,
@@ -146,10 +147,7 @@ def _cmd_run_real(args: argparse.Namespace) -> int:
     from beltgrasp.grasping.database_grasps import plan_database
     from beltgrasp.objects import open_database
 
-    if args.cell and args.config:
-        raise ConfigError("give the cell's TOML once: --cell FILE (or its other name, --config FILE)")
-    args.config = args.cell or args.config
-    settings = settings_from(args)
+    settings, _ = cell_settings(args)
     if args.recording:
         settings = settings.with_overrides({"real": {"camera": {"recording": args.recording}}})
     if not args.dry_run and settings.real.camera.recording:

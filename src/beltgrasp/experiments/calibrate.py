@@ -29,7 +29,7 @@ from beltgrasp.experiments.settings import Settings
 from beltgrasp.geometry.pose_config import PoseConfig
 from beltgrasp.geometry.se3 import rotation_angle
 from beltgrasp.interfaces import World
-from beltgrasp.robot.kinematics import UR5eKinematics
+from beltgrasp.pipeline.stages import kinematics_for
 from beltgrasp.world.calibration_board import CalibrationBoard
 from beltgrasp.world.sim import SimWorld
 
@@ -60,10 +60,6 @@ def _world(
             yield world
     else:
         raise ConfigError(f"--world must be sim or real, got {world_kind!r}")
-
-
-def _kinematics(world: World) -> UR5eKinematics:
-    return UR5eKinematics(T_flange_tcp=world.gripper.spec.T_flange_tcp, T_world_base=world.arm.T_world_base)
 
 
 def _picture(path: Path, world: World, board: CharucoBoardConfig) -> None:
@@ -101,7 +97,7 @@ def run_hand_eye(
     with _world(settings, world_kind, board, pose, rides=False) as world:
         if world_kind == "sim":
             world.belt.set_speed(0.0)
-        result = calibrate_hand_eye(world, _kinematics(world), board, board_at, config)
+        result = calibrate_hand_eye(world, kinematics_for(world), board, board_at, config)
         _picture(out_dir / "hand_eye_view.png", world, board)
         record: dict[str, Any] = {
             "calibration": "hand-eye",
@@ -145,7 +141,7 @@ def run_belt(
     out_dir.mkdir(parents=True, exist_ok=True)
     with _world(settings, world_kind, board, pose, rides=True) as world:
         world.belt.set_speed(belt.speed_m_s)
-        result = calibrate_belt(world, _kinematics(world), board, config, place_board)
+        result = calibrate_belt(world, kinematics_for(world), board, config, place_board)
         _picture(out_dir / "belt_view.png", world, board)
     record = {
         "calibration": "belt",
