@@ -36,9 +36,10 @@ class SafetyEnvelope:
 
     Attributes:
         workspace_min_m: lower corner (x, y, z) of the box the TCP must stay in, world frame, metres.
-            Its floor is 10 cm below the belt's top by default: once, in CI, a twin episode's motion
-            took the TCP to 5.5 cm below it, beside the belt (not yet traced; the belt's own height
-            rule below still holds over the belt). Raise it to your cell's lowest safe height.
+            Its floor is 10 cm below the belt's top by default. The twin's lift after a grasp is a
+            joint-space arc that can dip the TCP 5-10 cm below the belt's top beside it (a known bug
+            of the lift's planning); on the real arm this envelope refuses such a lift. Raise the
+            floor to your cell's lowest safe height.
         workspace_max_m: upper corner of that box.
         max_joint_speed_rad_s: speed cap for every joint, rad/s (the UR5e's own limit is π).
         max_tcp_speed_m_s: cap on the TCP's linear speed, m/s. The default sits above the fastest moves
