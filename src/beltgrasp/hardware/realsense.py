@@ -17,6 +17,7 @@ clock, so a frame never arrives before its exposure, as with the camera itself.
 
 from __future__ import annotations
 
+import datetime
 import json
 import logging
 import math
@@ -41,6 +42,9 @@ POSES_SUFFIX = ".poses.json"
 # Depth and colour of one exposure carry the same device stamp (ms) on a D435 with its streams synced, and
 # in our recordings; a pair further apart than this is not one exposure.
 _PAIR_TOLERANCE_MS = 1.0
+
+_PLAYBACK_RESTARTS = 4
+"""How many times a recording that gave no frame at all is started again before it counts as empty."""
 
 
 @dataclass(frozen=True)
@@ -87,6 +91,22 @@ def import_pyrealsense2() -> Any:
 
 PoseSource = Callable[[float], NDArray[np.float64]]
 """``T_world_camera`` at a time on the cell's clock."""
+
+
+def _play_from_the_start(device: Any) -> None:
+    """Make a playback hand out every frame, from the first.
+
+    ``rs.pipeline`` starts a recording in real time, and only then can it be set to non-real-time
+    (which waits for the reader instead of dropping frames). Frames played before that can be lost:
+    the first of six was missing in about one start in eight (measured). So the playback is paused,
+    set to non-real-time and rewound to its start before anything is read (40 starts of 40 then gave
+    all six frames). A frame handed out twice this way is skipped by its stamp in ``_next_frame``.
+    """
+    playback = device.as_playback()
+    playback.pause()
+    playback.set_real_time(False)
+    playback.seek(datetime.timedelta(0))
+    playback.resume()
 
 
 def _intrinsics(profile: Any) -> PinholeIntrinsics:
@@ -153,7 +173,7 @@ class RealSenseCamera:
             ) from exc
         device = profile.get_device()
         if c.recording:
-            device.as_playback().set_real_time(False)
+            _play_from_the_start(device)
         try:
             color = profile.get_stream(rs.stream.color)
             depth = profile.get_stream(rs.stream.depth)
@@ -240,17 +260,21 @@ class RealSenseCamera:
         if self._pipeline is None:
             raise ServiceUnavailableError("the camera is not connected: call connect() first")
         timeout_ms = round(self.config.frame_timeout_s * 1000)
-        restarted = False
+        restarts = 0
         while True:
             try:
                 frames = self._pipeline.wait_for_frames(timeout_ms)
             except RuntimeError as exc:
-                if self.config.recording and self._last_device_ms == -math.inf and not restarted:
-                    # rs.pipeline's playback can lose the first frames to its own start-up (a
-                    # one-frame recording gave nothing about one time in six): play it once more.
-                    restarted = True
+                if (
+                    self.config.recording
+                    and self._last_device_ms == -math.inf
+                    and restarts < _PLAYBACK_RESTARTS
+                ):
+                    # A recording of one or two frames can still come out empty (about one start in
+                    # seven, measured) after the rewind in _play_from_the_start: play it again.
+                    restarts += 1
                     self._pipeline.stop()
-                    self._pipeline.start(self._rs_config).get_device().as_playback().set_real_time(False)
+                    _play_from_the_start(self._pipeline.start(self._rs_config).get_device())
                     continue
                 source = (
                     f"the recording {self.config.recording} has no more frames"
