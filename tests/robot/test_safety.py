@@ -130,11 +130,6 @@ def test_the_task_cycles_motions_in_the_twin_keep_the_default_envelope():
     assert result.attempts, result.error
     assert len(sent) >= 6  # the views, the approach, the carry
     for after, trajectory in sent:
-        if after == "motion:gripper_close":
-            # Known bug, not mended: the lift after closing is planned in joint space, and its arc can
-            # take the TCP ~10 cm below the belt's top beside the belt (CI found -0.055 and -0.103 m).
-            # The real arm's envelope refuses such a lift; the planner must lift in a straight line.
-            continue
         try:
             check_trajectory(trajectory, kin, settings.cell.belt, SafetyEnvelope())
         except SafetyEnvelopeError as exc:

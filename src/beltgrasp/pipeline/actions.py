@@ -16,7 +16,7 @@ from beltgrasp.grasping.dynamic_planner import GraspDecision
 from beltgrasp.interfaces import World
 from beltgrasp.pipeline.config import PipelineConfig
 from beltgrasp.pipeline.stages import TaskCycleError, kinematics_for
-from beltgrasp.robot.cartesian import UnreachableError, linear_path
+from beltgrasp.robot.cartesian import UnreachableError, linear_path, rise_path
 from beltgrasp.robot.trajectory import JointTrajectory, plan_point_to_point
 
 log = logging.getLogger(__name__)
@@ -145,15 +145,12 @@ def lift_and_place(
     T = kin.tcp_pose(world.arm.joint_positions())
     # The object hangs below the TCP by the TCP's height above the belt at closing.
     clear_z = box.rim_z_m + (T[2, 3] - belt.top_z_m) + ex.rim_clearance_m
-    T_up = T.copy()
-    T_up[2, 3] = max(T[2, 3] + ex.lift_m, clear_z)
-    lift_s = ex.lift_s * max(1.0, (T_up[2, 3] - T[2, 3]) / ex.lift_m)
+    rise_m = max(ex.lift_m, clear_z - T[2, 3])
+    lift_s = ex.lift_s * rise_m / ex.lift_m
     try:
-        world.arm.move(linear_path(kin, world.arm.joint_positions(), T_up, lift_s), "motion:lift")
-    except UnreachableError:
-        q = world.arm.joint_positions().copy()
-        q[1] -= 0.25  # shoulder up: a lift without a straight line
-        world.arm.move(plan_point_to_point(world.arm.joint_positions(), q, world.arm.limits), "motion:lift")
+        world.arm.move(rise_path(kin, world.arm.joint_positions(), rise_m, lift_s), "motion:lift")
+    except UnreachableError as exc:
+        raise TaskCycleError(f"the held object cannot be lifted out of the clutter: {exc}") from exc
     times["lifted_s"] = world.clock.now_s()
     if on_lifted is not None:
         on_lifted()
@@ -232,14 +229,14 @@ def recover_from_stop(world: World, config: PipelineConfig) -> None:
 
 
 def _back_up(world: World, config: PipelineConfig) -> None:
-    """Move the TCP straight up by the retreat height (or the shoulder up, where a line is out of reach)."""
+    """Move the TCP straight up by the retreat height (drawn in towards the base where the arm's
+    reach ends, see :func:`.rise_path`)."""
     kin = kinematics_for(world)
+    ex = config.execution
     q = world.arm.joint_positions()
-    T_up = kin.tcp_pose(q)
-    T_up[2, 3] += config.execution.retreat_m
     try:
-        world.arm.move(linear_path(kin, q, T_up, config.execution.lift_s), "motion:retreat")
-    except UnreachableError:
-        q_up = q.copy()
-        q_up[1] -= 0.25  # shoulder up: clear of the belt without a straight line
-        world.arm.move(plan_point_to_point(q, q_up, world.arm.limits), "motion:retreat")
+        world.arm.move(
+            rise_path(kin, q, ex.retreat_m, ex.lift_s * ex.retreat_m / ex.lift_m), "motion:retreat"
+        )
+    except UnreachableError as exc:
+        raise TaskCycleError(f"the arm cannot back away from the collision: {exc}") from exc
