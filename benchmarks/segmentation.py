@@ -6,8 +6,9 @@ pipeline filters it. Each segmenter's detections are matched one-to-one to the t
 (Hungarian assignment, scipy); a true mask with no partner scores 0.
 
 Measured per segmenter: instance count right (share of views), matched IoU (median, p10), process time
-per frame (median, p90). Ours (``GeometricSegmenterConfig()``) runs beside the baseline measured in the same
-run on the same frames: the same segmenter cutting at depth jumps only (``concave_angle_deg = 0``).
+per frame (median, p90). Ours (``GeometricSegmenterConfig()``: the clutter's footprint on the belt, split at
+necks and steps) runs beside two baselines measured in the same run on the same frames: the image cuts
+it replaced (depth jumps and concave seams, ``method = "image"``) and depth jumps alone.
 
     python benchmarks/segmentation.py --out segmentation.json [--limit N] [--depth-model simple|d435]
 
@@ -44,7 +45,8 @@ from beltgrasp.robot.camera_poses import diagonal_view
 
 VARIANTS = {
     "ours": GeometricSegmenterConfig(),
-    "baseline_depth_jumps_only": GeometricSegmenterConfig(concave_angle_deg=0.0),
+    "image_cuts": GeometricSegmenterConfig(method="image"),
+    "baseline_depth_jumps_only": GeometricSegmenterConfig(method="image", concave_angle_deg=0.0),
 }
 TARGETS = {"count_right_share": 0.90, "median_iou": 0.85, "seconds_per_frame": 0.3}
 
@@ -70,6 +72,8 @@ def summary(rows: list[dict[str, Any]]) -> dict[str, Any]:
     return {
         "views": len(rows),
         "count_right_share": float(np.mean([r["count_right"] for r in rows])),
+        "under_split_share": float(np.mean([r["found"] < r["truth"] for r in rows])),
+        "over_split_share": float(np.mean([r["found"] > r["truth"] for r in rows])),
         "median_iou": float(np.median(ious)),
         "p10_iou": float(np.percentile(ious, 10)),
         "seconds_per_frame_median": float(np.median(times)),
@@ -106,7 +110,7 @@ def main() -> None:
                 for d in filter_contained(filter_belt_roi(frame, scene.segmenter.segment(frame), lo, hi))
             ]
             belt = scene.world.cell.belt
-        order = list(VARIANTS) if k % 2 == 0 else list(reversed(VARIANTS))  # load drift hits both alike
+        order = list(VARIANTS) if k % 2 == 0 else list(reversed(VARIANTS))  # load drift hits all alike
         for name in order:
             segmenter = GeometricSegmenter(belt, VARIANTS[name])
             t0 = time.process_time()

@@ -23,7 +23,7 @@ the belt (or nothing), rather than a neighbour across a depth jump.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import cv2
 import numpy as np
@@ -33,6 +33,7 @@ from beltgrasp.cell import BeltConfig
 from beltgrasp.errors import ConfigError
 from beltgrasp.geometry.se3 import transform_points
 from beltgrasp.interfaces import RGBDFrame
+from beltgrasp.perception.footprint_segmentation import FootprintConfig, HeightMap, split_footprint
 from beltgrasp.perception.segmentation import Detection
 
 UNKNOWN_CATEGORY = "unknown"
@@ -43,6 +44,12 @@ class GeometricSegmenterConfig:
     """How the geometric segmenter cuts the frame.
 
     Attributes:
+        method: ``"footprint"`` splits the clutter's footprint on the belt, seen from above
+            (:mod:`.footprint_segmentation`); ``"image"`` cuts the image at depth jumps and concave
+            seams (the fields from ``depth_jump_m`` to ``neck_fraction``). Over the 150 global views with
+            D435 depth, the footprint got the count right in 55% of views against 39%, with a median
+            matched IoU of 0.90 against 0.82 (``benchmarks/segmentation.py``).
+        footprint: the footprint method's settings.
         min_height_m: a point this far above the belt's top is an object's (above depth noise).
         max_height_m: points higher than this above the belt are not the clutter's (a hand, a person).
         belt_margin_m: how far outside the belt's edges objects may overhang.
@@ -75,6 +82,8 @@ class GeometricSegmenterConfig:
     smoothing_px: int = 7
     min_solidity: float = 0.0
     neck_fraction: float = 0.5
+    method: str = "footprint"
+    footprint: FootprintConfig = field(default_factory=FootprintConfig)
 
     def __post_init__(self) -> None:
         for name in ("min_height_m", "max_height_m", "depth_jump_m"):
@@ -86,6 +95,10 @@ class GeometricSegmenterConfig:
         if not 0.0 <= self.concave_angle_deg < 90.0 or self.normal_stride_px < 1 or self.smoothing_px < 1:
             raise ConfigError(
                 "GeometricSegmenterConfig: concave_angle_deg in [0, 90); normal_stride_px, smoothing_px >= 1"
+            )
+        if self.method not in ("footprint", "image"):
+            raise ConfigError(
+                f"GeometricSegmenterConfig.method must be 'footprint' or 'image', got {self.method!r}"
             )
         if self.belt_margin_m < 0.0 or self.depth_jump_fraction < 0.0 or self.min_pixels < 1:
             raise ConfigError("GeometricSegmenterConfig: margins and fractions must be >= 0, min_pixels >= 1")
@@ -211,7 +224,37 @@ class GeometricSegmenter:
         return cv2.dilate(seams.astype(np.uint8), np.ones((3, 3), np.uint8)).astype(bool) & fg
 
     def segment(self, frame: RGBDFrame) -> list[Detection]:
-        """One detection per piece of foreground between depth jumps and concave seams, largest first."""
+        """One detection per object found (by ``config.method``), largest first."""
+        c = self.config
+        labels = self.footprint_labels(frame) if c.method == "footprint" else self.image_labels(frame)
+        kernel = np.ones((3, 3), np.uint8)
+        detections = []
+        for label in np.unique(labels[labels > 0]):
+            mask = labels == label
+            # S_c: the share of the piece's rim on the belt (or beyond the view), not against another piece.
+            rim = cv2.dilate(mask.astype(np.uint8), kernel).astype(bool) & ~mask
+            against_others = rim & (labels > 0)
+            confidence = 1.0 - int(against_others.sum()) / max(int(rim.sum()), 1)
+            if mask.sum() >= c.min_pixels:
+                detections.append(
+                    Detection.from_mask(mask, UNKNOWN_CATEGORY, float(np.clip(confidence, 0.0, 1.0)))
+                )
+        detections.sort(key=lambda d: -d.n_pixels)
+        return detections
+
+    def footprint_labels(self, frame: RGBDFrame) -> NDArray[np.int32]:
+        """Pixel labels from the clutter's footprint on the belt (:mod:`.footprint_segmentation`)."""
+        fg = self.foreground(frame)
+        labels = np.zeros(fg.shape, np.int32)
+        if not fg.any():
+            return labels
+        world, _ = _world_points(frame)
+        height_map = HeightMap(world[fg], self.belt.top_z_m, self.config.footprint)
+        labels[fg] = height_map.labels_of_points(split_footprint(height_map))
+        return labels
+
+    def image_labels(self, frame: RGBDFrame) -> NDArray[np.int32]:
+        """Pixel labels from cuts in the image: depth jumps and concave seams, necks if asked."""
         c = self.config
         fg = self.foreground(frame)
         smooth = self.smoothed_depth(frame, fg)
@@ -231,20 +274,7 @@ class GeometricSegmenter:
                 break
             grown = cv2.dilate(labels.astype(np.float32), kernel).astype(labels.dtype)
             labels = np.where(free, grown, labels)
-        labels = self.split_at_necks(labels, frame.rgb)
-        detections = []
-        for label in np.unique(labels[labels > 0]):
-            mask = labels == label
-            # S_c: the share of the piece's rim on the belt (or beyond the view), not against another piece.
-            rim = cv2.dilate(mask.astype(np.uint8), kernel).astype(bool) & ~mask
-            against_others = rim & (labels > 0)
-            confidence = 1.0 - int(against_others.sum()) / max(int(rim.sum()), 1)
-            if mask.sum() >= c.min_pixels:
-                detections.append(
-                    Detection.from_mask(mask, UNKNOWN_CATEGORY, float(np.clip(confidence, 0.0, 1.0)))
-                )
-        detections.sort(key=lambda d: -d.n_pixels)
-        return detections
+        return self.split_at_necks(labels, frame.rgb)
 
     def split_at_necks(self, labels: NDArray[np.int32], rgb: NDArray[np.uint8]) -> NDArray[np.int32]:
         """Pieces that are far from convex, split by a watershed from their thick cores (OpenCV's

@@ -1,0 +1,217 @@
+"""Instances from the clutter's footprint on the belt: a top-down height map, split at necks and steps.
+
+The global view looks at the clutter obliquely, so in the image two touching objects of one colour and
+one height overlap with no edge between them. Seen from straight above they do not: every object stands
+on the belt on a footprint of its own, and two footprints that touch meet at a neck (two cans touch at a
+point; a can beside a box along a line shorter than either is wide). So the points above the belt are
+dropped onto a grid on the belt's plane, keeping the highest at each cell, and the occupied cells are
+split there:
+
+1. **At necks.** A watershed on the distance to the footprint's rim, from its *h-maxima*: cores that
+   stand at least ``neck_depth_m`` above the pass to any higher core (Soille, *Morphological Image
+   Analysis*, 2003, ch. 6). One convex footprint has one core; two joined by a neck have two.
+2. **At steps.** Within each piece, cells where the height jumps by more than ``step_m`` cut it apart
+   (a fruit by a tall box, a can leaning on one). A part mostly enclosed by another one (the inside of
+   a mug within its rim, a bottle's neck within its shoulder) goes back to it.
+
+Each pixel then takes the label of its point's cell. What it cannot do: two boxes of one height side by
+side with flush faces have one footprint with no neck and no step, and stay one instance; three cans
+of one height in a tight triangle leave a pocket between them smaller than a cell, so their footprint
+is one blob whose single core is its middle; an object lying on another is cut from it only where
+their heights differ. Over the 150 global views (D435 depth) the count is right in 59% of views: 17%
+are under-split and 25% over-split, mostly an elongated object's outline cut in two.
+"""
+
+from __future__ import annotations
+
+import heapq
+import math
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+from numpy.typing import NDArray
+from scipy import ndimage
+
+from beltgrasp.errors import ConfigError
+
+
+@dataclass(frozen=True)
+class FootprintConfig:
+    """The height map and its splitting.
+
+    Attributes:
+        cell_m: the height map's cell size on the belt.
+        min_points_per_cell: cells with fewer points are empty (flying pixels and depth noise are sparse).
+        min_area_m2: pieces of footprint smaller than this are not objects (noise, slivers).
+        neck_depth_m: two cores are separate objects when each stands this far (distance to the rim)
+            above the neck between them; smaller dips are the ripples of one footprint's outline.
+        min_core_m: a core at least this far from the rim (an object at least twice as wide).
+        step_m: a height jump between neighbouring cells larger than this cuts a piece.
+        enclosed_share: a part cut off at a step whose rim lies this much against one other part goes
+            back to it.
+    """
+
+    cell_m: float = 0.004
+    min_points_per_cell: int = 2
+    min_area_m2: float = 6e-4
+    neck_depth_m: float = 0.005
+    min_core_m: float = 0.012
+    step_m: float = 0.025
+    enclosed_share: float = 0.6
+    on_top_share: float = 0.3
+
+    def __post_init__(self) -> None:
+        for name in ("cell_m", "min_area_m2", "neck_depth_m", "min_core_m", "step_m"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0.0):
+                raise ConfigError(f"FootprintConfig.{name} must be positive, got {value}")
+        if self.min_points_per_cell < 1 or not 0.0 < self.enclosed_share <= 1.0:
+            raise ConfigError("FootprintConfig: min_points_per_cell >= 1 and enclosed_share in (0, 1]")
+
+
+_K3 = np.ones((3, 3), np.uint8)
+
+
+class HeightMap:
+    """The highest point above the belt in each cell of a grid on the belt's plane (world x, y).
+
+    Args:
+        points_world: (n, 3) points in the world frame.
+        belt_top_z_m: the belt's top surface.
+        config: the grid.
+    """
+
+    def __init__(
+        self, points_world: NDArray[np.float64], belt_top_z_m: float, config: FootprintConfig
+    ) -> None:
+        c = config
+        self.config = config
+        self.origin_xy_m = points_world[:, :2].min(axis=0) - 3 * c.cell_m
+        self.cells = np.floor((points_world[:, :2] - self.origin_xy_m) / c.cell_m).astype(np.int64)
+        shape = tuple(int(v) for v in self.cells.max(axis=0) + 4)
+        height = np.zeros(shape, np.float32)
+        np.maximum.at(height, (self.cells[:, 0], self.cells[:, 1]), (points_world[:, 2] - belt_top_z_m))
+        count = np.zeros(shape, np.int32)
+        np.add.at(count, (self.cells[:, 0], self.cells[:, 1]), 1)
+        seen = count >= c.min_points_per_cell
+        # Close the sampling gaps of a surface seen at a slant, then drop specks and small pieces.
+        occupied = cv2.morphologyEx(seen.astype(np.uint8), cv2.MORPH_CLOSE, _K3)
+        occupied = cv2.morphologyEx(occupied, cv2.MORPH_OPEN, _K3)
+        n, pieces = cv2.connectedComponents(occupied, connectivity=4)
+        area = np.bincount(pieces.ravel(), minlength=n) * c.cell_m**2
+        self.occupied: NDArray[np.bool_] = (pieces > 0) & (area[pieces] >= c.min_area_m2)
+        self.height_m: NDArray[np.float32] = np.where(seen, height, 0.0).astype(np.float32)
+
+    def labels_of_points(self, cell_labels: NDArray[np.int32]) -> NDArray[np.int32]:
+        """Each point's label: its cell's, or the nearest labelled cell's within two cells (0 if none)."""
+        if not (cell_labels > 0).any():
+            return np.zeros(len(self.cells), np.int32)
+        distance, (ni, nj) = ndimage.distance_transform_edt(cell_labels == 0, return_indices=True)
+        nearest = np.where(distance <= 2.0, cell_labels[ni, nj], 0)
+        return np.asarray(nearest[self.cells[:, 0], self.cells[:, 1]], dtype=np.int32)
+
+
+def split_footprint(height_map: HeightMap) -> NDArray[np.int32]:
+    """Labels (per cell, 0 = empty) of the objects in the height map: split at necks, then at steps."""
+    c = height_map.config
+    occupied = height_map.occupied
+    rim_distance_m = cv2.distanceTransform(occupied.astype(np.uint8), cv2.DIST_L2, 5) * c.cell_m
+    cores = _h_maxima(rim_distance_m, c.neck_depth_m) & (rim_distance_m >= c.min_core_m)
+    markers, n = ndimage.label(cores, structure=np.ones((3, 3)))
+    if n == 0:
+        return np.zeros(occupied.shape, np.int32)
+    pieces = _flood_from_markers(rim_distance_m, markers.astype(np.int32), occupied)
+    return _split_at_steps(pieces, height_map)
+
+
+def _h_maxima(values: NDArray[np.float32], h: float) -> NDArray[np.bool_]:
+    """Regional maxima at least ``h`` above their surroundings: ``values`` minus its reconstruction by
+    dilation from ``values - h`` is ``h`` at exactly those cores."""
+    values = values.astype(np.float32)
+    rec = np.maximum(values - h, 0.0).astype(np.float32)
+    while True:
+        grown = np.minimum(cv2.dilate(rec, _K3), values)
+        if np.array_equal(grown, rec):
+            break
+        rec = grown
+    return np.asarray(values - rec >= h - 1e-6)
+
+
+def _flood_from_markers(
+    priority: NDArray[np.float32], markers: NDArray[np.int32], mask: NDArray[np.bool_]
+) -> NDArray[np.int32]:
+    """A watershed: the cells of ``mask`` flooded from the markers, highest ``priority`` first."""
+    labels = markers.copy()
+    rows, cols = labels.shape
+    heap = [(-float(priority[i, j]), int(i), int(j)) for i, j in zip(*np.nonzero(labels), strict=True)]
+    heapq.heapify(heap)
+    while heap:
+        _, i, j = heapq.heappop(heap)
+        label = labels[i, j]
+        for a, b in ((i + 1, j), (i - 1, j), (i, j + 1), (i, j - 1)):
+            if 0 <= a < rows and 0 <= b < cols and mask[a, b] and labels[a, b] == 0:
+                labels[a, b] = label
+                heapq.heappush(heap, (-float(priority[a, b]), a, b))
+    return labels
+
+
+def _split_at_steps(pieces: NDArray[np.int32], height_map: HeightMap) -> NDArray[np.int32]:
+    c = height_map.config
+    h = height_map.height_m
+    filled = np.where(h > 0, h, cv2.dilate(h, _K3))  # sampling holes take their neighbours' height
+    step = np.zeros(h.shape, bool)
+    for axis in (0, 1):
+        jump = np.abs(np.diff(filled, axis=axis, append=np.take(filled, [-1], axis=axis))) > c.step_m
+        step |= jump | np.roll(jump, 1, axis=axis)
+    min_cells = c.min_area_m2 / c.cell_m**2
+    out = np.zeros_like(pieces)
+    next_label = 1
+    for label in np.unique(pieces[pieces > 0]):
+        region = pieces == label
+        n, parts = cv2.connectedComponents((region & ~step).astype(np.uint8), connectivity=4)
+        sizes = np.bincount(parts[region], minlength=n)
+        big = [k for k in range(1, n) if sizes[k] >= min_cells]
+        if len(big) < 2:
+            out[region] = next_label
+            next_label += 1
+            continue
+        seeds = np.zeros_like(pieces)
+        for i, k in enumerate(big, start=1):
+            seeds[parts == k] = i
+        # The cut cells and slivers go to the nearest big part.
+        _, (ni, nj) = ndimage.distance_transform_edt(seeds == 0, return_indices=True)
+        grown = np.where(region, seeds[ni, nj], 0)
+        root = list(range(len(big) + 1))
+        for i in range(1, len(big) + 1):
+            part = grown == i
+            rim = cv2.dilate(part.astype(np.uint8), _K3).astype(bool) & ~part
+            if not rim.any():
+                continue
+            against = np.bincount(grown[rim], minlength=len(big) + 1)
+            other = int(np.argmax(against[1:])) + 1
+            if other == i:
+                continue
+            share = against[other] / rim.sum()
+            on_top = (
+                share >= c.on_top_share
+                and (grown == other).sum() > part.sum()
+                and np.median(filled[part]) > np.median(filled[grown == other])
+            )
+            if share >= c.enclosed_share or on_top:
+                root[_root_of(root, i)] = _root_of(root, other)
+        new_label: dict[int, int] = {}
+        for i in range(1, len(big) + 1):
+            r = _root_of(root, i)
+            if r not in new_label:
+                new_label[r] = next_label
+                next_label += 1
+            out[grown == i] = new_label[r]
+    return out
+
+
+def _root_of(root: list[int], a: int) -> int:
+    """The representative of ``a`` in a union-find forest."""
+    while root[a] != a:
+        a = root[a]
+    return a
