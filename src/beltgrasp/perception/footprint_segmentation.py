@@ -98,7 +98,8 @@ class HeightMap:
         # Close the sampling gaps of a surface seen at a slant, then drop specks and small pieces.
         occupied = cv2.morphologyEx(seen.astype(np.uint8), cv2.MORPH_CLOSE, _K3)
         occupied = cv2.morphologyEx(occupied, cv2.MORPH_OPEN, _K3)
-        n, pieces = cv2.connectedComponents(occupied, connectivity=4)
+        n, found = cv2.connectedComponents(occupied, connectivity=4)
+        pieces = np.asarray(found, dtype=np.int32)
         area = np.bincount(pieces.ravel(), minlength=n) * c.cell_m**2
         self.occupied: NDArray[np.bool_] = (pieces > 0) & (area[pieces] >= c.min_area_m2)
         self.height_m: NDArray[np.float32] = np.where(seen, height, 0.0).astype(np.float32)
