@@ -8,11 +8,15 @@ from pathlib import Path
 import pytest
 
 from beltgrasp.errors import InputDataError
+from beltgrasp.experiments.settings import Settings
 from beltgrasp.experiments.speed_study import run_speed_study, trial_scenarios
 
 
 def test_one_trial_on_a_chosen_scenario(tmp_path: Path) -> None:
-    r = run_speed_study(tmp_path, 11.0, trials=1, scenarios=["P1-C1-A1"])
+    # Compute is charged by CPU time, so a loaded machine does not let the clutter pass before the view
+    # (under load, wall time charged 17 s to the front of the cycle and the clutter was gone).
+    settings = Settings().with_overrides({"clock": {"time_measure": "process"}})
+    r = run_speed_study(tmp_path, 11.0, trials=1, scenarios=["P1-C1-A1"], settings=settings)
     (trial,) = r["trials"]
     assert trial["scenario"] == "P1-C1-A1"
     assert trial["ours_cm_s"] == pytest.approx(trial["clutter_truth_cm_s"], rel=0.005)
