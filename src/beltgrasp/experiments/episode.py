@@ -75,6 +75,7 @@ class EpisodeScene:
         segmenter: the simulator's segmenter (masks from the true objects' poses).
         database: the database to match against, the scenario's excluded models left out.
         global_view_poses: the true object poses at the first segmentation (the global view).
+        excluded_model_ids: the scenario's excluded ids that the database held and now leaves out.
     """
 
     scenario: Scenario
@@ -82,6 +83,7 @@ class EpisodeScene:
     segmenter: SimSegmenter
     database: ObjectDatabase
     global_view_poses: list[NDArray[np.float64]] = field(default_factory=list)
+    excluded_model_ids: tuple[str, ...] = ()
 
 
 @contextlib.contextmanager
@@ -100,12 +102,17 @@ def episode_world(
     """
     check_speed_cm_s(speed_cm_s)
     workcell = settings.workcell
-    scenario = load_scenario(scenario_id, workcell)
-    if scenario.excluded_model_ids:
-        database = database.without([m for m in scenario.excluded_model_ids if m in database])
+    scenario = load_scenario(scenario_id, workcell, database=database)
+    # Only ids the database holds are left out: a user's scan in the YCB layout runs against any
+    # database, whether or not it holds the scan's name.
+    excluded = [m for m in scenario.excluded_model_ids if m in database]
+    if excluded:
+        database = database.without(excluded)
     workcell = settings.with_overrides({"camera": {"seed": seed}}).workcell
     with SimWorld(workcell, scenario.placed()) as world:
-        scene = EpisodeScene(scenario, world, SimSegmenter(lambda: []), database)
+        scene = EpisodeScene(
+            scenario, world, SimSegmenter(lambda: []), database, excluded_model_ids=tuple(excluded)
+        )
 
         def current_truth() -> list[ObjectTruth]:
             truth = [
@@ -318,8 +325,15 @@ def _episode_json(
         "speed_estimate_cm_s": None if cycle.speed is None else round(cycle.speed.speed_cm_s, 4),
         "objects": [
             {"name": o.name, "model": o.model.model_id, "category": o.model.category}
-            for o in scene.scenario.objects
+            | ({"source_model": src} if src else {})
+            for o, src in zip(
+                scene.scenario.objects,
+                scene.scenario.source_model_ids or [None] * len(scene.scenario.objects),
+                strict=True,
+            )
         ],
+        "excluded_model_ids": list(scene.excluded_model_ids),
+        "kept_model_ids": list(scene.scenario.kept_model_ids),
         "matches": [match_record(m, world, scene.database, scene.global_view_poses) for m in cycle.matches],
         "sequence": [] if cycle.plan is None else [sequence_record(e) for e in cycle.plan.sequence],
         "plan": None if cycle.plan is None else plan_record(cycle.plan, cycle.static_local),

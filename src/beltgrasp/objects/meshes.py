@@ -56,6 +56,21 @@ def load_mesh_file(path: str | Path) -> trimesh.Trimesh:
     return mesh
 
 
+def texture_mean_colour(texture: str | Path) -> tuple[float, float, float, float]:
+    """Mean colour of a texture image, as the display colour of untextured visuals (grey if unreadable)."""
+    try:
+        from PIL import Image
+
+        with Image.open(texture) as image:
+            rgb = np.asarray(image.convert("RGB").resize((64, 64)), dtype=float).reshape(-1, 3) / 255.0
+    except (ImportError, OSError, ValueError):
+        return (0.7, 0.7, 0.7, 1.0)
+    # Texture atlases leave unused regions black; average only the painted texels.
+    painted = rgb[rgb.max(axis=1) > 0.06]
+    r, g, b = np.clip((painted if len(painted) else rgb).mean(axis=0), 0.0, 1.0)
+    return (float(r), float(g), float(b), 1.0)
+
+
 def remove_bad_faces(mesh: trimesh.Trimesh) -> trimesh.Trimesh:
     """Drop triangles with a repeated vertex and every copy of a doubled triangle."""
     faces = np.asarray(mesh.faces)

@@ -29,8 +29,11 @@ class ObjectModel:
         symmetry: "none", "cylinder" (rotation about z unobservable) or "sphere".
         texture_path: image file of the texture (YCB's ``texture_map.jpg``), or None.
         T_source_canonical: pose (4, 4) of the canonical frame in the frame of the source mesh file
-            (``p_source = T_source_canonical @ p_canonical``), so a textured visual loaded from
-            ``source`` can be placed; None when the mesh was built in its canonical frame.
+            once scaled by ``source_scale`` (``source_scale * p_file = T_source_canonical @
+            p_canonical``), so a textured visual loaded from ``source`` can be placed; None when the
+            mesh was built in its canonical frame.
+        source_scale: per-axis factors (3,) applied to the source file's coordinates before
+            ``T_source_canonical`` (a real scan made novel by scaling it; 1 for the scan as it is).
     """
 
     model_id: str
@@ -45,6 +48,7 @@ class ObjectModel:
     symmetry: str = "none"
     texture_path: str | None = field(default=None, repr=False)
     T_source_canonical: np.ndarray | None = field(default=None, repr=False)
+    source_scale: tuple[float, float, float] = (1.0, 1.0, 1.0)
 
     @property
     def extents_m(self) -> np.ndarray:

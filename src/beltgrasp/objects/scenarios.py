@@ -6,6 +6,12 @@ each set has ten arrangements A1-A10, dense packings settled by the physics at r
 The same id gives the same scene, bit for bit: every random draw is seeded from the id, and settled
 poses are cached on disk keyed by everything they depend on.
 
+A second family, ids ``real-P{1-3}-C{1-5}-A{1-10}``, keeps this structure and these categories with
+real scans in place of the parametric objects: each novel object is a scan of its category from the
+YCB-layout folder the episode matches against, scaled per axis to differ from every model
+(:mod:`beltgrasp.objects.real_scans`); its source is left out of the database where the category keeps
+another model (``Scenario.excluded_model_ids``), and ``Scenario.kept_model_ids`` records where not.
+
 A scenario file (TOML or JSON) lists the user's own objects::
 
     name = "my_items"
@@ -13,6 +19,12 @@ A scenario file (TOML or JSON) lists the user's own objects::
     mesh = "/data/scans/mug.obj"       # OBJ/STL/PLY in metres, or a YCB item's google_16k/textured.obj
     category = "cup"
     pose = "auto"                      # or a 4x4 nested list T_world_object, or {xyz_m=[..], yaw_deg=..}
+    hulls = "mug_vhacd.stl"            # optional: convex pieces for collision (else found or computed)
+    texture = "mug.png"                # optional: texture for the OBJ's UVs (else its material's)
+
+A YCB-layout scan runs whether or not the ``--database`` holds its name; the name is left out of
+matching only where the database holds it. Every user mesh keeps its texture and collides as convex
+pieces (its V-HACD file, or V-HACD run on it), not as one convex hull.
 """
 
 from __future__ import annotations
@@ -37,9 +49,17 @@ from beltgrasp.errors import InputDataError
 from beltgrasp.geometry.se3 import make_transform, rot_z
 from beltgrasp.objects.arrange import ArrangeConfig, arrange
 from beltgrasp.objects.builtin import BuiltinDatabase
-from beltgrasp.objects.meshes import canonicalize, load_mesh_file
+from beltgrasp.objects.database import ObjectDatabase
 from beltgrasp.objects.model import ObjectModel, PlacedObject
 from beltgrasp.objects.novel import generate_novel
+from beltgrasp.objects.real_scans import (
+    OBJECT_FAMILIES,
+    REAL_PREFIX,
+    RealClutter,
+    is_real_scenario,
+    real_clutter,
+)
+from beltgrasp.objects.user_meshes import load_user_mesh
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -93,9 +113,12 @@ class Scenario:
         objects: the objects at rest.
         excluded_model_ids: database ids that must be left out when matching (a user's YCB scan
             used as the novel object is not allowed to match itself).
-        source: "paper" or the scenario file's path.
+        source: "paper", "real" (the real-scan family) or the scenario file's path.
         max_penetration_m: deepest overlap between two objects' collision hulls after settling
             (NaN before settling).
+        source_model_ids: per object, the database id it was made from (real-scan family), else empty.
+        kept_model_ids: source scans that stay in the database because their category has no other
+            model (real-scan family; matching can then find the object's own source, scaled).
     """
 
     scenario_id: str
@@ -103,6 +126,8 @@ class Scenario:
     excluded_model_ids: tuple[str, ...] = ()
     source: str = "paper"
     max_penetration_m: float = float("nan")
+    source_model_ids: tuple[str, ...] = ()
+    kept_model_ids: tuple[str, ...] = ()
 
     def placed(self) -> list[PlacedObject]:
         """The objects at their poses, for building a world."""
@@ -114,6 +139,7 @@ class Scenario:
             "scenario": self.scenario_id,
             "source": self.source,
             "excluded_model_ids": list(self.excluded_model_ids),
+            "kept_model_ids": list(self.kept_model_ids),
             "max_penetration_m": round(self.max_penetration_m, 6),
             "objects": [
                 {
@@ -121,26 +147,50 @@ class Scenario:
                     "model": o.model.model_id,
                     "category": o.model.category,
                     "source": o.model.source,
+                    "source_model": self.source_model_ids[i] if self.source_model_ids else None,
+                    "source_scale": [round(float(v), 6) for v in o.model.source_scale],
                     "extents_m": [round(float(v), 6) for v in o.model.extents_m],
                     "T_world_object": [[round(float(v), 6) for v in row] for row in o.T_world_object],
                 }
-                for o in self.objects
+                for i, o in enumerate(self.objects)
             ],
         }
 
 
-def scenario_ids() -> list[str]:
-    """All 150 ids of the paper's scenarios, in order."""
-    return [f"{p}-{c}-{a}" for p in PATTERNS for c in CLUTTERS for a in ARRANGEMENTS]
+def scenario_ids(family: str = "builtin") -> list[str]:
+    """All 150 ids of the paper's scenarios in a family, in order.
+
+    Args:
+        family: "builtin" (parametric novel objects, ``P1-C1-A1``) or "real" (scaled real scans,
+            ``real-P1-C1-A1``).
+    """
+    prefix = family_prefix(family)
+    return [f"{prefix}{p}-{c}-{a}" for p in PATTERNS for c in CLUTTERS for a in ARRANGEMENTS]
+
+
+def family_prefix(family: str) -> str:
+    """The id prefix of a scenario family, or a clear error for an unknown one."""
+    if family not in OBJECT_FAMILIES:
+        raise InputDataError(
+            f"unknown scenario family '{family}': choose one of {', '.join(OBJECT_FAMILIES)}"
+        )
+    return REAL_PREFIX if family == "real" else ""
+
+
+def family_of(scenario_id: str) -> str:
+    """The family of a paper scenario id: "real" for ``real-P1-C1-A1``, else "builtin"."""
+    return "real" if is_real_scenario(scenario_id) else "builtin"
 
 
 def parse_scenario_id(scenario_id: str) -> tuple[str, str, str]:
-    """(pattern, clutter set, arrangement) of an id, or a clear error."""
-    m = SCENARIO_RE.match(scenario_id.strip())
+    """(pattern, clutter set, arrangement) of an id of either family, or a clear error."""
+    text = scenario_id.strip()
+    m = SCENARIO_RE.match(text[len(REAL_PREFIX) :] if is_real_scenario(text) else text)
     if not m:
         raise InputDataError(
-            f"unknown scenario '{scenario_id}': ids are P1-P3, C1-C5, A1-A10, e.g. 'P2-C3-A7' "
-            "(run `beltgrasp scenarios list`), or the path of a scenario file (.toml or .json)"
+            f"unknown scenario '{scenario_id}': ids are P1-P3, C1-C5, A1-A10, e.g. 'P2-C3-A7', with "
+            f"'{REAL_PREFIX}' before them for the real-scan family ('{REAL_PREFIX}P2-C3-A7'; run "
+            "`beltgrasp scenarios list`), or the path of a scenario file (.toml or .json)"
         )
     return m.group(1), m.group(2), m.group(3)
 
@@ -163,27 +213,75 @@ def clutter_set(pattern: str, clutter: str) -> tuple[ObjectModel, ...]:
     )
 
 
+def real_clutter_set(pattern: str, clutter: str, database: ObjectDatabase) -> RealClutter:
+    """The scaled real scans of a clutter set of the real-scan family, from ``database``'s folder."""
+    return real_clutter(
+        CLUTTER_SETS[pattern][clutter],
+        database,
+        _seed("real", pattern, clutter),
+        identical=pattern == "P1",
+    )
+
+
+def scan_database(database: ObjectDatabase | None, scenario_id: str) -> ObjectDatabase:
+    """The YCB-layout database a real-scan scenario takes its scans from, or a clear error.
+
+    ``database`` itself when it is a folder of scans, the folder :func:`find_ycb_root` finds when it
+    is None; the built-in database has no scans.
+    """
+    from beltgrasp.objects.ycb import YcbDatabase, find_ycb_root
+
+    if database is None:
+        root = find_ycb_root()
+        if root is None:
+            raise InputDataError(
+                f"real-scan scenario '{scenario_id}' needs a YCB folder: none was found (looked for "
+                "shared/ycb beside the checkout and $BELTGRASP_YCB_ROOT); pass --database DIR"
+            )
+        return YcbDatabase(root)
+    base = getattr(database, "base", database)  # a view without some models: the scans are its base's
+    if not isinstance(base, YcbDatabase):
+        raise InputDataError(
+            f"real-scan scenario '{scenario_id}' takes its scans from the database it is matched "
+            f"against, and '{database.name}' has no scans: pass --database DIR (a YCB-layout folder)"
+        )
+    return base
+
+
 SettleFn = Callable[[Scenario], Scenario]
 """Brings a scenario's objects to rest (the physics lives above this package: ``beltgrasp.world``)."""
 
 
 def load_scenario(
-    spec: str | Path, belt: BeltConfig | None = None, settle: SettleFn | None = None
+    spec: str | Path,
+    belt: BeltConfig | None = None,
+    settle: SettleFn | None = None,
+    database: ObjectDatabase | None = None,
 ) -> Scenario:
-    """A scenario by id ("P1-C1-A1") or scenario file path, arranged on ``belt``'s start.
+    """A scenario by id ("P1-C1-A1", "real-P1-C1-A1") or scenario file path, arranged on ``belt``'s start.
 
     Args:
-        spec: a paper scenario id or the path of a scenario file.
+        spec: a paper scenario id of either family or the path of a scenario file.
         belt: the belt the clutter is arranged on (its start, centre line, width, surface).
         settle: brings the arrangement to rest; None returns it as arranged. Paper scenarios are
             redrawn until the settled clutter is dense.
+        database: the database the episode matches against; real-scan scenarios take their scans
+            from it (None: the YCB folder found beside the checkout). Unused by other scenarios.
+
+    Raises:
+        InputDataError: an unknown id, a bad scenario file, or a real-scan scenario without scans.
     """
     belt = belt or BeltConfig()
     text = str(spec)
     if text.endswith((".toml", ".json")) or Path(text).is_file():
         return load_scenario_file(Path(text), belt, settle)
     pattern, clutter, _ = parse_scenario_id(text)
-    models = list(clutter_set(pattern, clutter))
+    real: RealClutter | None = None
+    if is_real_scenario(text):
+        real = real_clutter_set(pattern, clutter, scan_database(database, text))
+        models = list(real.models)
+    else:
+        models = list(clutter_set(pattern, clutter))
     x, y, width, z = belt.clutter_start_x_m, belt.center_y_m, belt.width_m, belt.top_z_m
     # Settling can roll a ball away or turn a cup on its handle; such draws are redrawn (with seeds that
     # follow from the id, so the result stays deterministic) until the settled clutter is still dense.
@@ -194,6 +292,15 @@ def load_scenario(
             PlacedObject(m, T, f"obj{i}") for i, (m, T) in enumerate(zip(models, poses, strict=True))
         )
         scenario = Scenario(text, objects)
+        if real is not None:
+            scenario = Scenario(
+                text,
+                objects,
+                excluded_model_ids=real.excluded_ids,
+                source="real",
+                source_model_ids=real.source_ids,
+                kept_model_ids=real.kept_ids,
+            )
         if settle is None:
             return scenario
         settled = settle(scenario)
@@ -239,13 +346,13 @@ def load_scenario_file(
         where = f"scenario file {path}, object {i}"
         if not isinstance(entry, dict) or "mesh" not in entry or "category" not in entry:
             raise InputDataError(f"{where}: needs 'mesh' and 'category'")
-        bad = sorted(set(entry) - {"mesh", "category", "pose", "mass_kg", "name"})
+        bad = sorted(set(entry) - {"mesh", "category", "pose", "mass_kg", "name", "hulls", "texture"})
         if bad:
             raise InputDataError(f"{where}: unknown key '{bad[0]}'")
         mesh_path = Path(entry["mesh"]).expanduser()
         if not mesh_path.is_absolute():
             mesh_path = (path.parent / mesh_path).resolve()
-        model, ycb_id = _user_model(mesh_path, str(entry["category"]), entry.get("mass_kg"), where)
+        model, ycb_id = _user_model(mesh_path, entry, path.parent, where)
         models.append(model)
         if ycb_id:
             excluded.append(ycb_id)
@@ -274,37 +381,48 @@ def _parse_pose(pose: Any, where: str) -> NDArray[np.float64] | None:
     return T
 
 
-def _user_model(mesh_path: Path, category: str, mass_kg: Any, where: str) -> tuple[ObjectModel, str | None]:
-    """An object from a user mesh; a YCB item's scan keeps its V-HACD hulls and is excluded by id."""
+def _user_model(
+    mesh_path: Path, entry: dict[str, Any], base: Path, where: str
+) -> tuple[ObjectModel, str | None]:
+    """An object from a user mesh, with its texture and convex pieces for collision.
+
+    A scan in the YCB layout (``<name>/google_16k/textured.obj``) is read as a YCB item, keeps its
+    V-HACD hulls and texture and is excluded from matching by its folder's name (only where the
+    database holds that name); any other mesh goes through :func:`load_user_mesh`.
+    """
     from beltgrasp.objects.ycb import load_ycb_item
 
-    if mesh_path.name == "textured.obj" and mesh_path.parent.name == "google_16k":
-        item = mesh_path.parent.parent
-        model = load_ycb_item(item)
-        model = _with(model, category=category, mass_kg=float(mass_kg) if mass_kg else model.mass_kg)
-        return model, item.name
+    category = str(entry["category"])
+    mass_kg = entry.get("mass_kg")
     try:
-        mesh = load_mesh_file(mesh_path)
+        if mesh_path.name == "textured.obj" and mesh_path.parent.name == "google_16k":
+            item = mesh_path.parent.parent
+            model = load_ycb_item(item)
+            changes: dict[str, Any] = {"category": category}
+            if mass_kg:
+                changes["mass_kg"] = float(mass_kg)
+            if entry.get("name"):
+                changes["name"] = str(entry["name"])
+            return _with(model, **changes), item.name
+        model = load_user_mesh(
+            mesh_path,
+            category,
+            mass_kg=float(mass_kg) if mass_kg else None,
+            hulls_path=_file_entry(entry.get("hulls"), base),
+            texture_path=_file_entry(entry.get("texture"), base),
+            name=str(entry["name"]) if entry.get("name") else None,
+        )
     except InputDataError as exc:
         raise InputDataError(f"{where}: {exc}") from exc
-    mesh, hulls, _ = canonicalize(mesh, [mesh.convex_hull])
-    log.warning(
-        "%s: %s collides as its convex hull (no convex decomposition given); concave parts are filled",
-        where,
-        mesh_path.name,
-    )
-    volume = float(mesh.volume) if mesh.is_watertight else float(mesh.convex_hull.volume)
-    digest = hashlib.sha1(str(mesh_path).encode()).hexdigest()[:8]
-    model = ObjectModel(
-        model_id=f"user_{mesh_path.stem}_{digest}",
-        name=mesh_path.stem,
-        category=category,
-        mesh=mesh,
-        collision_hulls=hulls,
-        mass_kg=float(mass_kg) if mass_kg else 500.0 * volume,
-        source=str(mesh_path),
-    )
     return model, None
+
+
+def _file_entry(value: Any, base: Path) -> Path | None:
+    """A file named in a scenario entry, relative to the scenario file's folder unless absolute."""
+    if value is None:
+        return None
+    path = Path(str(value)).expanduser()
+    return path if path.is_absolute() else (base / path).resolve()
 
 
 def _with(model: ObjectModel, **changes: Any) -> ObjectModel:

@@ -26,7 +26,7 @@ import trimesh
 
 from beltgrasp.errors import InputDataError
 from beltgrasp.objects.database import ObjectDatabase
-from beltgrasp.objects.meshes import canonicalize, load_mesh_file
+from beltgrasp.objects.meshes import canonicalize, load_mesh_file, texture_mean_colour
 from beltgrasp.objects.model import ObjectModel
 from beltgrasp.objects.ycb_hulls import DEFAULT_MAX_HULLS, vhacd_hulls
 from beltgrasp.objects.ycb_tables import YCB_MASSES_KG, YCB_SYMMETRY, display_name, ycb_category
@@ -79,21 +79,6 @@ def item_files(item_dir: Path) -> YcbItemFiles:
     return YcbItemFiles(item_dir / MESH_SUBPATH, item_dir / VHACD_SUBPATH, item_dir / TEXTURE_SUBPATH)
 
 
-def _mean_colour(texture: Path) -> tuple[float, float, float, float]:
-    """Mean colour of a texture image, as a display colour for untextured visuals."""
-    try:
-        from PIL import Image
-
-        with Image.open(texture) as image:
-            rgb = np.asarray(image.convert("RGB").resize((64, 64)), dtype=float).reshape(-1, 3) / 255.0
-    except (ImportError, OSError, ValueError):
-        return (0.7, 0.7, 0.7, 1.0)
-    # Texture atlases leave unused regions black; average only the painted texels.
-    painted = rgb[rgb.max(axis=1) > 0.06]
-    r, g, b = np.clip((painted if len(painted) else rgb).mean(axis=0), 0.0, 1.0)
-    return (float(r), float(g), float(b), 1.0)
-
-
 def load_ycb_item(
     item_dir: str | Path, *, max_hulls: int = DEFAULT_MAX_HULLS, use_cache: bool = True
 ) -> ObjectModel:
@@ -142,7 +127,7 @@ def load_ycb_item(
         collision_hulls=hulls,
         mass_kg=float(mass),
         friction=_FRICTION.get(category, 0.5),
-        rgba=_mean_colour(texture) if texture is not None else (0.7, 0.7, 0.7, 1.0),
+        rgba=texture_mean_colour(texture) if texture is not None else (0.7, 0.7, 0.7, 1.0),
         source=str(files.mesh),
         symmetry=YCB_SYMMETRY.get(model_id, "none"),
         texture_path=str(texture) if texture is not None else None,

@@ -313,7 +313,9 @@ def _textured_visual(
     mat_name = f"{mesh_name}/material"
     spec.add_texture(name=tex_name, type=mujoco.mjtTexture.mjTEXTURE_2D, file=str(tex))
     spec.add_material(name=mat_name, textures=["", tex_name], specular=0.1, shininess=0.1)
-    spec.add_mesh(name=mesh_name, file=str(src))
+    # The file's vertices scaled per axis (a scan made novel by scaling) and then placed by
+    # T_source_canonical; MuJoCo scales before it centres the mesh, so the geom pose below stays exact.
+    spec.add_mesh(name=mesh_name, file=str(src), scale=[float(f) for f in model.source_scale])
     return invert(np.asarray(model.T_source_canonical, dtype=float)), mat_name
 
 

@@ -42,6 +42,12 @@ def _cache_key(scenario: Scenario, workcell: WorkcellConfig) -> str:
     for o in scenario.objects:
         h.update(o.model.mesh_hash.encode())
         h.update(np.round(o.T_world_object, 9).tobytes())
+        if o.model.source not in ("builtin", "generated"):
+            # A scan's hulls come from files and code that can change under the same mesh (its V-HACD
+            # file, a decomposition in place of the convex hull). Parametric models' hulls follow from
+            # their mesh, so their keys (and the 150 paper scenarios' caches) stay as they were.
+            for hull in o.model.collision_hulls:
+                h.update(np.round(np.asarray(hull.vertices, dtype=float), 9).tobytes())
     b, sim = workcell.cell.belt, workcell.sim
     # Only what the objects rest on and the physics they obey: belt surface and placement, friction, step.
     h.update(repr((b.clutter_start_x_m, b.center_y_m, b.width_m, b.top_z_m)).encode())
