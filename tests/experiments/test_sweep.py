@@ -255,9 +255,11 @@ def test_table1_csv_columns_and_rows(rendered: Path) -> None:
         "closed_on_target",
         "SR",
         "ER",
+        "objects",
     ]
     assert {r[0] for r in rows} == {"paper"}
-    keyed = {(r[1], r[2], r[3]): r[1:] for r in rows}
+    assert {r[-1] for r in rows} == {"builtin"}
+    keyed = {(r[1], r[2], r[3]): r[1:-1] for r in rows}
     assert set(keyed) == {(p, c, s) for p in ("P1", "P2") for c in ("C1", "avg") for s in ("5.5", "11")}
     # P1 C1 at 5.5: A1 two successes, A2 two targets with no grasp executed: SR 1, ER 0.5
     assert keyed["P1", "C1", "5.5"][3:] == ["2", "4", "2", "2", "2", "1.0000", "0.5000"]

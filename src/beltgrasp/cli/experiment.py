@@ -117,6 +117,40 @@ def parse_executions(text: str) -> list[str]:
     return out
 
 
+def parse_objects(text: str) -> list[str]:
+    """Comma-separated object families: ``"builtin,real"`` → ["builtin", "real"] (order kept, no repeats)."""
+    from beltgrasp.objects.real_scans import OBJECT_FAMILIES
+
+    out = list(dict.fromkeys(t.strip() for t in text.split(",") if t.strip()))
+    bad = [f for f in out if f not in OBJECT_FAMILIES]
+    if not out or bad:
+        raise ConfigError(
+            f"bad --objects '{text}': use builtin (parametric novel objects), real (scaled real scans) "
+            "or builtin,real"
+        )
+    return out
+
+
+def parse_databases(text: str) -> tuple[str, dict[str, str]]:
+    """``--database``: one spec for every family, or ``FAMILY=SPEC`` pairs, comma-separated.
+
+    ``"builtin"`` → ("builtin", {}); ``"real=/data/ycb"`` → ("builtin", {"real": "/data/ycb"});
+    ``"builtin=builtin,real=../shared/ycb"`` → ("builtin", {"builtin": "builtin", "real": "../shared/ycb"}).
+    """
+    if "=" not in text:
+        return text, {}
+    pairs: dict[str, str] = {}
+    for token in (t.strip() for t in text.split(",") if t.strip()):
+        family, sep, spec = token.partition("=")
+        if not sep or not family.strip() or not spec.strip():
+            raise ConfigError(
+                f"bad --database '{text}': give one database (builtin or a YCB folder) or FAMILY=SPEC "
+                "pairs, e.g. real=../shared/ycb or builtin=builtin,real=../shared/ycb"
+            )
+        pairs[family.strip()] = spec.strip()
+    return "builtin", pairs
+
+
 def _overrides(args: argparse.Namespace) -> dict[str, Any]:
     """The ``Settings`` overrides of ``--config`` and the clock flags (checked by ``SweepConfig``)."""
     from beltgrasp.config import load_toml
@@ -139,6 +173,7 @@ def sweep_config(args: argparse.Namespace) -> SweepConfig:
     from beltgrasp.experiments.sweep_config import SweepConfig
 
     preset = PRESETS[args.preset]
+    database, databases = parse_databases(args.database)
     return SweepConfig(
         speeds_cm_s=tuple(parse_speeds(args.speeds)) if args.speeds else preset.speeds_cm_s,
         patterns=tuple(parse_selection(args.patterns, "P")),
@@ -147,7 +182,9 @@ def sweep_config(args: argparse.Namespace) -> SweepConfig:
         prescreen=args.prescreen or preset.prescreen,
         workers=args.workers,
         ray_address=args.ray_address,
-        database=args.database,
+        database=database,
+        databases=databases,
+        objects=tuple(parse_objects(args.objects)),
         seed=args.seed,
         videos=args.videos,
         targets=args.targets,
@@ -294,7 +331,20 @@ def _add_sweep_args(sp: argparse.ArgumentParser, preset: str) -> None:
     sp.add_argument(
         "--ray-address", default=None, help="run on this existing Ray cluster (pip install 'beltgrasp[ray]')"
     )
-    sp.add_argument("--database", default="builtin", help="object database: 'builtin' or a YCB folder")
+    sp.add_argument(
+        "--objects",
+        default="builtin",
+        help="scenario families, comma-separated: builtin (parametric novel objects, P1-C1-A1) and/or "
+        "real (real scans of each category made novel by scaling, real-P1-C1-A1); each is a full set of "
+        "episodes, side by side in the report (default builtin)",
+    )
+    sp.add_argument(
+        "--database",
+        default="builtin",
+        help="object database: 'builtin' or a YCB folder, for every family; or FAMILY=SPEC pairs "
+        "(real=../shared/ycb). The real family takes its scans from its database; left at builtin it "
+        "uses the YCB folder found beside the checkout (default builtin)",
+    )
     sp.add_argument("--videos", type=int, default=3, help="record videos of the first N episodes (default 3)")
     sp.add_argument("--seed", type=int, default=0, help="episode seed (default 0)")
     sp.add_argument(

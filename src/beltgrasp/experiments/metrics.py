@@ -59,7 +59,16 @@ CLUTTERS = ("C1", "C2", "C3", "C4", "C5")
 AVERAGE = "avg"
 CRASHED = "crashed"
 
-_SCENARIO_RE = re.compile(r"^(P\d+)-(C\d+)-(A\d+)$")
+_SCENARIO_RE = re.compile(r"^(?:real-)?(P\d+)-(C\d+)-(A\d+)$")
+
+OBJECT_FAMILIES = ("builtin", "real")
+"""The scenario families (as :data:`beltgrasp.objects.real_scans.OBJECT_FAMILIES`; this module imports
+no simulator): parametric novel objects, ids ``P1-C1-A1``, and scaled real scans, ids ``real-P1-C1-A1``."""
+
+OBJECT_TITLES = {
+    "builtin": "Built-in objects (parametric novel objects, built-in database)",
+    "real": "Real scans (scaled YCB scans, YCB database)",
+}
 
 
 def speed_key(speed_cm_s: float) -> float:
@@ -109,8 +118,20 @@ def record_key(record: dict[str, Any]) -> str:
     )
 
 
+def objects_of(record: dict[str, Any]) -> str:
+    """A record's object family: "real" for the real-scan ids (``real-P1-C1-A1``), else "builtin"."""
+    return "real" if str(record.get("scenario", "")).startswith("real-") else "builtin"
+
+
+def families_in(records: Iterable[dict[str, Any]]) -> list[str]:
+    """The object families the records hold, built-in first."""
+    found = {objects_of(r) for r in records}
+    return [f for f in OBJECT_FAMILIES if f in found]
+
+
 def parse_scenario(scenario: str) -> tuple[str, str, str]:
-    """(pattern, clutter set, arrangement) of an id like ``P2-C3-A7``; ("?", "?", "?") for a file."""
+    """(pattern, clutter set, arrangement) of an id like ``P2-C3-A7`` or ``real-P2-C3-A7``; ("?", "?",
+    "?") for a file."""
     m = _SCENARIO_RE.match(scenario)
     return (m.group(1), m.group(2), m.group(3)) if m else ("?", "?", "?")
 
@@ -225,6 +246,7 @@ class CellRow:
         sr: the cell's SR; for "avg" the mean of the per-set SRs (the paper's convention).
         er: the cell's ER; for "avg" the mean of the per-set ERs.
         execution: how the grasps were executed (:data:`EXECUTIONS`).
+        objects: the object family (:data:`OBJECT_FAMILIES`).
     """
 
     pattern: str
@@ -234,6 +256,7 @@ class CellRow:
     sr: float | None
     er: float | None
     execution: str = "paper"
+    objects: str = "builtin"
 
     @property
     def pooled_sr(self) -> float | None:
@@ -258,16 +281,22 @@ def executions_in(records: Iterable[dict[str, Any]]) -> list[str]:
 
 
 def table1_rows(records: Iterable[dict[str, Any]]) -> list[CellRow]:
-    """Table 1's cells: per execution, speed and pattern, each clutter set present, then the average.
+    """Table 1's cells: per object family, execution, speed and pattern, each clutter set present, then
+    the average.
 
-    Rows are ordered by execution (ours first), speed, pattern, clutter set, with the "avg" row last in
-    each (pattern, speed). Records of scenario files (no pattern in the id) are left out.
+    Rows are ordered by object family (built-in first), execution (ours first), speed, pattern,
+    clutter set, with the "avg" row last in each (pattern, speed). Records of scenario files (no
+    pattern in the id) are left out.
     """
     records = list(records)
     rows: list[CellRow] = []
-    for execution in executions_in(records):
-        mine = [r for r in records if execution_of(r) == execution]
-        rows += [dataclasses.replace(row, execution=execution) for row in _table1_rows(mine)]
+    for family in families_in(records):
+        of_family = [r for r in records if objects_of(r) == family]
+        for execution in executions_in(of_family):
+            mine = [r for r in of_family if execution_of(r) == execution]
+            rows += [
+                dataclasses.replace(row, execution=execution, objects=family) for row in _table1_rows(mine)
+            ]
     return rows
 
 

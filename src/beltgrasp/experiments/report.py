@@ -23,15 +23,19 @@ from beltgrasp.experiments.metrics import (
     AVERAGE,
     CLUTTERS,
     EXECUTION_TITLES,
+    OBJECT_FAMILIES,
+    OBJECT_TITLES,
     PAPER_ABLATION_NOTE,
     CellRow,
     crashed_episodes,
     execution_of,
     executions_in,
     failure_counts,
+    families_in,
     format_rate,
     latest_records,
     load_records,
+    objects_of,
     paper_rate,
     speed_label,
     stage_times,
@@ -55,8 +59,10 @@ CSV_COLUMNS = (
     "closed_on_target",
     "SR",
     "ER",
+    "objects",
 )
-"""The columns of ``table1.csv``, in order."""
+"""The columns of ``table1.csv``, in order (``objects``, the scenario family, last: older readers that
+index the columns keep working)."""
 
 MAX_EMBEDDED_VIDEO_BYTES = 3_000_000
 """Videos up to this size are embedded in report.html; larger ones are linked relatively."""
@@ -89,8 +95,16 @@ def table1_markdown(rows: Sequence[CellRow], with_paper: bool = True) -> str:
     C1-C5 + Average per speed.
 
     Cells read "ours (paper)" when ``with_paper`` and the paper has the cell. Averages are the mean of
-    the per-set rates. Clutter sets with no episodes show "–".
+    the per-set rates. Clutter sets with no episodes show "–". Rows of both object families give one
+    titled part per family, the built-in one first.
     """
+    families = list(dict.fromkeys(r.objects for r in rows))
+    if len(families) > 1:
+        parts = []
+        for f in families:
+            parts += [f"## {OBJECT_TITLES.get(f, f)}", ""]
+            parts.append(table1_markdown([r for r in rows if r.objects == f], with_paper))
+        return "\n".join(parts)
     executions = list(dict.fromkeys(r.execution for r in rows))
     if len(executions) > 1:
         parts = []
@@ -122,18 +136,49 @@ def table1_markdown(rows: Sequence[CellRow], with_paper: bool = True) -> str:
     return "\n".join(out)
 
 
+def families_markdown(rows: Sequence[CellRow]) -> str:
+    """The object families side by side: per execution, speed, pattern and metric, each family's
+    average (the mean over its clutter sets), the difference in points and the paper's average.
+
+    Empty when the rows hold one family only.
+    """
+    families = [f for f in OBJECT_FAMILIES if any(r.objects == f for r in rows)]
+    if len(families) < 2:
+        return ""
+    avg = {(r.objects, r.execution, r.speed_cm_s, r.pattern): r for r in rows if r.clutter == AVERAGE}
+    titles = {"builtin": "built-in", "real": "real scans"}
+    header = ["Execution", "Speed (cm/s)", "Pattern", "Metric"]
+    header += [titles.get(f, f) for f in families] + [f"{titles.get(families[1])} − built-in", "paper"]
+    out = ["| " + " | ".join(header) + " |", "|" + "|".join([":-:"] * len(header)) + "|"]
+    keys = sorted({(e, s, p) for _, e, s, p in avg}, key=lambda k: (k[0] != "closed", k[0], k[1], k[2]))
+    for execution, speed, pattern in keys:
+        for metric in ("SR", "ER"):
+            values = []
+            for f in families:
+                row = avg.get((f, execution, speed, pattern))
+                values.append(None if row is None else (row.sr if metric == "SR" else row.er))
+            diff = (
+                "–" if values[0] is None or values[1] is None else f"{100.0 * (values[1] - values[0]):+.0f}"
+            )
+            cells = [execution, speed_label(speed), pattern, metric, *(format_rate(v) for v in values)]
+            cells += [diff, format_rate(paper_rate(speed, pattern, metric, AVERAGE))]
+            out.append("| " + " | ".join(cells) + " |")
+    return "\n".join(out)
+
+
 def counts_markdown(rows: Sequence[CellRow]) -> str:
     """Per cell: episodes, targeted, performed (and of those closed on the target), successes,
     crashed, and pooled vs mean averages."""
     out = [
-        "| Execution | Speed (cm/s) | Pattern | Clutter | Episodes | Targeted | Performed "
+        "| Objects | Execution | Speed (cm/s) | Pattern | Clutter | Episodes | Targeted | Performed "
         "| Closed on target | Successes | Crashed | SR | ER | pooled SR | pooled ER |",
-        "|" + "|".join([":-:"] * 14) + "|",
+        "|" + "|".join([":-:"] * 15) + "|",
     ]
     for r in rows:
         c = r.counts
         out.append(
-            f"| {r.execution} | {speed_label(r.speed_cm_s)} | {r.pattern} | {r.clutter} | {c.episodes} | "
+            f"| {r.objects} | {r.execution} | {speed_label(r.speed_cm_s)} | {r.pattern} | {r.clutter} | "
+            f"{c.episodes} | "
             f"{c.targeted} | "
             f"{c.performed} | {c.closed_on_target} | {c.successes} | {c.crashed} | "
             f"{format_rate(r.sr)} | {format_rate(r.er)} | "
@@ -170,6 +215,7 @@ def write_table1_csv(rows: Sequence[CellRow], path: Path) -> Path:
                     c.closed_on_target,
                     rate(r.sr),
                     rate(r.er),
+                    r.objects,
                 ]
             )
     return path
@@ -198,23 +244,37 @@ def _grouped_positions(n_groups: int, series: int, n_series: int, width: float) 
 def plot_sr_er(rows: Sequence[CellRow], path: Path) -> Path:
     """Bars of SR and ER (the per-set mean) per pattern and speed: each execution beside the paper's."""
     plt = _plt()
-    executions = list(dict.fromkeys(r.execution for r in rows))
+    series = list(dict.fromkeys((r.objects, r.execution) for r in rows))
     avg = {
-        e: {(r.pattern, r.speed_cm_s): r for r in rows if r.clutter == AVERAGE and r.execution == e}
-        for e in executions
+        fe: {
+            (r.pattern, r.speed_cm_s): r
+            for r in rows
+            if r.clutter == AVERAGE and (r.objects, r.execution) == fe
+        }
+        for fe in series
     }
     groups = sorted({k for by in avg.values() for k in by}, key=lambda k: (k[1], k[0]))
     labels = [f"{p}\n{speed_label(s)} cm/s" for p, s in groups]
-    n_series = len(executions) + 1
+    n_series = len(series) + 1
     w = 0.8 / n_series
-    colours = {"closed": "#1f77b4", "paper": "#ff7f0e"}
+    colours = {
+        ("builtin", "closed"): "#1f77b4",
+        ("builtin", "paper"): "#ff7f0e",
+        ("real", "closed"): "#2ca02c",
+        ("real", "paper"): "#d62728",
+    }
     fig, axes = plt.subplots(1, 2, figsize=(max(6.0, 1.2 * len(groups) + 3), 3.8), sharey=True)
     for ax, metric in zip(axes, ("SR", "ER"), strict=True):
-        for i, e in enumerate(executions):
+        for i, fe in enumerate(series):
             xs = _grouped_positions(len(groups), i, n_series, w)
-            vals = [avg[e].get(g) for g in groups]
+            vals = [avg[fe].get(g) for g in groups]
             ours = [None if r is None else (r.sr if metric == "SR" else r.er) for r in vals]
-            ax.bar(xs, [100 * (v or 0.0) for v in ours], w, label=f"ours (twin): {e}", color=colours.get(e))
+            label = (
+                f"ours (twin): {fe[1]}"
+                if len(series) == len({e for _, e in series})
+                else (f"ours (twin): {fe[0]}, {fe[1]}")
+            )
+            ax.bar(xs, [100 * (v or 0.0) for v in ours], w, label=label, color=colours.get(fe))
             for x, v in zip(xs, ours, strict=True):
                 ax.text(x, 100 * (v or 0.0) + 1.5, format_rate(v), ha="center", fontsize=6)
         xs = _grouped_positions(len(groups), n_series - 1, n_series, w)
@@ -227,7 +287,7 @@ def plot_sr_er(rows: Sequence[CellRow], path: Path) -> Path:
         ax.set_ylabel("%")
         ax.grid(axis="y", alpha=0.3)
     handles, names = axes[0].get_legend_handles_labels()
-    fig.legend(handles, names, fontsize=8, loc="lower center", ncol=n_series)
+    fig.legend(handles, names, fontsize=8, loc="lower center", ncol=min(n_series, 3))
     fig.tight_layout(rect=(0.0, 0.08, 1.0, 1.0))
     return _save(plt, fig, path)
 
@@ -309,6 +369,20 @@ def plot_stage_times(times: dict[float, Any], path: Path, top: int = 14) -> Path
     return _save(plt, fig, path)
 
 
+def _outcome_groups(records: Sequence[dict[str, Any]]) -> list[tuple[str, list[dict[str, Any]]]]:
+    """The records per execution, and per object family when there are two, with their titles."""
+    families = families_in(records)
+    out = []
+    for f in families:
+        of_family = [r for r in records if objects_of(r) == f]
+        for e in executions_in(of_family):
+            title = EXECUTION_TITLES.get(e, e)
+            if len(families) > 1:
+                title = f"{OBJECT_TITLES.get(f, f)}: {title}"
+            out.append((title, [r for r in of_family if execution_of(r) == e]))
+    return out
+
+
 def _failures_markdown(failures: dict[float, Any]) -> str:
     classes = sorted({k for c in failures.values() for k in c}, key=lambda k: (k != "success", k))
     speeds = sorted(failures)
@@ -364,6 +438,19 @@ def _header_lines(records: Sequence[dict[str, Any]], sweep: dict[str, Any]) -> l
         )
     if "none" in prescreens:
         lines.append(f"Paper's ablation: {PAPER_ABLATION_NOTE}.")
+    runs = sweep.get("runs") or []
+    databases = runs[-1].get("databases") if runs and isinstance(runs[-1], dict) else None
+    if isinstance(databases, dict) and databases:
+        lines.append(
+            "Databases: " + "; ".join(f"{f} objects against {d}" for f, d in databases.items()) + "."
+        )
+    skipped = runs[-1].get("skipped_reasons") if runs and isinstance(runs[-1], dict) else None
+    if isinstance(skipped, dict) and skipped:
+        reasons: dict[str, list[str]] = {}
+        for where, reason in sorted(skipped.items()):
+            reasons.setdefault(str(reason), []).append(str(where))
+        for reason, where in reasons.items():
+            lines.append(f"Skipped {', '.join(where)}: {reason}.")
     return lines
 
 
@@ -390,6 +477,11 @@ def render_markdown(
         "",
         AVERAGE_NOTE,
         "",
+        *(
+            ["## Built-in and real scans side by side", "", families_markdown(rows), ""]
+            if families_markdown(rows)
+            else []
+        ),
         table1_markdown(rows),
         "## Counts per cell",
         "",
@@ -397,9 +489,8 @@ def render_markdown(
         "",
     ]
     parts += ["## Attempt outcomes", ""]
-    for e in executions_in(records):
-        mine = [r for r in records if execution_of(r) == e]
-        parts += [f"### {EXECUTION_TITLES.get(e, e)}", "", _failures_markdown(failure_counts(mine)), ""]
+    for title, mine in _outcome_groups(records):
+        parts += [f"### {title}", "", _failures_markdown(failure_counts(mine)), ""]
     parts += ["## World seconds per stage and episode", "", _stages_markdown(stage_times(records)), ""]
     if soak is not None:
         parts += ["## Faults", "", SOAK_NOTE, "", soak_markdown(soak), ""]
@@ -464,6 +555,7 @@ _CSS = (
     "td,th{border:1px solid #ccc;padding:3px 7px;text-align:center}th{background:#f2f2f2}"
     "img{max-width:100%;border:1px solid #eee}video{width:420px;margin:4px}"
     ".vid{display:inline-block;vertical-align:top;font-size:0.8em}pre{font-size:0.75em;white-space:pre-wrap}"
+    ".side{display:flex;gap:1.5em;align-items:flex-start;overflow-x:auto}.side>div{flex:0 0 auto}"
 )
 
 
@@ -498,13 +590,25 @@ def render_html(
     body = ["<h1>beltgrasp: Table 1 reproduced in simulation</h1>"]
     body += [f"<p>{html.escape(line)}</p>" for line in _header_lines(records, sweep)]
     body.append(f"<p><i>{html.escape(AVERAGE_NOTE)}</i></p>")
-    body.append("<h2>Table 1</h2>" + _md_table_to_html(table1_markdown(rows)))
+    side = families_markdown(rows)
+    if side:
+        body.append("<h2>Built-in objects and real scans side by side</h2>" + _md_table_to_html(side))
+        body.append('<div class="side">')
+        for f in [f for f in OBJECT_FAMILIES if any(r.objects == f for r in rows)]:
+            family_rows = [r for r in rows if r.objects == f]
+            body.append(
+                f"<div><h3>{html.escape(OBJECT_TITLES.get(f, f))}</h3>"
+                + _md_table_to_html(table1_markdown(family_rows))
+                + "</div>"
+            )
+        body.append("</div>")
+    else:
+        body.append("<h2>Table 1</h2>" + _md_table_to_html(table1_markdown(rows)))
     body.append(f'<img alt="SR and ER" src="{_data_uri(images["sr_er"], "image/png")}">')
     body.append("<h2>Counts per cell</h2>" + _md_table_to_html(counts_markdown(rows)))
     body.append("<h2>Attempt outcomes</h2>")
-    for e in executions_in(records):
-        mine = [r for r in records if execution_of(r) == e]
-        body.append(f"<h3>{html.escape(EXECUTION_TITLES.get(e, e))}</h3>")
+    for title, mine in _outcome_groups(records):
+        body.append(f"<h3>{html.escape(title)}</h3>")
         body.append(_md_table_to_html(_failures_markdown(failure_counts(mine))))
     body.append(f'<img alt="failure classes" src="{_data_uri(images["failures"], "image/png")}">')
     body.append("<h2>World seconds per stage</h2>")

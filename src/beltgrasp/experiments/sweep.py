@@ -16,6 +16,10 @@ CPU seconds (``wall_s``, ``cpu_s``).
 
 Per-episode outputs go to ``DIR/episodes/<scenario>_<speed>/`` (``_s<seed>`` appended for seeds other
 than 0); videos are recorded only for the first ``videos`` episodes of the list.
+
+The real-scan family (``objects`` "real") needs a YCB-layout folder with a scan of each category a
+clutter set holds; where there is none (``../shared/ycb`` missing, say) its episodes are skipped, the
+reason logged, kept in ``sweep.json`` (``skipped_reasons``) and shown in the report.
 """
 
 from __future__ import annotations
@@ -28,7 +32,7 @@ import time
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from beltgrasp.errors import ConfigError
 from beltgrasp.experiments.journal import Journal, json_default
@@ -36,6 +40,10 @@ from beltgrasp.experiments.metrics import episode_counts, episode_key, latest_re
 from beltgrasp.experiments.pool import EpisodeFn, EpisodeTask, episode_config, run_local, run_ray
 from beltgrasp.experiments.report import EPISODES_FILE, SWEEP_FILE, ReportFiles, render_report
 from beltgrasp.experiments.sweep_config import SweepConfig
+from beltgrasp.objects.scenarios import CLUTTER_SETS, family_prefix
+
+if TYPE_CHECKING:
+    from beltgrasp.experiments.settings import Settings
 
 log = logging.getLogger(__name__)
 
@@ -65,16 +73,70 @@ class SweepResult:
 
 def plan_episodes(config: SweepConfig) -> list[tuple[str, float, str]]:
     """(scenario id, speed in cm/s, execution) triples, speed-major (a scenario's two speeds are far
-    apart in the list), the executions of one scenario and speed next to each other (so a sweep cut
-    short still compares them on the same scenarios)."""
+    apart in the list), the object families and executions of one scenario and speed next to each
+    other (so a sweep cut short still compares them on the same scenarios)."""
     return [
-        (f"{p}-{c}-{a}", s, e)
+        (f"{family_prefix(f)}{p}-{c}-{a}", s, e)
         for s in config.speeds_cm_s
         for p in config.patterns
         for c in config.clutters
         for a in config.arrangements
+        for f in config.objects
         for e in config.executions
     ]
+
+
+def family_of_id(scenario: str) -> str:
+    """The object family of a planned scenario id ("real" or "builtin")."""
+    from beltgrasp.objects.scenarios import family_of
+
+    return family_of(scenario)
+
+
+def unavailable(config: SweepConfig) -> dict[str, str]:
+    """Why some of the sweep's clutter sets cannot run: ``{"<family>:<pattern>-<clutter>": reason}``.
+
+    Only the real-scan family can be unavailable: its database must be a YCB-layout folder (it takes
+    its scans from it) holding a scan of every category of the clutter set. Nothing is loaded but
+    the folder's list of items.
+    """
+    if "real" not in config.objects:
+        return {}
+    from beltgrasp.errors import InputDataError
+    from beltgrasp.objects import open_database
+    from beltgrasp.objects.real_scans import missing_categories
+    from beltgrasp.objects.ycb import YcbDatabase
+
+    spec = config.database_of("real")
+    sets = [(p, c) for p in config.patterns for c in config.clutters]
+    reason = None
+    try:
+        database = open_database(spec)
+    except InputDataError as exc:
+        reason = f"the real-scan family needs a YCB folder: {exc}"
+    else:
+        if not isinstance(database, YcbDatabase):
+            reason = (
+                f"the real-scan family takes its scans from its database, and '{spec}' has none: "
+                "pass --database DIR (a YCB-layout folder) or --database real=DIR"
+            )
+    if reason is not None:
+        return {f"real:{p}-{c}": reason for p, c in sets}
+    out = {}
+    for p, c in sets:
+        missing = missing_categories(database, set(CLUTTER_SETS[p][c]))
+        if missing:
+            out[f"real:{p}-{c}"] = (
+                f"the YCB folder {spec} has no scan of category {', '.join(missing)}, which real-scan "
+                f"clutter set {p}-{c} needs"
+            )
+    return out
+
+
+def _skip_key(scenario: str) -> str:
+    family = family_of_id(scenario)
+    base = scenario[len(family_prefix(family)) :]
+    return f"{family}:{base.rsplit('-', 1)[0]}"
 
 
 def episode_dir_name(scenario: str, speed_cm_s: float, seed: int, execution: str = "paper") -> str:
@@ -85,8 +147,14 @@ def episode_dir_name(scenario: str, speed_cm_s: float, seed: int, execution: str
     return name if execution == "paper" else f"{name}_{execution}"
 
 
-def plan_tasks(config: SweepConfig, out: Path, finished: set[str]) -> tuple[int, list[EpisodeTask]]:
-    """The sweep's episodes less the ``finished`` keys, as tasks writing under ``out``.
+def plan_tasks(
+    config: SweepConfig, out: Path, finished: set[str], skipped: dict[str, str] | None = None
+) -> tuple[int, list[EpisodeTask]]:
+    """The sweep's episodes less the ``finished`` keys and the ``skipped`` clutter sets, as tasks
+    writing under ``out``.
+
+    Args:
+        skipped: clutter sets not to run, as :func:`unavailable` gives them.
 
     Returns:
         (episodes planned, the tasks to run). Videos go to the first ``config.videos`` episodes of the
@@ -96,7 +164,7 @@ def plan_tasks(config: SweepConfig, out: Path, finished: set[str]) -> tuple[int,
     tasks: list[EpisodeTask] = []
     for index, (scenario, speed, execution) in enumerate(plan):
         key = episode_key(scenario, speed, config.prescreen, config.seed, execution)
-        if key in finished:
+        if key in finished or (skipped and _skip_key(scenario) in skipped):
             continue
         rel = f"episodes/{episode_dir_name(scenario, speed, config.seed, execution)}"
         tasks.append(
@@ -107,7 +175,7 @@ def plan_tasks(config: SweepConfig, out: Path, finished: set[str]) -> tuple[int,
                 targets=config.targets_at(speed),
                 seed=config.seed,
                 prescreen=config.prescreen,
-                database=config.database,
+                database=config.database_of(family_of_id(scenario)),
                 out_dir=str((out / rel).resolve()),
                 rel_dir=rel,
                 record_video=index < config.videos,
@@ -121,7 +189,7 @@ def plan_tasks(config: SweepConfig, out: Path, finished: set[str]) -> tuple[int,
 def prepare_database_grasps(
     config: SweepConfig, workers: int = 1, progress: bool = True
 ) -> dict[str, dict[str, object]]:
-    """Plan (or load from the disk cache) the grasps of every model of the sweep's database, once.
+    """Plan (or load from the disk cache) the grasps of every model of the sweep's databases, once.
 
     Runs in the parent before the workers start, with the gripper and antipodal settings the
     episodes use (:func:`beltgrasp.experiments.pool.episode_config`), so the workers find every model
@@ -136,18 +204,30 @@ def prepare_database_grasps(
     Returns:
         Per model id, :func:`beltgrasp.grasping.database_grasps.plan_database`'s summary.
     """
-    from beltgrasp.grasping.database_grasps import plan_database
-
     cfg = episode_config(config.config_overrides, config.prescreen)
     gripper = cfg.cell.gripper
-    log.info(
-        "pre-planning the grasps of database '%s' for the %s (cached models are loaded)",
-        config.database,
-        gripper,
+    skipped = unavailable(config)
+    specs = dict.fromkeys(
+        config.database_of(f)
+        for f in config.objects
+        if not all(k in skipped for k in (f"{f}:{p}-{c}" for p in config.patterns for c in config.clutters))
     )
+    results: dict[str, dict[str, object]] = {}
+    for spec in specs:
+        results.update(_plan_one_database(spec, gripper, cfg, workers, progress))
+    return results
+
+
+def _plan_one_database(
+    spec: str, gripper: str, cfg: Settings, workers: int, progress: bool
+) -> dict[str, dict[str, object]]:
+    """Grasps of one database's models (see :func:`prepare_database_grasps`)."""
+    from beltgrasp.grasping.database_grasps import plan_database
+
+    log.info("pre-planning the grasps of database '%s' for the %s (cached models are loaded)", spec, gripper)
     t0 = time.perf_counter()
     results = plan_database(
-        config.database, gripper=gripper, config=cfg.pipeline.antipodal, workers=workers, progress=progress
+        spec, gripper=gripper, config=cfg.pipeline.antipodal, workers=workers, progress=progress
     )
     planned = sum(bool(r.get("planned")) for r in results.values())
     failed = sorted(i for i, r in results.items() if "error" in r)
@@ -196,7 +276,10 @@ def run_sweep(
                 f"{out} already holds episodes with pre-screen {', '.join(other)}; use another --out for "
                 f"pre-screen '{config.prescreen}' so the tables do not mix them"
             )
-        planned, tasks = plan_tasks(config, out, journal.finished_keys())
+        skipped = unavailable(config)
+        for where, reason in sorted(skipped.items()):
+            log.warning("skipping %s: %s", where, reason)
+        planned, tasks = plan_tasks(config, out, journal.finished_keys(), skipped)
         local_workers = config.workers or os.cpu_count() or 1
         workers = None if config.ray_address and config.workers is None else local_workers
         log.info(
@@ -207,7 +290,7 @@ def run_sweep(
             len(tasks),
             f"Ray at {config.ray_address}" if config.ray_address else f"{workers} worker processes",
         )
-        run = _RunLog(out, config, planned, len(tasks), workers, progress)
+        run = _RunLog(out, config, planned, len(tasks), workers, progress, skipped)
 
         def on_record(record: dict[str, Any]) -> None:
             journal.append(record)
@@ -236,7 +319,14 @@ class _RunLog:
     """
 
     def __init__(
-        self, out: Path, config: SweepConfig, planned: int, to_run: int, workers: int | None, progress: bool
+        self,
+        out: Path,
+        config: SweepConfig,
+        planned: int,
+        to_run: int,
+        workers: int | None,
+        progress: bool,
+        skipped_reasons: dict[str, str] | None = None,
     ) -> None:
         from tqdm import tqdm
 
@@ -258,6 +348,9 @@ class _RunLog:
             "prescreen": config.prescreen,
             "seed": config.seed,
             "database": config.database,
+            "objects": list(config.objects),
+            "databases": {f: config.database_of(f) for f in config.objects},
+            "skipped_reasons": dict(skipped_reasons or {}),
             "speeds_cm_s": list(config.speeds_cm_s),
             "config_overrides": dict(config.config_overrides),
         }

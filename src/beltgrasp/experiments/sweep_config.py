@@ -1,8 +1,11 @@
 """What a sweep runs: :class:`SweepConfig` (validated once, frozen) and the named presets of the CLI.
 
-A sweep is the episode list speed x pattern x clutter set x arrangement, all with one pre-screener,
-seed and database. Every field is checked when the config is made, so a bad selection fails in the
-parent before anything is written or any worker starts.
+A sweep is the episode list speed x pattern x clutter set x arrangement x object family, all with one
+pre-screener and seed. The object families are the built-in one (parametric novel objects, ids
+``P1-C1-A1``) and the real-scan one (scaled real scans, ids ``real-P1-C1-A1``); each runs against its
+own database (:meth:`SweepConfig.database_of`), so one sweep gives both tables side by side. Every
+field is checked when the config is made, so a bad selection fails in the parent before anything is
+written or any worker starts.
 """
 
 from __future__ import annotations
@@ -16,6 +19,8 @@ from typing import Any
 from beltgrasp.errors import ConfigError
 from beltgrasp.experiments.metrics import EXECUTIONS, default_targets, speed_label
 from beltgrasp.matching.prescreen import PRESCREEN_KINDS
+from beltgrasp.objects.database import BUILTIN_SPEC, YCB_AUTO_SPEC
+from beltgrasp.objects.real_scans import OBJECT_FAMILIES
 from beltgrasp.objects.scenarios import ARRANGEMENTS, CLUTTERS, PATTERNS
 
 PRESCREENS = PRESCREEN_KINDS
@@ -37,7 +42,12 @@ class SweepConfig:
         ray_address: run the episodes as Ray tasks on this existing cluster instead of a local pool
             (needs ``pip install 'beltgrasp[ray]'``, beltgrasp on every node and the sweep folder on a
             filesystem the nodes share for the per-episode files).
-        database: object database spec: "builtin" or a YCB folder.
+        database: object database spec, "builtin" or a YCB folder, for every family that
+            ``databases`` does not name; left at "builtin", the real-scan family uses "ycb" (the
+            YCB folder found beside the checkout), since it takes its scans from its database.
+        objects: the object families to run (:data:`beltgrasp.objects.real_scans.OBJECT_FAMILIES`:
+            "builtin", "real"), each a full set of episodes side by side in the tables.
+        databases: a database spec per family, overriding ``database`` (e.g. ``{"real": "/data/ycb"}``).
         seed: episode seed (>= 0).
         videos: record videos of the first this many episodes of the list (>= 0; rendering a video
             costs as much as the physics).
@@ -68,6 +78,8 @@ class SweepConfig:
     config_overrides: Mapping[str, Any] = field(default_factory=dict)
     retry_crashed: bool = False
     executions: tuple[str, ...] = ("closed",)
+    objects: tuple[str, ...] = ("builtin",)
+    databases: Mapping[str, str] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         set_ = object.__setattr__  # frozen: normalise the fields once, here
@@ -93,6 +105,24 @@ class SweepConfig:
             raise ConfigError(f"ray_address must be a non-empty address or None, got {self.ray_address!r}")
         if not isinstance(self.database, str) or not self.database:
             raise ConfigError(f"database must be 'builtin' or a YCB folder, got {self.database!r}")
+        if isinstance(self.objects, str):
+            raise ConfigError(f"objects must be a list of families, got the string {self.objects!r}")
+        objects = tuple(dict.fromkeys(str(o) for o in self.objects))
+        if not objects or any(o not in OBJECT_FAMILIES for o in objects):
+            raise ConfigError(
+                f"objects must be some of {', '.join(OBJECT_FAMILIES)}, got {list(self.objects)!r}"
+            )
+        set_(self, "objects", objects)
+        if not isinstance(self.databases, Mapping):
+            raise ConfigError(f"databases must map a family to a database spec, got {self.databases!r}")
+        databases = {str(k): str(v) for k, v in self.databases.items()}
+        bad = sorted(set(databases) - set(OBJECT_FAMILIES))
+        if bad or any(not v for v in databases.values()):
+            raise ConfigError(
+                f"databases maps families ({', '.join(OBJECT_FAMILIES)}) to 'builtin' or a YCB folder, "
+                f"got {dict(self.databases)!r}"
+            )
+        set_(self, "databases", databases)
         if not isinstance(self.config_overrides, Mapping):
             raise ConfigError(
                 f"config_overrides must be a nested mapping of Settings fields, got "
@@ -111,7 +141,15 @@ class SweepConfig:
         per_execution = (
             len(self.speeds_cm_s) * len(self.patterns) * len(self.clutters) * len(self.arrangements)
         )
-        return per_execution * len(self.executions)
+        return per_execution * len(self.executions) * len(self.objects)
+
+    def database_of(self, family: str) -> str:
+        """The database spec a family's episodes match against (see ``database`` and ``databases``)."""
+        if family in self.databases:
+            return self.databases[family]
+        if family == "real" and self.database == BUILTIN_SPEC:
+            return YCB_AUTO_SPEC
+        return self.database
 
     def targets_at(self, speed_cm_s: float) -> int:
         """Objects targeted per episode at ``speed_cm_s``."""
