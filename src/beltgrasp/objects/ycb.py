@@ -28,6 +28,7 @@ from beltgrasp.errors import InputDataError
 from beltgrasp.objects.database import ObjectDatabase
 from beltgrasp.objects.meshes import canonicalize, load_mesh_file, texture_mean_colour
 from beltgrasp.objects.model import ObjectModel
+from beltgrasp.objects.user_meshes import obj_texture
 from beltgrasp.objects.ycb_hulls import DEFAULT_MAX_HULLS, vhacd_hulls
 from beltgrasp.objects.ycb_tables import YCB_MASSES_KG, YCB_SYMMETRY, display_name, ycb_category
 
@@ -118,7 +119,8 @@ def load_ycb_item(
         volume = mesh.volume if mesh.is_watertight else 0.5 * mesh.convex_hull.volume
         mass = float(_DENSITY_KG_M3 * volume)
     category = ycb_category(model_id)
-    texture = files.texture if files.texture.is_file() else None
+    # Scans of other sources in this layout may name their texture otherwise: the OBJ's material tells.
+    texture = files.texture if files.texture.is_file() else obj_texture(files.mesh)
     return ObjectModel(
         model_id=model_id,
         name=display_name(model_id),
