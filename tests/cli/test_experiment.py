@@ -94,3 +94,30 @@ def test_soak_flags_are_checked_before_anything_runs(
     assert "unknown fault(s) frame_dorp" in caplog.text and "frame_drop" in caplog.text
     assert main(["experiment", "soak", "--out", str(out), "--episodes", "0"]) == 2
     assert not (out / "episodes.jsonl").exists()
+
+
+def test_objects_and_per_family_databases_on_the_command_line() -> None:
+    import argparse
+
+    from beltgrasp.cli import experiment as commands
+
+    parser = argparse.ArgumentParser()
+    commands.register(parser.add_subparsers(dest="command"))
+    base = ["experiment", "table1", "--out", "x", "--objects", "builtin,real"]
+    both = commands.sweep_config(parser.parse_args(base))
+    assert both.objects == ("builtin", "real") and both.episodes == 600
+    assert (both.database_of("builtin"), both.database_of("real")) == ("builtin", "ycb")
+    pairs = commands.sweep_config(parser.parse_args([*base, "--database", "real=/data/ycb"]))
+    assert (pairs.database_of("builtin"), pairs.database_of("real")) == ("builtin", "/data/ycb")
+    one = commands.sweep_config(parser.parse_args([*base, "--database", "/data/ycb"]))
+    assert (one.database_of("builtin"), one.database_of("real")) == ("/data/ycb", "/data/ycb")
+    assert commands.parse_databases("builtin=builtin,real=../y") == (
+        "builtin",
+        {"builtin": "builtin", "real": "../y"},
+    )
+    with pytest.raises(ConfigError, match="--objects"):
+        commands.parse_objects("builtin,scans")
+    with pytest.raises(ConfigError, match="FAMILY=SPEC"):
+        commands.parse_databases("real=")
+    with pytest.raises(ConfigError, match="databases maps families"):
+        commands.sweep_config(parser.parse_args([*base, "--database", "scans=/data/ycb"]))

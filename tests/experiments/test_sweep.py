@@ -300,3 +300,65 @@ def test_one_real_episode_through_the_sweep(tmp_path: Path) -> None:
     assert record["stage_totals_s"] and record["wall_s"] > 0
     assert (tmp_path / "episodes" / "P1-C1-A1_11_closed" / "episode.json").is_file()
     assert (tmp_path / "report.html").is_file()
+
+
+# ------------------------------------------------------------------------------------- object families
+
+
+def test_both_families_run_in_one_sweep_each_against_its_database(tmp_path: Path) -> None:
+    folder = write_ycb_folder(tmp_path / "ycb", ("002_master_chef_can", "003_cracker_box"))
+    config = SweepConfig(
+        **{**SMALL, "patterns": ("P1",)},
+        workers=1,
+        objects=("builtin", "real"),
+        databases={"real": str(folder)},
+    )
+    plan = plan_episodes(config)
+    assert len(plan) == 8 == config.episodes
+    assert [s for s, _, _ in plan[:2]] == ["P1-C1-A1", "real-P1-C1-A1"]
+    result = run_sweep(
+        tmp_path / "out", config, episode_fn=fake_episode, progress=False, prepare_grasps=False
+    )
+    assert (result.planned, result.finished) == (8, 8)
+    records = load_records(tmp_path / "out" / "episodes.jsonl")
+    databases = {r["scenario"].startswith("real-"): r["database"] for r in records}
+    assert databases == {False: "builtin", True: str(folder)}
+    rows = table1_rows(records)
+    assert {r.objects for r in rows} == {"builtin", "real"}
+    html = (tmp_path / "out" / "report.html").read_text()
+    assert "side by side" in html and "Real scans (scaled YCB scans, YCB database)" in html
+    md = (tmp_path / "out" / "table1.md").read_text()
+    assert "| closed | 5.5 | P1 | SR |" not in md  # the executions here are the paper's
+    assert "| paper | 5.5 | P1 | SR | 100% | 100% | +0 |" in md
+
+
+def test_real_family_without_a_ycb_folder_is_skipped_with_its_reason(tmp_path: Path) -> None:
+    config = SweepConfig(
+        **SMALL, workers=1, objects=("builtin", "real"), databases={"real": str(tmp_path / "missing")}
+    )
+    result = run_sweep(tmp_path / "out", config, episode_fn=fake_episode, **QUIET)
+    assert (result.planned, result.finished) == (16, 8)  # the built-in half ran
+    assert all(
+        not r["scenario"].startswith("real-") for r in load_records(tmp_path / "out" / "episodes.jsonl")
+    )
+    run = json.loads((tmp_path / "out" / "sweep.json").read_text())["runs"][-1]
+    assert set(run["skipped_reasons"]) == {"real:P1-C1", "real:P2-C1"}
+    assert all("needs a YCB folder" in r and "missing" in r for r in run["skipped_reasons"].values())
+    builtin_db = SweepConfig(**SMALL, objects=("real",), databases={"real": "builtin"})
+    result = run_sweep(tmp_path / "out2", builtin_db, episode_fn=fake_episode, **QUIET)
+    assert result.finished == 0
+    run = json.loads((tmp_path / "out2" / "sweep.json").read_text())["runs"][-1]
+    assert "has none" in run["skipped_reasons"]["real:P1-C1"]
+
+
+def test_real_clutter_sets_whose_categories_the_folder_lacks_are_skipped(tmp_path: Path) -> None:
+    from beltgrasp.experiments.sweep import unavailable
+
+    folder = write_ycb_folder(tmp_path / "ycb", ("002_master_chef_can", "003_cracker_box"))  # can, box
+    config = SweepConfig(
+        patterns=("P1", "P2"), clutters=("C1", "C2"), objects=("real",), databases={"real": str(folder)}
+    )
+    skipped = unavailable(config)
+    # P1-C1 three cans, P1-C2 three boxes can run; P2-C1 needs a bottle, P2-C2 a cup and a fruit.
+    assert set(skipped) == {"real:P2-C1", "real:P2-C2"}
+    assert "bottle" in skipped["real:P2-C1"] and "cup, fruit" in skipped["real:P2-C2"]

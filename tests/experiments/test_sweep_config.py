@@ -68,3 +68,21 @@ def test_values_are_normalised_and_frozen() -> None:
 def test_bad_fields_are_config_errors_naming_them(changes: dict[str, Any], match: str) -> None:
     with pytest.raises(ConfigError, match=match):
         SweepConfig(**changes)
+
+
+def test_object_families_and_their_databases() -> None:
+    config = SweepConfig(objects=("builtin", "real", "real"), patterns=("P1",), clutters=("C1",))
+    assert config.objects == ("builtin", "real")
+    assert config.episodes == 2 * 2 * 10
+    assert config.database_of("builtin") == "builtin" and config.database_of("real") == "ycb"
+    assert SweepConfig(database="/y", objects=("real",)).database_of("real") == "/y"
+    assert SweepConfig(databases={"real": "/y"}).database_of("builtin") == "builtin"
+    for bad, match in (
+        ({"objects": ()}, "objects"),
+        ({"objects": ("scans",)}, "objects"),
+        ({"objects": "real"}, "objects"),
+        ({"databases": {"scans": "/y"}}, "databases"),
+        ({"databases": {"real": ""}}, "databases"),
+    ):
+        with pytest.raises(ConfigError, match=match):
+            SweepConfig(**bad)  # type: ignore[arg-type]
