@@ -22,6 +22,7 @@ from beltgrasp.cli.common import (
 
 if TYPE_CHECKING:
     from beltgrasp.experiments.settings import Settings
+    from beltgrasp.objects.database import ObjectDatabase
 
 log = logging.getLogger("beltgrasp")
 
@@ -60,10 +61,25 @@ def _cmd_scene(args: argparse.Namespace) -> int:
     return 0
 
 
+def _scans_arg(sp: argparse.ArgumentParser) -> None:
+    sp.add_argument(
+        "--database",
+        default=None,
+        help="real-scan scenarios: the YCB folder their scans come from (default: shared/ycb beside the "
+        "checkout)",
+    )
+
+
+def _scans(args: argparse.Namespace) -> ObjectDatabase | None:
+    from beltgrasp.objects import open_database
+
+    return open_database(args.database) if getattr(args, "database", None) else None
+
+
 def _cmd_scenarios_list(args: argparse.Namespace) -> int:
     from beltgrasp.objects.scenarios import scenario_ids
 
-    print("\n".join(scenario_ids()))
+    print("\n".join(scenario_ids(args.objects)))
     return 0
 
 
@@ -79,7 +95,7 @@ def _cmd_scenarios_show(args: argparse.Namespace) -> int:
     cfg = settings_from(args).workcell
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    scenario = load_scenario(args.scenario, cfg)
+    scenario = load_scenario(args.scenario, cfg, database=_scans(args))
     data = scenario.to_json()
     gaps = neighbour_gaps_m(scenario)
     for entry, gap in zip(data["objects"], gaps, strict=True):
@@ -105,8 +121,12 @@ def _cmd_scenarios_sheet(args: argparse.Namespace) -> int:
     from beltgrasp.objects.scenarios import scenario_ids
 
     cfg = settings_from(args).workcell
-    ids = scenario_ids()
-    scenarios = [load_scenario(i, cfg) for i in tqdm(ids, desc="arranging and settling", unit="scenario")]
+    ids = scenario_ids(args.objects)
+    scans = _scans(args)
+    scenarios = [
+        load_scenario(i, cfg, database=scans)
+        for i in tqdm(ids, desc="arranging and settling", unit="scenario")
+    ]
     contact_sheet(scenarios, Path(args.out), cfg.belt)
     log.info("wrote %s (%d scenarios)", args.out, len(scenarios))
     return 0
@@ -322,14 +342,26 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
         dest="scenarios_command", required=True
     )
     sp = sc.add_parser("list", help="print the 150 scenario ids")
+    sp.add_argument(
+        "--objects",
+        choices=("builtin", "real"),
+        default="builtin",
+        help="builtin (parametric novel objects, default) or real (scaled real scans, real-P1-C1-A1)",
+    )
     sp.set_defaults(func=_cmd_scenarios_list)
     sp = sc.add_parser("show", help="write scenario.json and pictures of one scenario")
-    sp.add_argument("scenario", help="scenario id (e.g. P2-C3-A7) or a scenario file (.toml/.json)")
+    sp.add_argument(
+        "scenario",
+        help="scenario id (e.g. P2-C3-A7, or real-P2-C3-A7 for real scans) or a scenario file (.toml/.json)",
+    )
     sp.add_argument("--out", required=True, help="output directory")
+    _scans_arg(sp)
     config_arg(sp)
     sp.set_defaults(func=_cmd_scenarios_show)
     sp = sc.add_parser("sheet", help="draw a contact sheet of all 150 scenarios from above")
     sp.add_argument("--out", required=True, help="output PNG file")
+    sp.add_argument("--objects", choices=("builtin", "real"), default="builtin", help="scenario family")
+    _scans_arg(sp)
     config_arg(sp)
     sp.set_defaults(func=_cmd_scenarios_sheet)
 
