@@ -21,14 +21,12 @@ import re
 from pathlib import Path
 
 import numpy as np
-import trimesh
 
 from beltgrasp.errors import InputDataError
 from beltgrasp.objects.convex_decomposition import DecompositionConfig, decomposed_hulls
 from beltgrasp.objects.meshes import canonicalize, load_mesh_file, texture_mean_colour
 from beltgrasp.objects.model import ObjectModel
 from beltgrasp.objects.ycb_hulls import vhacd_hulls
-from beltgrasp.paths import cache_dir
 
 logger = logging.getLogger(__name__)
 
@@ -37,6 +35,7 @@ DEFAULT_DENSITY_KG_M3 = 500.0
 
 _USEMTL = re.compile(rb"^usemtl\s+(\S.*)$", re.MULTILINE)
 _TEXCOORD = re.compile(rb"^vt\s", re.MULTILINE)
+_MTLLIB = re.compile(rb"^mtllib\s+(\S.*)$", re.MULTILINE)
 
 
 def hulls_beside(mesh_path: Path) -> Path | None:
@@ -46,16 +45,17 @@ def hulls_beside(mesh_path: Path) -> Path | None:
 
 
 def obj_texture(mesh_path: Path) -> Path | None:
-    """The texture image an OBJ's material names, as a PNG file the twin can load, or None.
+    """The texture image an OBJ's material names (``map_Kd`` in its MTL), or None.
 
     None (with a warning when there is a texture that cannot be used) for files that are not OBJ,
     have no texture coordinates, use several materials (MuJoCo draws one texture per mesh) or name no
-    readable image.
+    image that exists. The OBJ and MTL are read as text: only the two names are needed, and a scan
+    reached through a symbolic link is read where it is.
     """
     if mesh_path.suffix.lower() != ".obj":
         return None
     text = mesh_path.read_bytes()
-    materials = set(_USEMTL.findall(text))
+    materials = {m.strip() for m in _USEMTL.findall(text)}
     if not materials or not _TEXCOORD.search(text):
         return None
     if len(materials) > 1:
@@ -65,23 +65,32 @@ def obj_texture(mesh_path: Path) -> Path | None:
             len(materials),
         )
         return None
-    try:
-        loaded = trimesh.load(mesh_path, force="mesh", process=False)
-    except Exception as exc:  # trimesh raises many kinds on bad files
-        logger.warning("cannot read the material of %s (%s); it is drawn in one colour", mesh_path, exc)
-        return None
-    material = getattr(getattr(loaded, "visual", None), "material", None)
-    image = getattr(material, "image", None) or getattr(material, "baseColorTexture", None)
-    if image is None:
-        return None
-    pixels = np.asarray(image.convert("RGB"))
-    digest = hashlib.sha256(pixels.tobytes() + repr(pixels.shape).encode()).hexdigest()[:20]
-    png = cache_dir("textures") / f"user_{digest}.png"
-    if not png.is_file():
-        tmp = png.with_suffix(".tmp.png")
-        image.convert("RGB").save(tmp)
-        tmp.replace(png)
-    return png
+    (material,) = materials
+    for library in _MTLLIB.findall(text):
+        mtl = mesh_path.parent / library.decode(errors="replace").strip()
+        if not mtl.is_file():
+            continue
+        image = _map_kd(mtl.read_bytes(), material)
+        if image is None:
+            continue
+        for candidate in (image, image.split()[-1] if image.split() else image):
+            path = mtl.parent / candidate
+            if path.is_file():
+                return path
+        logger.warning("%s names the texture %s, which does not exist; drawn in one colour", mtl, image)
+    return None
+
+
+def _map_kd(mtl: bytes, material: bytes) -> str | None:
+    """The ``map_Kd`` value of one material of an MTL file's text, or None."""
+    current = None
+    for raw in mtl.splitlines():
+        line = raw.strip()
+        if line.startswith(b"newmtl"):
+            current = line[len(b"newmtl") :].strip()
+        elif line.startswith(b"map_Kd") and current == material:
+            return line[len(b"map_Kd") :].decode(errors="replace").strip()
+    return None
 
 
 def load_user_mesh(
