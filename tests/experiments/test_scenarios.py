@@ -12,16 +12,19 @@ from beltgrasp.cell import BeltConfig
 from beltgrasp.config import from_dict
 from beltgrasp.errors import InputDataError
 from beltgrasp.experiments.scenarios import load_scenario
+from beltgrasp.objects.database import ObjectDatabase
 from beltgrasp.objects.scenarios import neighbour_gaps_m, parse_scenario_id, scenario_ids
 from beltgrasp.world.config import WorkcellConfig
 
 BELT = BeltConfig()
 
 
-def _check_dense_and_on_belt(scenario_id: str, workcell: WorkcellConfig | None = None) -> None:
-    s = load_scenario(scenario_id, workcell)
+def _check_dense_and_on_belt(
+    scenario_id: str, workcell: WorkcellConfig | None = None, database: ObjectDatabase | None = None
+) -> None:
+    s = load_scenario(scenario_id, workcell, database=database)
     belt = BELT if workcell is None else workcell.belt
-    pattern = scenario_id[:2]
+    pattern = parse_scenario_id(scenario_id)[0]
     names = [o.model.model_id for o in s.objects]
     if pattern == "P1":
         assert len(names) == 3 and len(set(names)) == 1
@@ -113,3 +116,12 @@ def test_scenario_file_errors_name_the_problem(tmp_path: Path) -> None:
     typo.write_text('[[objects]]\nmesh = "x.obj"\ncategroy = "can"\n')
     with pytest.raises(InputDataError, match=r"mesh' and 'category"):
         load_scenario(str(typo))
+
+
+@pytest.mark.slow
+@pytest.mark.ycb
+@pytest.mark.parametrize("scenario_id", ["real-P1-C4-A3", "real-P2-C2-A5", "real-P3-C5-A10"])
+def test_real_scan_scenarios_are_dense_and_settled(scenario_id: str, ycb_root: Path) -> None:
+    from beltgrasp.objects.ycb import YcbDatabase
+
+    _check_dense_and_on_belt(scenario_id, database=YcbDatabase(ycb_root))
