@@ -384,7 +384,11 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     sp.set_defaults(func=_cmd_speed)
 
     sp = sub.add_parser("run", help="one episode of the paper's task cycle (the main job)")
-    sp.add_argument("--scenario", default="P1-C2-A1", help="scenario id or file (default P1-C2-A1)")
+    sp.add_argument(
+        "--scenario",
+        default="P1-C2-A1",
+        help="scenario id (P1-C2-A1; real-P1-C2-A1: real scans from --database) or file (default P1-C2-A1)",
+    )
     sp.add_argument(
         "--speed-cm-s",
         type=finite_positive,
@@ -438,7 +442,11 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
         ("plan", _cmd_plan, "matching plus static grasp planning, as an episode does them"),
     ):
         sp = sub.add_parser(name, help=text)
-        sp.add_argument("--scenario", required=True, help="scenario id (P3-C1-A1 ...) or scenario file")
+        sp.add_argument(
+            "--scenario",
+            required=True,
+            help="scenario id (P3-C1-A1 ...; real-P3-C1-A1: real scans from --database) or scenario file",
+        )
         sp.add_argument(
             "--speed-cm-s",
             type=finite_positive,
