@@ -5,7 +5,10 @@ The clutter of a scenario is placed at the belt's start and the belt runs from t
 watches the physics and classifies each attempt by the paper's definitions.
 
 :func:`episode_world` builds the world, its segmenter and the truth the judge needs; the ``plan``
-and ``match`` commands use the same builder, so what they show is what an episode does.
+and ``match`` commands use the same builder, so what they show is what an episode does. It prepares the
+database (every model's mesh, grasps, features and pre-screen descriptors,
+:func:`beltgrasp.pipeline.prepare.prepare_database`) before the world exists, so none of that offline
+work is charged to the world clock: the first episode of a process matches as fast as the next.
 """
 
 from __future__ import annotations
@@ -45,6 +48,8 @@ from beltgrasp.objects.scenarios import Scenario
 from beltgrasp.perception.geometric_segmenter import GeometricSegmenter
 from beltgrasp.perception.segmentation import ObjectTruth, Segmenter, SimSegmenter, SimSegmenterConfig
 from beltgrasp.pipeline import CycleResult, run_task_cycle
+from beltgrasp.pipeline.prepare import DatabasePreparation, prepare_database
+from beltgrasp.robot.gripper import gripper_preset
 from beltgrasp.world.builder import EPISODE_CAMERA
 from beltgrasp.world.sim import SimWorld
 
@@ -75,6 +80,8 @@ class EpisodeScene:
         segmenter: the simulator's segmenter (masks from the true objects' poses).
         database: the database to match against, the scenario's excluded models left out.
         global_view_poses: the true object poses at the first segmentation (the global view).
+        preparation: what preparing the database did before the world existed (None: not prepared,
+            ``settings.episode.prepare_database`` off).
     """
 
     scenario: Scenario
@@ -82,6 +89,7 @@ class EpisodeScene:
     segmenter: SimSegmenter
     database: ObjectDatabase
     global_view_poses: list[NDArray[np.float64]] = field(default_factory=list)
+    preparation: DatabasePreparation | None = None
 
 
 @contextlib.contextmanager
@@ -95,6 +103,9 @@ def episode_world(
 ) -> Iterator[EpisodeScene]:
     """The twin with the scenario at the belt's start and the belt running at ``speed_cm_s`` from t = 0.
 
+    The database is prepared first (``settings.episode.prepare_database``), before the world and its
+    clock exist: the paper pre-loads its models, and the belt must not wait for them.
+
     Raises:
         InputDataError: an unknown scenario or a bad speed.
     """
@@ -103,9 +114,12 @@ def episode_world(
     scenario = load_scenario(scenario_id, workcell)
     if scenario.excluded_model_ids:
         database = database.without([m for m in scenario.excluded_model_ids if m in database])
+    preparation = None
+    if settings.episode.prepare_database:
+        preparation = prepare_database(database, settings.pipeline, gripper_preset(settings.cell.gripper))
     workcell = settings.with_overrides({"camera": {"seed": seed}}).workcell
     with SimWorld(workcell, scenario.placed()) as world:
-        scene = EpisodeScene(scenario, world, SimSegmenter(lambda: []), database)
+        scene = EpisodeScene(scenario, world, SimSegmenter(lambda: []), database, preparation=preparation)
 
         def current_truth() -> list[ObjectTruth]:
             truth = [
@@ -323,10 +337,18 @@ def _episode_json(
         "matches": [match_record(m, world, scene.database, scene.global_view_poses) for m in cycle.matches],
         "sequence": [] if cycle.plan is None else [sequence_record(e) for e in cycle.plan.sequence],
         "plan": None if cycle.plan is None else plan_record(cycle.plan, cycle.static_local),
+        "database_prep": None if scene.preparation is None else _preparation_record(scene.preparation),
         "timeline": timeline_record(world.clock.timeline),
         "stage_totals_s": {k: round(v, 4) for k, v in world.clock.totals_s().items()},
         "sim_seconds": round(world.clock.now_s(), 3),
     }
+
+
+def _preparation_record(prep: DatabasePreparation) -> dict[str, Any]:
+    """What preparing the database did before the world existed (off the clock): counts, not models."""
+    rec = prep.to_json()
+    rec.pop("models")
+    return rec
 
 
 def _write_outputs(

@@ -35,17 +35,21 @@ from beltgrasp.world.config import ArmConfig, CameraConfig, SimConfig, WorkcellC
 
 @dataclass(frozen=True)
 class EpisodeRecording:
-    """What an episode writes besides its record.
+    """What an episode writes besides its record, and what it does before the belt starts.
 
     Attributes:
         record_video: write the episode's video.
         video_name: file name of the video (.mp4 or .gif).
         settle_after_release_s: time for a released object to land before it is judged.
+        prepare_database: prepare every database model before the world exists
+            (:func:`beltgrasp.pipeline.prepare.prepare_database`), so the clock charges only per-object
+            work; off only to measure the cold start it saves (``benchmarks/cold_start.py``).
     """
 
     record_video: bool = True
     video_name: str = "episode.mp4"
     settle_after_release_s: float = 0.8
+    prepare_database: bool = True
 
     def __post_init__(self) -> None:
         if not self.video_name.endswith((".mp4", ".gif")):

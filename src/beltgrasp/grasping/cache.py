@@ -1,7 +1,8 @@
 """On-disk cache of pre-planned antipodal grasps, keyed by mesh content, gripper and planner settings.
 
 A model's grasps live in ``<root>/grasps/<key>.npz`` with ``<root>`` = ``$BELTGRASP_CACHE_DIR`` or
-``~/.cache/beltgrasp``. The key hashes the mesh's content hash, every field of the
+``~/.cache/beltgrasp``; a process keeps what it has read (its arrays read-only) while the file stays
+as it was. The key hashes the mesh's content hash, every field of the
 :class:`~beltgrasp.robot.gripper.GripperSpec` and of the
 :class:`~beltgrasp.grasping.antipodal_types.AntipodalConfig`, and :data:`PLANNER_VERSION`; so a changed
 mesh, hand or setting plans afresh, and stale files are simply never read again.
@@ -86,15 +87,63 @@ def cache_path(
     return grasp_cache_dir(root) / f"{cache_key(model, gripper, config)}.npz"
 
 
+_MEMORY: dict[Path, tuple[tuple[int, int], CachedGrasps]] = {}
+"""Grasps this process has read or planned, by cache file, with the file's (mtime, size) then."""
+
+
+def _stamp(path: Path) -> tuple[int, int] | None:
+    try:
+        st = path.stat()
+    except OSError:
+        return None
+    return (st.st_mtime_ns, st.st_size)
+
+
+def _remember(cached: CachedGrasps) -> CachedGrasps:
+    """Keep ``cached`` for this process, its arrays read-only (every user shares them)."""
+    g = cached.grasps
+    for a in (g.T_frame_grasp, g.width_m, g.contacts, g.normals, g.quality):
+        a.setflags(write=False)
+    stamp = _stamp(cached.path)
+    if stamp is not None:
+        _MEMORY[cached.path] = (stamp, cached)
+    return cached
+
+
+def _held(path: Path) -> CachedGrasps | None:
+    """The grasps this process holds for ``path``, if the file is still the one they were read from."""
+    entry = _MEMORY.get(path)
+    if entry is None:
+        return None
+    if _stamp(path) != entry[0]:
+        del _MEMORY[path]
+        return None
+    return entry[1]
+
+
+def grasps_in_memory(
+    model: ObjectModel,
+    gripper: GripperSpec = ROBOTIQ_2F140,
+    config: AntipodalConfig | None = None,
+    root: Path | None = None,
+) -> bool:
+    """Whether this process already holds the grasps of ``model`` for this hand and these settings."""
+    return _held(cache_path(model, gripper, config or AntipodalConfig(), root)) is not None
+
+
 def load_cached(
     model: ObjectModel,
     gripper: GripperSpec = ROBOTIQ_2F140,
     config: AntipodalConfig | None = None,
     root: Path | None = None,
 ) -> CachedGrasps | None:
-    """The cached grasps of ``model``, or None when there are none (or the file is unreadable)."""
+    """The cached grasps of ``model`` (from memory, else from disk), or None when there are none (or
+    the file is unreadable)."""
     cfg = config or AntipodalConfig()
     path = cache_path(model, gripper, cfg, root)
+    held = _held(path)
+    if held is not None:
+        return CachedGrasps(held.model_id, held.grasps, held.report, planned=False, path=path)
     if not path.is_file():
         return None
     try:
@@ -109,7 +158,9 @@ def load_cached(
     except ValueError as exc:
         log.warning("ignoring malformed grasp cache file %s: %s", path, exc)
         return None
-    return CachedGrasps(model.model_id, grasps, _report_from_json(report_json), planned=False, path=path)
+    return _remember(
+        CachedGrasps(model.model_id, grasps, _report_from_json(report_json), planned=False, path=path)
+    )
 
 
 def _report_from_json(text: str) -> PlanReport | None:
@@ -181,4 +232,4 @@ def load_or_plan(
         result.report.time_s,
         path,
     )
-    return CachedGrasps(model.model_id, result.grasps, result.report, planned=True, path=path)
+    return _remember(CachedGrasps(model.model_id, result.grasps, result.report, planned=True, path=path))

@@ -1,7 +1,7 @@
 """Model and observation features for registration (similarity matching, step 2): FPFH, surface samples.
 
 Each model's cloud (sampled evenly from its mesh in the canonical frame), normals and FPFH features
-are computed once per mesh and voxel size and cached in memory and on disk (:func:`model_features`);
+are computed once per mesh and settings and cached in memory and on disk (:func:`model_features`);
 the observed cloud's features use the same :func:`compute_fpfh`.
 """
 
@@ -10,6 +10,7 @@ from __future__ import annotations
 import logging
 import os
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 import open3d as o3d
@@ -70,7 +71,7 @@ class ModelFeatures:
         return f
 
 
-_MEMORY_FEATURES: dict[tuple[str, float], ModelFeatures] = {}
+_MEMORY_FEATURES: dict[tuple[str, float, float, float], ModelFeatures] = {}
 
 
 def compute_fpfh(pcd: o3d.geometry.PointCloud, voxel_m: float, radius_factor: float) -> NDArray[np.float64]:
@@ -103,18 +104,41 @@ def sample_surface(
     return points, np.asarray(mesh.face_normals, dtype=float)[faces]
 
 
-def model_features(model: ObjectModel, config: RegistrationConfig | None = None) -> ModelFeatures:
-    """The model's cloud and FPFH features (cached per mesh hash and voxel size, in memory and on disk)."""
+def _feature_key(model: ObjectModel, config: RegistrationConfig) -> tuple[str, float, float, float]:
+    """What a model's features depend on: its mesh, the voxel, the FPFH radius, the sampling density."""
+    return (
+        model.mesh_hash,
+        round(config.voxel_m, 6),
+        round(config.fpfh_radius_factor, 6),
+        round(config.model_points_per_m2, 3),
+    )
+
+
+def feature_cache_path(model: ObjectModel, config: RegistrationConfig | None = None) -> Path:
+    """The disk-cache file of the model's features under these settings (it may not exist yet)."""
     config = config or RegistrationConfig()
-    key = (model.mesh_hash, round(config.voxel_m, 6))
+    name = (
+        f"{model.mesh_hash}_{config.voxel_m * 1000.0:.2f}mm_{config.fpfh_radius_factor:g}"
+        f"_{config.model_points_per_m2:g}pm2_{_FEATURE_CACHE_VERSION}"
+    )
+    return cache_dir("matching_features") / f"{name}.npz"
+
+
+def features_in_memory(model: ObjectModel, config: RegistrationConfig | None = None) -> bool:
+    """Whether this process already holds the model's features under these settings."""
+    return _feature_key(model, config or RegistrationConfig()) in _MEMORY_FEATURES
+
+
+def model_features(model: ObjectModel, config: RegistrationConfig | None = None) -> ModelFeatures:
+    """The model's cloud and FPFH features (cached per mesh and settings, in memory and on disk)."""
+    config = config or RegistrationConfig()
+    key = _feature_key(model, config)
     cached = _MEMORY_FEATURES.get(key)
     if cached is not None:
         return cached
     path = None
     if config.disk_cache:
-        voxel_mm = config.voxel_m * 1000.0
-        name = f"{model.mesh_hash}_{voxel_mm:.2f}mm_{config.fpfh_radius_factor:g}_{_FEATURE_CACHE_VERSION}"
-        path = cache_dir("matching_features") / f"{name}.npz"
+        path = feature_cache_path(model, config)
         if path.is_file():
             try:
                 with np.load(path) as data:

@@ -15,6 +15,7 @@ import logging
 import math
 import os
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 from numpy.typing import NDArray
@@ -79,18 +80,33 @@ _EXTENTS_CACHE_VERSION = "vis-extents-v1"
 _MEMORY_EXTENTS: dict[tuple[str, tuple[float, ...], int, float], NDArray[np.float64]] = {}
 
 
+def _extents_key(model: ObjectModel, config: OfflineConfig) -> tuple[str, tuple[float, ...], int, float]:
+    return (model.mesh_hash, tuple(config.elevations_deg), config.azimuths, config.view_distance_m)
+
+
+def extents_cache_path(model: ObjectModel, config: OfflineConfig | None = None) -> Path:
+    """The disk-cache file of the model's view extents under these settings (it may not exist yet)."""
+    key = _extents_key(model, config or OfflineConfig())
+    tag = hashlib.sha1(repr(key[1:]).encode()).hexdigest()[:8]
+    return cache_dir("prescreen_extents") / f"{model.mesh_hash}_{tag}_{_EXTENTS_CACHE_VERSION}.npy"
+
+
+def extents_in_memory(model: ObjectModel, config: OfflineConfig | None = None) -> bool:
+    """Whether this process already holds the model's view extents under these settings."""
+    return _extents_key(model, config or OfflineConfig()) in _MEMORY_EXTENTS
+
+
 def model_view_extents(model: ObjectModel, config: OfflineConfig | None = None) -> NDArray[np.float64]:
     """Visible extents of a model standing upright, per elevation and azimuth: (n_elev, n_azim, 3).
 
     Computed by ray casting the canonical mesh into a virtual camera; cached in memory and on disk.
     """
     config = config or OfflineConfig()
-    key = (model.mesh_hash, tuple(config.elevations_deg), config.azimuths, config.view_distance_m)
+    key = _extents_key(model, config)
     cached = _MEMORY_EXTENTS.get(key)
     if cached is not None:
         return cached
-    tag = hashlib.sha1(repr(key[1:]).encode()).hexdigest()[:8]
-    path = cache_dir("prescreen_extents") / f"{model.mesh_hash}_{tag}_{_EXTENTS_CACHE_VERSION}.npy"
+    path = extents_cache_path(model, config)
     if config.disk_cache and path.is_file():
         try:
             out = np.load(path)

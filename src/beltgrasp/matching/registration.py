@@ -50,7 +50,7 @@ def _downsample(pcd: o3d.geometry.PointCloud, voxel_m: float) -> o3d.geometry.Po
     return out
 
 
-def _global_config(config: RegistrationConfig) -> RegistrationConfig:
+def global_stage_config(config: RegistrationConfig) -> RegistrationConfig:
     """The settings of the global stage's model features (the coarse voxel, when set)."""
     if config.coarse_voxel_m is None or config.coarse_voxel_m == config.voxel_m:
         return config
@@ -77,7 +77,7 @@ def prepare_observation(
         )
     pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(cloud.points_world))
     pcd.normals = o3d.utility.Vector3dVector(cloud.normals_world)
-    gcfg = _global_config(config)
+    gcfg = global_stage_config(config)
     global_pcd = pcd if gcfg is config else _downsample(pcd, gcfg.voxel_m)
     if len(global_pcd.points) < config.min_points:
         global_pcd = pcd  # a small object keeps its fine cloud for RANSAC
@@ -136,7 +136,7 @@ def scaled_observation(
     global_points = shrink(observation.global_points_world)
     global_pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(global_points))
     global_pcd.normals = o3d.utility.Vector3dVector(observation.global_normals_world)
-    gcfg = _global_config(config)
+    gcfg = global_stage_config(config)
     voxel = config.voxel_m if observation.global_pcd is observation.pcd else gcfg.voxel_m
     T_world_camera = observation.T_world_camera.copy()
     T_world_camera[:3, 3] = shrink(T_world_camera[:3, 3])
@@ -255,7 +255,7 @@ def register(
     feats = model_features(model, config)
     # The global stage runs at the coarse voxel, unless the observation kept its fine cloud.
     fine_global = observation.global_pcd is observation.pcd
-    gcfg = config if fine_global else _global_config(config)
+    gcfg = config if fine_global else global_stage_config(config)
     gfeats = feats if gcfg is config else model_features(model, gcfg)
     seconds["features"] = time.perf_counter() - t0
 

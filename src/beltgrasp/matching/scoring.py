@@ -32,13 +32,18 @@ from beltgrasp.perception.raycast import MeshRayScene, pixel_directions, project
 _MEMORY_SCENES: dict[str, MeshRayScene] = {}
 
 
-def _scene_of(model: ObjectModel) -> MeshRayScene:
-    """The model's ray-casting scene in its canonical frame (built once per mesh)."""
+def model_ray_scene(model: ObjectModel) -> MeshRayScene:
+    """The model's ray-casting scene in its canonical frame (built once per mesh and process)."""
     scene = _MEMORY_SCENES.get(model.mesh_hash)
     if scene is None:
         scene = MeshRayScene.of_mesh(model.mesh)
         _MEMORY_SCENES[model.mesh_hash] = scene
     return scene
+
+
+def ray_scene_in_memory(model: ObjectModel) -> bool:
+    """Whether this process already holds the model's ray-casting scene."""
+    return model.mesh_hash in _MEMORY_SCENES
 
 
 @dataclass(frozen=True)
@@ -111,7 +116,7 @@ def score_pose(
         v1 = min(K.height_px, max(window_model[3], mv1) + m)
         T_model_camera = T_model_world @ observation.T_world_camera
         dirs_model = pixel_directions(K, (u0, v0, u1, v1), stride) @ T_model_camera[:3, :3].T
-        hits = _scene_of(model).cast(T_model_camera[:3, 3], dirs_model)
+        hits = model_ray_scene(model).cast(T_model_camera[:3, 3], dirs_model)
         expected = np.where(hits.hit, hits.t_hit, 0.0)  # unit-z directions: t is the depth
         observed = np.asarray(observation.depth_m[v0:v1:stride, u0:u1:stride], dtype=float)
         mask = observation.mask[v0:v1:stride, u0:u1:stride]

@@ -28,11 +28,14 @@ class ObjectDatabase(abc.ABC):
     """A read-only collection of object models.
 
     Subclasses implement :meth:`ids` and :meth:`_load`; everything else is shared. Loading is lazy:
-    a model is built or read on its first :meth:`get` and kept in memory afterwards.
+    a model is built or read on its first :meth:`get` and kept in memory afterwards. Preparing the
+    database before the belt starts (:func:`beltgrasp.pipeline.prepare.prepare_database`) loads them
+    all, so that no object pays for it on the world clock.
     """
 
     def __init__(self) -> None:
         self._cache: dict[str, ObjectModel] = {}
+        self._sources: dict[str, str] = {}
 
     @property
     @abc.abstractmethod
@@ -64,6 +67,15 @@ class ObjectDatabase(abc.ABC):
             model = self._load(model_id)
             self._cache[model_id] = model
         return model
+
+    def is_loaded(self, model_id: str) -> bool:
+        """Whether the model is already in memory (a :meth:`get` costs nothing)."""
+        return model_id in self._cache
+
+    def load_source(self, model_id: str) -> str:
+        """How the loaded model was obtained: "disk" (read from a cache of loaded models) or
+        "computed" (built or parsed from its files); "computed" for a model not loaded yet."""
+        return self._sources.get(model_id, "computed")
 
     def _check_known(self, model_id: str) -> None:
         ids = self.ids()
@@ -135,6 +147,12 @@ class _ExcludingDatabase(ObjectDatabase):
 
     def _load(self, model_id: str) -> ObjectModel:
         return self.base.get(model_id)
+
+    def is_loaded(self, model_id: str) -> bool:
+        return self.base.is_loaded(model_id)
+
+    def load_source(self, model_id: str) -> str:
+        return self.base.load_source(model_id)
 
     def category_of(self, model_id: str) -> str:
         self._check_known(model_id)

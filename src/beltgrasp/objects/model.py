@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import hashlib
 from dataclasses import dataclass, field
 
@@ -51,9 +52,13 @@ class ObjectModel:
         """Axis-aligned extents (3,) of the mesh in its canonical frame."""
         return np.asarray(self.mesh.extents, dtype=float)
 
-    @property
+    @functools.cached_property
     def mesh_hash(self) -> str:
-        """Content hash of the mesh geometry (vertices and faces), for caches of derived data."""
+        """Content hash of the mesh geometry (vertices and faces), for caches of derived data.
+
+        Computed once per model (models are read-only): the pre-screen looks up every model's
+        cached data for every object, and hashing 58 YCB meshes each time cost 0.04 s per object.
+        """
         h = hashlib.sha256()
         h.update(np.ascontiguousarray(self.mesh.vertices, dtype=np.float64).tobytes())
         h.update(np.ascontiguousarray(self.mesh.faces, dtype=np.int64).tobytes())

@@ -7,7 +7,9 @@ z = 0, the scan's orientation kept. ``ObjectModel.T_source_canonical`` records t
 textured OBJ (``ObjectModel.source``) can be placed as a visual.
 
 The YCB folder is one of the databases similarity matching (step 2 of the method) registers to. This
-module finds the folder and serves it as a database; the mesh is read by
+module finds the folder and serves it as a database. What loading an item yields (mesh, merged hulls,
+colour) is cached on disk keyed by the files' content (:mod:`beltgrasp.objects.model_store`): parsing
+the 58 OBJ files took 19 s of CPU, reading the cache a fraction of a second. The mesh is read by
 :func:`beltgrasp.objects.meshes.load_mesh_file`, the collision hulls come from the V-HACD file
 (:mod:`beltgrasp.objects.ycb_hulls`), categories, masses and symmetries from
 :mod:`beltgrasp.objects.ycb_tables`.
@@ -28,7 +30,8 @@ from beltgrasp.errors import InputDataError
 from beltgrasp.objects.database import ObjectDatabase
 from beltgrasp.objects.meshes import canonicalize, load_mesh_file
 from beltgrasp.objects.model import ObjectModel
-from beltgrasp.objects.ycb_hulls import DEFAULT_MAX_HULLS, vhacd_hulls
+from beltgrasp.objects.model_store import StoredGeometry, geometry_key, load_geometry, save_geometry
+from beltgrasp.objects.ycb_hulls import DEFAULT_MAX_HULLS, HULL_CACHE_VERSION, vhacd_hulls
 from beltgrasp.objects.ycb_tables import YCB_MASSES_KG, YCB_SYMMETRY, display_name, ycb_category
 
 logger = logging.getLogger(__name__)
@@ -102,14 +105,70 @@ def load_ycb_item(
     Args:
         item_dir: the item's folder; its name is the model id ("005_tomato_soup_can").
         max_hulls: most collision hulls to keep.
-        use_cache: read and write merged hulls in the on-disk cache.
+        use_cache: read and write the loaded geometry (mesh, merged hulls, colour) in the on-disk
+            cache (:mod:`beltgrasp.objects.model_store`, keyed by the files' content).
 
     Raises:
         InputDataError: the mesh is missing or broken (the message names the item).
     """
+    return read_ycb_item(item_dir, max_hulls=max_hulls, use_cache=use_cache)[0]
+
+
+def read_ycb_item(
+    item_dir: str | Path, *, max_hulls: int = DEFAULT_MAX_HULLS, use_cache: bool = True
+) -> tuple[ObjectModel, str]:
+    """:func:`load_ycb_item`, and whether its geometry came from the cache ("disk") or the files
+    ("computed")."""
     item_dir = Path(item_dir)
     model_id = item_dir.name
     files = item_files(item_dir)
+    geometry = None
+    key = None
+    if use_cache and files.mesh.is_file():
+        try:
+            key = geometry_key(
+                [files.mesh, files.vhacd, files.texture], f"ycb;max_hulls={max_hulls};{HULL_CACHE_VERSION}"
+            )
+        except OSError as exc:
+            raise InputDataError(f"YCB item '{model_id}' in {item_dir.parent}: {exc}") from exc
+        geometry = load_geometry(key)
+    source = "disk"
+    if geometry is None:
+        source = "computed"
+        geometry = _read_item(model_id, item_dir, files, max_hulls, use_cache)
+        if key is not None:
+            save_geometry(key, geometry)
+    mesh = geometry.mesh
+    T_source_canonical = np.eye(4)
+    T_source_canonical[:3, 3] = -geometry.offset_m
+    if model_id in YCB_MASSES_KG:
+        mass = YCB_MASSES_KG[model_id]
+    else:
+        volume = mesh.volume if mesh.is_watertight else 0.5 * mesh.convex_hull.volume
+        mass = float(_DENSITY_KG_M3 * volume)
+    category = ycb_category(model_id)
+    texture = files.texture if files.texture.is_file() else None
+    model = ObjectModel(
+        model_id=model_id,
+        name=display_name(model_id),
+        category=category,
+        mesh=mesh,
+        collision_hulls=geometry.hulls,
+        mass_kg=float(mass),
+        friction=_FRICTION.get(category, 0.5),
+        rgba=geometry.rgba,
+        source=str(files.mesh),
+        symmetry=YCB_SYMMETRY.get(model_id, "none"),
+        texture_path=str(texture) if texture is not None else None,
+        T_source_canonical=T_source_canonical,
+    )
+    return model, source
+
+
+def _read_item(
+    model_id: str, item_dir: Path, files: YcbItemFiles, max_hulls: int, use_cache: bool
+) -> StoredGeometry:
+    """Parse the item's files: the canonical mesh, its merged hulls, the offset and the colour."""
     try:
         mesh_source = load_mesh_file(files.mesh)
     except InputDataError as exc:
@@ -125,29 +184,8 @@ def load_ycb_item(
         logger.warning("YCB item '%s' has no %s; using the mesh's convex hull", model_id, VHACD_SUBPATH)
         hulls_source = [mesh_source.convex_hull]
     mesh, hulls, offset = canonicalize(mesh_source, hulls_source)
-    T_source_canonical = np.eye(4)
-    T_source_canonical[:3, 3] = -offset
-    if model_id in YCB_MASSES_KG:
-        mass = YCB_MASSES_KG[model_id]
-    else:
-        volume = mesh.volume if mesh.is_watertight else 0.5 * mesh.convex_hull.volume
-        mass = float(_DENSITY_KG_M3 * volume)
-    category = ycb_category(model_id)
-    texture = files.texture if files.texture.is_file() else None
-    return ObjectModel(
-        model_id=model_id,
-        name=display_name(model_id),
-        category=category,
-        mesh=mesh,
-        collision_hulls=hulls,
-        mass_kg=float(mass),
-        friction=_FRICTION.get(category, 0.5),
-        rgba=_mean_colour(texture) if texture is not None else (0.7, 0.7, 0.7, 1.0),
-        source=str(files.mesh),
-        symmetry=YCB_SYMMETRY.get(model_id, "none"),
-        texture_path=str(texture) if texture is not None else None,
-        T_source_canonical=T_source_canonical,
-    )
+    rgba = _mean_colour(files.texture) if files.texture.is_file() else (0.7, 0.7, 0.7, 1.0)
+    return StoredGeometry(mesh, hulls, np.asarray(offset, dtype=float), rgba)
 
 
 class YcbDatabase(ObjectDatabase):
@@ -187,7 +225,11 @@ class YcbDatabase(ObjectDatabase):
         return ycb_category(model_id)
 
     def _load(self, model_id: str) -> ObjectModel:
-        return load_ycb_item(self.root / model_id, max_hulls=self.max_hulls, use_cache=self.use_cache)
+        model, source = read_ycb_item(
+            self.root / model_id, max_hulls=self.max_hulls, use_cache=self.use_cache
+        )
+        self._sources[model_id] = source
+        return model
 
     def __repr__(self) -> str:
         return f"YcbDatabase({str(self.root)!r}, models={len(self)})"

@@ -25,7 +25,8 @@ logger = logging.getLogger(__name__)
 
 ENV_CACHE_DIR = "BELTGRASP_CACHE_DIR"
 DEFAULT_MAX_HULLS = 8
-_HULL_CACHE_VERSION = "merge-v2"
+HULL_CACHE_VERSION = "merge-v2"
+"""Bump when the merge changes; it is also part of the model cache's key."""
 
 
 def cache_dir() -> Path:
@@ -133,7 +134,7 @@ def vhacd_hulls(
         InputDataError: the file is unreadable or holds no hull.
     """
     digest = hashlib.sha256(path.read_bytes()).hexdigest()[:24]
-    cache_file = cache_dir() / "ycb_hulls" / f"{digest}_{max_hulls}_{_HULL_CACHE_VERSION}.npz"
+    cache_file = cache_dir() / "ycb_hulls" / f"{digest}_{max_hulls}_{HULL_CACHE_VERSION}.npz"
     arrays: list[NDArray[np.float64]] | None = None
     if use_cache and cache_file.is_file():
         try:
