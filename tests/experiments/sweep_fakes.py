@@ -17,7 +17,7 @@ SMALL = {
 }
 """8 episodes."""
 
-QUIET: dict[str, Any] = {"render": False, "progress": False, "prepare_grasps": False}
+QUIET: dict[str, Any] = {"render": False, "progress": False, "prepare": False}
 """run_sweep's knobs for fake episodes: no report, no progress bars, no grasp planning."""
 
 

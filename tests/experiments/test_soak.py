@@ -18,7 +18,7 @@ from beltgrasp.experiments.report import EPISODES_FILE
 from beltgrasp.experiments.soak import EPISODE_FAULTS, SoakConfig, parse_faults, plan_soak, run_soak
 from beltgrasp.experiments.soak_summary import SOAK_FILE
 
-QUICK = {"prepare_grasps": False, "render": False, "progress": False}
+QUICK = {"prepare": False, "render": False, "progress": False}
 
 
 def test_the_plan_deals_every_fault_its_share_and_is_the_same_on_resume(tmp_path: Path) -> None:

@@ -31,7 +31,7 @@ from beltgrasp.experiments.metrics import (
 )
 from beltgrasp.experiments.pool import THREAD_ENV_VARS, episode_config
 from beltgrasp.experiments.report import CSV_COLUMNS, render_report
-from beltgrasp.experiments.sweep import plan_episodes, prepare_database_grasps, run_sweep
+from beltgrasp.experiments.sweep import plan_episodes, prepare_sweep_database, run_sweep
 from beltgrasp.experiments.sweep_config import SweepConfig
 
 CONFIG = SweepConfig(**SMALL, workers=2)
@@ -203,7 +203,9 @@ def test_the_workers_find_every_model_s_grasps_in_the_cache(
         assert r["cached"] == dict.fromkeys(TWO_MODELS, True)
 
 
-def test_prepare_plans_each_model_once_then_loads_it(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+def test_prepare_computes_each_model_once_then_loads_it(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
     from beltgrasp.grasping.cache import cache_path
     from beltgrasp.objects import open_database
     from beltgrasp.robot.gripper import gripper_preset
@@ -211,16 +213,16 @@ def test_prepare_plans_each_model_once_then_loads_it(tmp_path: Path, monkeypatch
     monkeypatch.setenv("BELTGRASP_CACHE_DIR", str(tmp_path / "cache"))
     database = write_ycb_folder(tmp_path / "ycb", TWO_MODELS)
     config = SweepConfig(database=str(database), config_overrides=FAST_GRASPS)
-    first = prepare_database_grasps(config, workers=1, progress=False)
-    assert set(first) == set(TWO_MODELS)
-    assert all(r["planned"] and int(str(r["n_grasps"])) > 0 for r in first.values())
+    first = prepare_sweep_database(config, workers=1, progress=False)
+    assert [m.model_id for m in first.models] == sorted(TWO_MODELS) and not first.failed
+    assert all(m.sources["grasps"] == "computed" and m.n_grasps > 0 for m in first.models)
+    assert all(m.sources["model"] == "computed" for m in first.models)
     cfg = episode_config(config.config_overrides, config.prescreen)
     gripper = gripper_preset(cfg.cell.gripper)
-    for model in open_database(str(database)):
-        path = cache_path(model, gripper, cfg.pipeline.antipodal)
-        assert path.is_file() and str(path) == first[model.model_id]["path"]
-    second = prepare_database_grasps(config, workers=1, progress=False)
-    assert not any(r["planned"] for r in second.values())
+    for model in open_database(str(database)):  # a new database object: its models read from disk
+        assert cache_path(model, gripper, cfg.pipeline.antipodal).is_file()
+    second = prepare_sweep_database(config, workers=1, progress=False)
+    assert "computed" not in second.counts()
 
 
 # ---------------------------------------------------------------------------------------------- outputs

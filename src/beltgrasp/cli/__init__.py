@@ -1,9 +1,10 @@
 """The ``beltgrasp`` command: one sub-command tree, each leaf a function of the parsed arguments.
 
 ``beltgrasp.cli.episode`` holds the episode commands (``run``, ``demo``, ``scene``, ``scenarios``,
-``speed``, ``match``, ``plan``), ``beltgrasp.cli.grasps`` the database's grasps and
-``beltgrasp.cli.experiment`` the sweeps. Every command reads the same ``--config`` layout
-(:mod:`beltgrasp.experiments.settings`); a bad value is one line and exit status 2.
+``speed``, ``match``, ``plan``), ``beltgrasp.cli.grasps`` the database's grasps,
+``beltgrasp.cli.database`` its preparation and ``beltgrasp.cli.experiment`` the sweeps. Every
+command reads the same ``--config`` layout (:mod:`beltgrasp.experiments.settings`); a bad value is one
+line and exit status 2.
 """
 
 from __future__ import annotations
@@ -29,7 +30,7 @@ def _setup_logging(verbose: bool) -> None:
 
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser (exposed for tests and docs)."""
-    from beltgrasp.cli import calibrate, episode, experiment, grasps
+    from beltgrasp.cli import calibrate, database, episode, experiment, grasps
 
     p = argparse.ArgumentParser(
         prog="beltgrasp",
@@ -39,6 +40,7 @@ def build_parser() -> argparse.ArgumentParser:
     sub = p.add_subparsers(dest="command", required=True)
     episode.register(sub)
     grasps.register(sub)
+    database.register(sub)
     experiment.register(sub)
     calibrate.register(sub)
     return p

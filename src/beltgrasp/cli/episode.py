@@ -144,8 +144,9 @@ def _cmd_speed(args: argparse.Namespace) -> int:
 def _cmd_run_real(args: argparse.Namespace) -> int:
     from beltgrasp.errors import ConfigError
     from beltgrasp.experiments.real_cell import real_segmenter, run_on_cell
-    from beltgrasp.grasping.database_grasps import plan_database
     from beltgrasp.objects import open_database
+    from beltgrasp.pipeline.prepare import prepare_database
+    from beltgrasp.robot.gripper import gripper_preset
 
     settings, _ = cell_settings(args)
     if args.recording:
@@ -158,7 +159,8 @@ def _cmd_run_real(args: argparse.Namespace) -> int:
         raise ConfigError("[real.arm] host is empty: set it in --cell FILE to the UR controller's address")
     real_segmenter(args.segmenter, settings)  # a bad --segmenter fails before any device is touched
     database = open_database(args.database)
-    plan_database(args.database, config=settings.pipeline.antipodal, gripper=settings.cell.gripper)
+    # The real belt does not wait: the database is prepared before anything starts.
+    prepare_database(database, settings.pipeline, gripper_preset(settings.cell.gripper), progress=True)
     targets = 2 if args.targets is None else args.targets
     out = Path(args.out)
     what = "dry run (nothing is sent to the arm or the gripper)" if args.dry_run else "RUN ON THE REAL CELL"
@@ -187,13 +189,15 @@ def _cmd_run(args: argparse.Namespace) -> int:
 
         raise ConfigError("--dry-run, --cell and --recording are for the real cell: add --world real")
     from beltgrasp.experiments.episode import run_episode
-    from beltgrasp.grasping.database_grasps import plan_database
     from beltgrasp.objects import open_database
+    from beltgrasp.pipeline.prepare import prepare_database
+    from beltgrasp.robot.gripper import gripper_preset
 
     database = open_database(args.database)
     settings = settings_from(args)
-    # Grasps are pre-planned offline on every database model (cached after the first run), as in the paper.
-    plan_database(args.database, config=settings.pipeline.antipodal, gripper=settings.cell.gripper)
+    # The database is prepared offline (grasps, features, descriptors; cached after the first run), as
+    # in the paper: here with a progress bar, then again (from memory) by the episode before its belt.
+    prepare_database(database, settings.pipeline, gripper_preset(settings.cell.gripper), progress=True)
     speed = belt_speed_cm_s(args, settings)
     log.info("episode %s at %.1f cm/s -> %s", args.scenario, speed, args.out)
     ep = run_episode(args.scenario, speed, database, Path(args.out), args.targets, args.seed, settings)

@@ -210,7 +210,7 @@ def run_soak(
     config: SoakConfig,
     *,
     episode_fn: EpisodeFn | None = None,
-    prepare_grasps: bool = True,
+    prepare: bool = True,
     render: bool = True,
     progress: bool = True,
 ) -> SoakResult:
@@ -220,8 +220,8 @@ def run_soak(
         out_dir: the soak folder.
         config: what to run.
         episode_fn: run per task instead of the real episode (a picklable top-level function; tests).
-        prepare_grasps: pre-plan the database's grasps before the workers start (off only for
-            episode functions that need none).
+        prepare: prepare the database before the workers start (off only for episode functions
+            that need none).
         render: write the report at the end.
         progress: show a progress bar.
 
@@ -257,8 +257,8 @@ def run_soak(
                     runs.add_episode()
                     bar.update(1)
 
-                if prepare_grasps:
-                    _prepare_grasps(config, workers, progress)
+                if prepare:
+                    _prepare_database(config, workers, progress)
                 run_local(chunk, workers, episode_fn, on_record)
                 if cut and len(chunk) >= 2:  # cut while the journal's lock is still held
                     key = cut_last_line(out / EPISODES_FILE, rng)
@@ -274,19 +274,19 @@ def run_soak(
     return SoakResult(out, summary)
 
 
-_GRASPS_READY: set[str] = set()
+_DATABASE_READY: set[str] = set()
 
 
-def _prepare_grasps(config: SoakConfig, workers: int, progress: bool) -> None:
-    """Pre-plan the database's grasps once per process, before the workers start (as a sweep does)."""
-    from beltgrasp.experiments.sweep import prepare_database_grasps
+def _prepare_database(config: SoakConfig, workers: int, progress: bool) -> None:
+    """Prepare the database once per process, before the workers start (as a sweep does)."""
+    from beltgrasp.experiments.sweep import prepare_sweep_database
     from beltgrasp.experiments.sweep_config import SweepConfig
 
     key = json.dumps(config.config_overrides, sort_keys=True, default=str)
-    if key in _GRASPS_READY:
+    if key in _DATABASE_READY:
         return
-    prepare_database_grasps(SweepConfig(config_overrides=dict(config.config_overrides)), workers, progress)
-    _GRASPS_READY.add(key)
+    prepare_sweep_database(SweepConfig(config_overrides=dict(config.config_overrides)), workers, progress)
+    _DATABASE_READY.add(key)
 
 
 RUNS_FILE = "soak_runs.json"

@@ -2,8 +2,9 @@
 
 A sweep (:class:`~beltgrasp.experiments.sweep_config.SweepConfig`) is the list scenario x speed.
 :func:`run_sweep` plans that list, skips the episodes its folder's journal already holds
-(:mod:`beltgrasp.experiments.journal`; same scenario, speed, pre-screen and seed), pre-plans the
-database's grasps once in the parent, hands the rest to the workers
+(:mod:`beltgrasp.experiments.journal`; same scenario, speed, pre-screen and seed), prepares the
+database once in the parent (grasps, meshes, features, pre-screen descriptors), hands the rest to the
+workers
 (:mod:`beltgrasp.experiments.pool`) and appends each record to the journal as it arrives; so an
 interrupted sweep resumes where it stopped. ``sweep.json`` keeps one entry per run (its wall time,
 workers and counts, rewritten after every episode). At the end
@@ -28,7 +29,7 @@ import time
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from beltgrasp.errors import ConfigError
 from beltgrasp.experiments.journal import Journal, json_default
@@ -36,6 +37,9 @@ from beltgrasp.experiments.metrics import episode_counts, episode_key, latest_re
 from beltgrasp.experiments.pool import EpisodeFn, EpisodeTask, episode_config, run_local, run_ray
 from beltgrasp.experiments.report import EPISODES_FILE, SWEEP_FILE, ReportFiles, render_report
 from beltgrasp.experiments.sweep_config import SweepConfig
+
+if TYPE_CHECKING:
+    from beltgrasp.pipeline.prepare import DatabasePreparation
 
 log = logging.getLogger(__name__)
 
@@ -118,48 +122,40 @@ def plan_tasks(config: SweepConfig, out: Path, finished: set[str]) -> tuple[int,
     return len(plan), tasks
 
 
-def prepare_database_grasps(
+def prepare_sweep_database(
     config: SweepConfig, workers: int = 1, progress: bool = True
-) -> dict[str, dict[str, object]]:
-    """Plan (or load from the disk cache) the grasps of every model of the sweep's database, once.
+) -> DatabasePreparation:
+    """Prepare every model of the sweep's database once (or find it all in the disk caches).
 
-    Runs in the parent before the workers start, with the gripper and antipodal settings the
-    episodes use (:func:`beltgrasp.experiments.pool.episode_config`), so the workers find every model
-    in the cache instead of racing to plan the same models each. (With Ray, the nodes read the cache
-    of their own ``$BELTGRASP_CACHE_DIR``; share it, or they plan on demand.)
+    Runs in the parent before the workers start: grasps, loaded meshes, registration features and
+    pre-screen descriptors (:func:`beltgrasp.pipeline.prepare.prepare_database`), with the gripper,
+    planner, matcher and pre-screen settings the episodes use
+    (:func:`beltgrasp.experiments.pool.episode_config`). The workers then find every model on disk
+    instead of racing to compute the same ones, and each of their episodes reads them into memory
+    before its belt starts. (With Ray, the nodes read the cache of their own
+    ``$BELTGRASP_CACHE_DIR``; share it, or each node's first episode prepares, still off the clock.)
 
     Args:
-        config: the sweep (its database and config overrides).
-        workers: planning processes; 1 plans in this process.
+        config: the sweep (its database, pre-screen and config overrides).
+        workers: preparing processes; 1 prepares in this process.
         progress: show a progress bar.
-
-    Returns:
-        Per model id, :func:`beltgrasp.grasping.database_grasps.plan_database`'s summary.
     """
-    from beltgrasp.grasping.database_grasps import plan_database
+    from beltgrasp.pipeline.prepare import prepare_database
+    from beltgrasp.robot.gripper import gripper_preset
 
     cfg = episode_config(config.config_overrides, config.prescreen)
-    gripper = cfg.cell.gripper
     log.info(
-        "pre-planning the grasps of database '%s' for the %s (cached models are loaded)",
+        "preparing database '%s' for the %s (models already cached are read)",
         config.database,
-        gripper,
+        cfg.cell.gripper,
     )
-    t0 = time.perf_counter()
-    results = plan_database(
-        config.database, gripper=gripper, config=cfg.pipeline.antipodal, workers=workers, progress=progress
+    return prepare_database(
+        config.database,
+        cfg.pipeline,
+        gripper_preset(cfg.cell.gripper),
+        workers=workers,
+        progress=progress,
     )
-    planned = sum(bool(r.get("planned")) for r in results.values())
-    failed = sorted(i for i, r in results.items() if "error" in r)
-    log.info(
-        "grasps ready for %d models (%d planned now, %d from the cache) in %.1f s%s",
-        len(results),
-        planned,
-        len(results) - planned - len(failed),
-        time.perf_counter() - t0,
-        f"; no grasps for {', '.join(failed)}" if failed else "",
-    )
-    return results
 
 
 def run_sweep(
@@ -167,7 +163,7 @@ def run_sweep(
     config: SweepConfig,
     *,
     episode_fn: EpisodeFn | None = None,
-    prepare_grasps: bool = True,
+    prepare: bool = True,
     render: bool = True,
     progress: bool = True,
 ) -> SweepResult:
@@ -177,8 +173,8 @@ def run_sweep(
         out_dir: the sweep folder (``episodes.jsonl``, ``episodes/``, tables, plots, ``report.html``).
         config: what to run.
         episode_fn: a picklable top-level function run per task instead of the real episode (tests).
-        prepare_grasps: pre-plan the database's grasps in this process before the workers start
-            (:func:`prepare_database_grasps`); off only for episode functions that need no grasps.
+        prepare: prepare the database before the workers start (:func:`prepare_sweep_database`);
+            off only for episode functions that need no database.
         render: write the report at the end.
         progress: show progress bars.
 
@@ -215,8 +211,8 @@ def run_sweep(
 
         try:
             with _sigterm_as_exit():
-                if tasks and prepare_grasps:
-                    prepare_database_grasps(config, workers=local_workers, progress=progress)
+                if tasks and prepare:
+                    prepare_sweep_database(config, workers=local_workers, progress=progress)
                 if tasks and config.ray_address:
                     run_ray(tasks, config.workers, config.ray_address, episode_fn, on_record)
                 elif tasks:

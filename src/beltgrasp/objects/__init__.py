@@ -22,7 +22,8 @@ def open_database(spec: str | Path) -> ObjectDatabase:
             YCB layout ``<root>/<name>/google_16k/textured.obj``.
 
     Raises:
-        InputDataError: the spec is neither a known name nor an existing folder.
+        InputDataError: the spec is neither a known name nor an existing folder, or the folder holds
+            no item in the YCB layout (the message says where the items might be).
     """
     text = str(spec)
     if text == BUILTIN_SPEC:
@@ -41,8 +42,24 @@ def open_database(spec: str | Path) -> ObjectDatabase:
         return YcbDatabase(root)
     path = Path(text).expanduser()
     if not path.is_dir():
+        what = "a file" if path.exists() else "neither 'builtin' nor an existing folder"
         raise InputDataError(
-            f"database '{text}' is neither 'builtin' nor an existing folder. Pass --database builtin "
+            f"database '{text}' is {what}. Pass --database builtin "
             "or the path of a YCB folder (<root>/<name>/google_16k/textured.obj)."
         )
-    return YcbDatabase(path)
+    database = YcbDatabase(path)
+    if not database.ids():
+        raise InputDataError(f"database folder {path} holds no object. {_layout_hint(path)}")
+    return database
+
+
+def _layout_hint(path: Path) -> str:
+    """Where the items of a YCB folder might be, for the error of a folder that holds none."""
+    layout = "A database folder holds one sub-folder per object: <root>/<name>/google_16k/textured.obj."
+    if (path / "google_16k").is_dir() or path.name == "google_16k":
+        item = path if path.name != "google_16k" else path.parent
+        return f"{layout} {path} looks like one object's folder: pass its parent, {item.parent}."
+    deeper = sorted({p.parents[2] for p in path.glob("*/*/google_16k/textured.obj")})
+    if deeper:
+        return f"{layout} Objects were found one level down, in {', '.join(str(d) for d in deeper[:3])}."
+    return layout
