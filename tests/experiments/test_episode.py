@@ -18,7 +18,9 @@ from beltgrasp.experiments.episode import run_episode
 from beltgrasp.experiments.inspect import run_plan
 from beltgrasp.experiments.settings import Settings
 from beltgrasp.objects import open_database
+from beltgrasp.objects.builtin import BuiltinDatabase
 from beltgrasp.objects.database import ObjectDatabase
+from beltgrasp.objects.model import ObjectModel
 
 # Exact replay holds on one Open3D thread (sweep workers run on one): more threads sum ICP residuals
 # in a different order each run, and a 1e-5 m difference in a pose changes a motion time.
@@ -94,3 +96,113 @@ def test_bad_speed_or_targets_fail_before_anything_is_simulated(
 ) -> None:
     with pytest.raises(InputDataError, match=match):
         run_episode(SCENARIO, speed, database, None, targets, 0, FROZEN)
+
+
+# --- the database is prepared off the clock ---------------------------------------------------------
+
+
+class _Watch:
+    """Per-model work (a model loaded, or one of its cached parts missing from memory) and whether it
+    happened while the episode's world existed, i.e. on the world clock."""
+
+    def __init__(self) -> None:
+        self.world_exists = False
+        self.work: list[tuple[str, str, bool]] = []
+
+    def did(self, part: str, model_id: str) -> None:
+        self.work.append((part, model_id, self.world_exists))
+
+    def on_the_clock(self) -> list[tuple[str, str, bool]]:
+        return [w for w in self.work if w[2]]
+
+
+class _WatchedDatabase(BuiltinDatabase):
+    def __init__(self, watch: _Watch) -> None:
+        super().__init__()
+        self.watch = watch
+
+    def _load(self, model_id: str) -> ObjectModel:
+        self.watch.did("model", model_id)
+        return super()._load(model_id)
+
+
+def _watched(monkeypatch: pytest.MonkeyPatch) -> _Watch:
+    """A watch on every per-model computation of the task cycle, with this process's caches emptied
+    (earlier tests must not have done the work an episode would do)."""
+    from beltgrasp.experiments import episode as episode_module
+    from beltgrasp.grasping import cache
+    from beltgrasp.matching import features, prescreen_offline, registration, scoring
+    from beltgrasp.pipeline import stages
+    from beltgrasp.world.sim import SimWorld
+
+    watch = _Watch()
+    monkeypatch.setattr(features, "_MEMORY_FEATURES", {})
+    monkeypatch.setattr(prescreen_offline, "_MEMORY_EXTENTS", {})
+    monkeypatch.setattr(scoring, "_MEMORY_SCENES", {})
+    monkeypatch.setattr(cache, "_MEMORY", {})
+
+    class WatchedWorld(SimWorld):
+        def __enter__(self) -> SimWorld:
+            watch.world_exists = True
+            return super().__enter__()
+
+        def __exit__(self, *exc: object) -> None:
+            watch.world_exists = False
+            super().__exit__(*exc)
+
+    monkeypatch.setattr(episode_module, "SimWorld", WatchedWorld)
+
+    def checked(module: Any, name: str, part: str, held: Any) -> None:
+        original = getattr(module, name)
+
+        def call(model: ObjectModel, *args: Any, **kwargs: Any) -> Any:
+            if not held(model, *args, **kwargs):
+                watch.did(part, model.model_id)
+            return original(model, *args, **kwargs)
+
+        monkeypatch.setattr(module, name, call)
+
+    checked(registration, "model_features", "features", features.features_in_memory)
+    checked(prescreen_offline, "model_view_extents", "view_extents", prescreen_offline.extents_in_memory)
+    checked(scoring, "model_ray_scene", "ray_scene", lambda m: scoring.ray_scene_in_memory(m))
+    checked(stages, "load_or_plan", "grasps", cache.grasps_in_memory)
+    return watch
+
+
+PER_OBJECT_STAGES = {
+    "segmentation",
+    "clouds",
+    "matching",
+    "static_planning",
+    "static_planning:observation_pose",
+    "sense:frames_dropped",  # local detection's frames processed slower than the stream
+    "closed_loop:tracks",
+}
+
+
+def test_an_episode_charges_no_per_model_preparation_to_its_clock(monkeypatch: pytest.MonkeyPatch) -> None:
+    # The clock charges (CPU time: a loaded machine must not push the clutter out of view).
+    settings = Settings().with_overrides(
+        {"episode": {"record_video": False}, "clock": {"time_measure": "process"}}
+    )
+    watch = _watched(monkeypatch)
+    database = _WatchedDatabase(watch)
+    ep = run_episode(SCENARIO, SPEED, database, None, 0, 0, settings)
+    assert len(ep["matches"]) == 3, ep["error"]
+    assert watch.on_the_clock() == []
+    # Every model was loaded, its parts read or computed, before the world (and its clock) existed.
+    loaded = {model_id for part, model_id, _ in watch.work if part == "model"}
+    assert loaded == set(database.ids()) and ep["database_prep"]["n_models"] == len(database)
+    assert ep["database_prep"]["failed"] == [] and ep["database_prep"]["parts"].get("memory", 0) == 0
+    # The timeline: the clock charged per-object stages only, and nothing before the global view.
+    compute = [e for e in ep["timeline"] if e["kind"] in ("compute", "compute-detail")]
+    assert {e["stage"] for e in compute} <= PER_OBJECT_STAGES and compute[0]["stage"] == "segmentation"
+    assert all(e["kind"] == "motion" for e in ep["timeline"][: ep["timeline"].index(compute[0])])
+
+    # The control: without the preparation, the same episode loads and computes on the clock.
+    control = _watched(monkeypatch)
+    off = settings.with_overrides({"episode": {"prepare_database": False}})
+    ep = run_episode(SCENARIO, SPEED, _WatchedDatabase(control), None, 0, 0, off)
+    assert ep["database_prep"] is None
+    on_the_clock = {part for part, _, _ in control.on_the_clock()}
+    assert {"model", "features", "view_extents", "ray_scene", "grasps"} <= on_the_clock
