@@ -6,9 +6,10 @@ and the belt running; the pipeline's own stage functions are then called as in `
 - ``global_detection`` (timed: segmentation + clouds, read from the world clock's timeline; the motion
   to the global view and the frame capture are not compute);
 - ``similarity_matching`` (offline pre-screen; from the timeline);
-- ``planning_objects`` (grasp lookup in the cache + transfer; timed here, since the pipeline does
-  not wrap it in a clock stage). The database's grasps are planned *before* timing, with
-  ``grasping.cache.load_or_plan``, so offline pre-planning is not counted;
+- ``planning_objects`` (grasp lookup in memory + transfer; timed here, since the pipeline does
+  not wrap it in a clock stage). The database is prepared *before* timing, as every episode does
+  before its belt starts (``pipeline.prepare.prepare_database``: grasps, features, descriptors), so
+  offline work is not counted;
 - ``static_planning`` (local observation pose + static plan; from the timeline).
 
 Their sum is the time from the frame to the first motion command. The world clock charges compute at
@@ -22,6 +23,10 @@ ground truth: per matched object, the share of the reference's top 10 transferre
 valid on the true mesh at its true pose at capture (as ``benchmarks/matching.py``).
 
     python benchmarks/bench_cycle_latency.py --out /tmp/cycle.json [--limit N] [--no-baseline]
+        [--time-measure process]
+
+``--time-measure process`` charges CPU seconds of this process instead of wall seconds (steadier on a
+loaded machine; the target is stated for wall time on a quiet one).
 
 Writes per stage and in total the median, p90 and max seconds, the 2 s target, and the baseline's
 medians with the ratio ``baseline / ours``.
@@ -38,7 +43,7 @@ import platform
 import sys
 import time
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
@@ -48,9 +53,7 @@ import numpy as np
 from beltgrasp.experiments.scenarios import load_scenario
 from beltgrasp.grasping.cache import load_or_plan
 from beltgrasp.grasping.transfer import transfer_grasps
-from beltgrasp.matching.features import model_features
 from beltgrasp.matching.matcher import MatchConfig, MatchResult
-from beltgrasp.matching.prescreen_offline import model_view_extents
 from beltgrasp.matching.registration_types import RegistrationConfig
 from beltgrasp.objects import open_database
 from beltgrasp.objects.database import ObjectDatabase
@@ -64,13 +67,15 @@ from beltgrasp.pipeline import (
     similarity_matching,
     static_planning,
 )
+from beltgrasp.pipeline.prepare import prepare_database
+from beltgrasp.robot.gripper import gripper_preset
 from beltgrasp.world.clock import ClockConfig
 from beltgrasp.world.config import WorkcellConfig
 from beltgrasp.world.sim import SimWorld
 
 log = logging.getLogger("bench.cycle_latency")
 
-TARGET_S = 2.0
+TARGET_S = 1.0  # issue 15 (issue 8 asked for 2 s)
 STAGES = ("segmentation_clouds", "matching", "planning_objects", "static_planning")
 TOP_GRASPS = 10
 
@@ -138,9 +143,12 @@ def run_scenario(
     order: list[str],
     speed_cm_s: float,
     valid_share: Any,
+    time_measure: str = "wall",
 ) -> dict[str, Any]:
     """One scenario: global detection once, then each variant's matching and planning on it."""
-    wcfg = dataclasses.replace(WorkcellConfig(), clock=ClockConfig(compute_time_scale=1.0))
+    measure: Literal["wall", "process"] = "process" if time_measure == "process" else "wall"
+    clock = ClockConfig(compute_time_scale=1.0, time_measure=measure)
+    wcfg = dataclasses.replace(WorkcellConfig(), clock=clock)
     scenario = load_scenario(scenario_id, wcfg)
     db = database.without(scenario.excluded_model_ids) if scenario.excluded_model_ids else database
     rec: dict[str, Any] = {"scenario": scenario_id}
@@ -169,9 +177,10 @@ def run_scenario(
             cfg = variants[name]
             n0 = len(world.clock.timeline)
             matches = similarity_matching(world, obs, db, cfg)
-            t0 = time.perf_counter()
+            timer = time.process_time if time_measure == "process" else time.perf_counter
+            t0 = timer()
             objects = planning_objects(obs, matches, db, world, cfg)
-            t_objects = time.perf_counter() - t0
+            t_objects = timer() - t0
             t_static = float("nan")
             if objects:
                 static_planning(world, objects, cfg)
@@ -218,6 +227,7 @@ def summarise(records: list[dict[str, Any]], names: list[str], args: argparse.Na
         "what": "global frame to first motion command: segmentation+clouds, matching, planning_objects, "
         "static_planning (world-clock charges at compute_time_scale 1.0), offline pre-screen",
         "n_scenarios": len(records),
+        "time_measure": args.time_measure,
         "target_s": TARGET_S,
         "belt_speed_cm_s": args.speed_cm_s,
         "machine": {"cpus": os.cpu_count(), "python": platform.python_version(), "load_avg": os.getloadavg()},
@@ -261,6 +271,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--limit", type=int, default=None, help="only N of the 50 P3 scenarios (spread)")
     p.add_argument("--speed-cm-s", type=float, default=11.0)
     p.add_argument("--no-baseline", action="store_true", help="skip the legacy-settings baseline")
+    p.add_argument(
+        "--time-measure", choices=("wall", "process"), default="wall", help="what the clock charges"
+    )
     args = p.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(levelname)s %(name)s: %(message)s")
     logging.getLogger("beltgrasp").setLevel(logging.ERROR)
@@ -272,25 +285,19 @@ def main(argv: list[str] | None = None) -> int:
     variants = {"ours": ours}
     if not args.no_baseline:
         variants["baseline"] = dataclasses.replace(ours, match=LEGACY_MATCH)
-    # Offline precomputation, as in use: grasps, registration features, view extents.
+    # Offline preparation, as every episode does before its belt starts (pipeline.prepare).
     t0 = time.perf_counter()
-    for model in database:
-        load_or_plan(model, config=ours.antipodal)
-        for cfg in variants.values():
-            model_features(model, cfg.match.registration)
-            if cfg.match.registration.coarse_voxel_m is not None:
-                coarse = dataclasses.replace(
-                    cfg.match.registration, voxel_m=cfg.match.registration.coarse_voxel_m
-                )
-                model_features(model, coarse)
-        model_view_extents(model, ours.prescreen.offline)
-    log.info("precomputed database data in %.1f s", time.perf_counter() - t0)
+    for cfg in variants.values():
+        prepare_database(database, cfg, gripper_preset("robotiq_2f140"))
+    log.info("prepared the database in %.1f s", time.perf_counter() - t0)
     valid_share = _valid_share_fn()
     names = list(variants)
     records = []
     for j, sid in enumerate(ids):
         order = names if j % 2 == 0 else names[::-1]
-        records.append(run_scenario(sid, database, variants, order, args.speed_cm_s, valid_share))
+        records.append(
+            run_scenario(sid, database, variants, order, args.speed_cm_s, valid_share, args.time_measure)
+        )
         args.out.parent.mkdir(parents=True, exist_ok=True)
         args.out.write_text(json.dumps(summarise(records, names, args), indent=2))
     summary = summarise(records, names, args)

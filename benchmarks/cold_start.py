@@ -13,14 +13,17 @@ CPU seconds of the process, numeric libraries on one thread as in a sweep's work
 the matcher's own wall seconds. The target: first / second <= 1.1.
 
 Baseline, in the same run: the same processes with the preparation off
-(``[episode] prepare_database = false``), i.e. the behaviour before, so the cold start it saves is
-measured on the same machine under the same load. Variants alternate per process. Before them, one
-process prepares each database, so every variant starts with the disk caches warm (the "next
-process" case of the issue; ``--fresh-cache`` gives every process an empty cache instead, the first
-run on a machine, which costs the YCB grasp planning in each).
+(``[episode] prepare_database = false``): models and their parts are loaded on demand, on the clock,
+as before, so the cold start it saves is measured on the same machine under the same load. (The
+baseline still reads the cache of loaded YCB geometry added with the preparation; before it, the
+first object of every process also parsed the 58 OBJ files, about 19 s of CPU.) Variants alternate
+per process. Before them, one process prepares each database, so every variant starts with the disk
+caches warm (the "next process" case of the issue; ``--fresh-cache`` gives every process an empty
+cache instead, the first run on a machine, which costs the YCB grasp planning in each).
 
     python benchmarks/cold_start.py --out /tmp/cold_start.json [--processes 3] [--scenario P3-C1-A1]
-        [--ycb-root ../shared/ycb] [--no-ycb] [--no-baseline] [--targets 1] [--fresh-cache]
+        [--ycb-root ../shared/ycb] [--no-ycb | --no-builtin] [--no-baseline] [--targets 1]
+        [--fresh-cache]
 
 Writes per database and variant: each process's first and second matching charge and their ratio,
 the median and max ratio, and whether the median meets the target.
@@ -157,6 +160,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--targets", type=int, default=1, help="objects to grasp per episode (default 1)")
     p.add_argument("--ycb-root", default=None, help="YCB folder (default: ../shared/ycb when found)")
     p.add_argument("--no-ycb", action="store_true", help="only the built-in database")
+    p.add_argument("--no-builtin", action="store_true", help="only the YCB database")
     p.add_argument("--no-baseline", action="store_true", help="skip the variant without preparation")
     p.add_argument("--fresh-cache", action="store_true", help="an empty disk cache for every process")
     p.add_argument("--worker", action="store_true", help=argparse.SUPPRESS)
@@ -171,7 +175,7 @@ def main(argv: list[str] | None = None) -> int:
 
     from beltgrasp.objects.ycb import find_ycb_root
 
-    databases = {"builtin": "builtin"}
+    databases = {} if args.no_builtin else {"builtin": "builtin"}
     ycb = args.ycb_root or (None if args.no_ycb else find_ycb_root())
     if ycb is not None and not args.no_ycb:
         databases["ycb"] = str(ycb)

@@ -30,6 +30,8 @@ from beltgrasp.perception.geometric_segmenter import GeometricSegmenter
 from beltgrasp.perception.segmentation import ModelSegmenter, Segmenter
 from beltgrasp.pipeline import plan_cycle, run_task_cycle
 from beltgrasp.pipeline.cycle import CycleResult
+from beltgrasp.pipeline.prepare import prepare_database
+from beltgrasp.robot.gripper import gripper_preset
 
 log = logging.getLogger(__name__)
 
@@ -106,6 +108,10 @@ def run_on_cell(
     """
     segmenter = real_segmenter(segmenter_spec, settings)
     out_dir.mkdir(parents=True, exist_ok=True)
+    preparation = None
+    if settings.episode.prepare_database:
+        # Before any device connects or the belt runs: the real belt does not wait for offline work.
+        preparation = prepare_database(database, settings.pipeline, gripper_preset(settings.cell.gripper))
     with open_real_world(settings, dry_run, ur_connector) as world:
         if dry_run:
             cycle = plan_cycle(world, segmenter, database, settings.pipeline)
@@ -117,6 +123,7 @@ def run_on_cell(
             "dry_run": dry_run,
             "segmenter": segmenter_spec,
             "database": database.name,
+            "database_prep": None if preparation is None else preparation.summary(),
             "error": cycle.error,
             "n_detected": 0 if cycle.observation is None else len(cycle.observation.detections),
             "matches": [m.to_json() for m in cycle.matches],
