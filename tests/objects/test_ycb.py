@@ -49,7 +49,7 @@ def test_all_58_meshes_load_watertight_with_index_extents(
 @pytest.mark.ycb
 def test_every_ycb_object_has_a_category(ycb_index: dict[str, np.ndarray]) -> None:
     for name in ycb_index:
-        assert ycb_category(name) != "object", name
+        assert ycb_category(name) != "unknown", name
     assert ycb_category("002_master_chef_can") == "can"
     assert ycb_category("011_banana") == "fruit"
     assert ycb_category("035_power_drill") == "tool"

@@ -30,6 +30,7 @@ from beltgrasp.experiments.judge import EpisodeJudge, classify
 from beltgrasp.experiments.llm_standin import misbehaving_endpoint, pipeline_overrides
 from beltgrasp.experiments.metrics import default_targets
 from beltgrasp.experiments.records import (
+    attempt_match_fields,
     match_record,
     plan_record,
     posed_centre,
@@ -40,6 +41,7 @@ from beltgrasp.experiments.records import (
 from beltgrasp.experiments.scenarios import load_scenario
 from beltgrasp.experiments.settings import Settings
 from beltgrasp.experiments.truth_labels import TruthLabelledSegmenter
+from beltgrasp.matching.matcher import MatchResult
 from beltgrasp.objects.database import ObjectDatabase
 from beltgrasp.objects.scenarios import Scenario
 from beltgrasp.perception.geometric_segmenter import GeometricSegmenter
@@ -230,6 +232,7 @@ def _run_in(
     errors = _reregistration_errors(seen, cycle, scene)
     for a in attempts:
         a["reregistration_errors_m"] = [e for name, e in errors if name == a.get("object")]
+        a.update(attempt_match_fields(_match_of(cycle, a.get("object"))))
     for _ in range(targets - len(attempts)):
         attempts.append(_unattempted(cycle))
     episode = _episode_json(scenario_id, speed_cm_s, seed, targets, attempts, cycle, scene)
@@ -278,6 +281,12 @@ def _reregistration_errors(
         )
         out.append((name, round(float(np.linalg.norm(err[:2])), 5)))
     return out
+
+
+def _match_of(cycle: CycleResult, object_name: str | None) -> MatchResult | None:
+    """The match of a planned object (by its name in the plan), if it had one."""
+    i = cycle.detection_of.get(object_name) if object_name is not None else None
+    return cycle.matches[i] if i is not None and 0 <= i < len(cycle.matches) else None
 
 
 def _unattempted(cycle: CycleResult) -> dict[str, Any]:

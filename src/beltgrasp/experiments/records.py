@@ -96,6 +96,18 @@ def match_record(
     return rec
 
 
+def attempt_match_fields(match: MatchResult | None) -> dict[str, Any]:
+    """What an attempt's record says of the match its target came from: the reference, its category,
+    and whether that was a fallback to another category (so a miss can be traced to it)."""
+    if match is None:
+        return {"reference": None, "reference_category": None, "category_fallback": False}
+    return {
+        "reference": match.reference,
+        "reference_category": match.reference_category,
+        "category_fallback": match.category_fallback,
+    }
+
+
 def tcp_offset(world: SimWorld) -> dict[str, Any]:
     """Where the hand is relative to the nearest object: the TCP minus the centre of that object's
     bounding box (world axes, x along the belt), so a miss says by how much and which way."""

@@ -7,6 +7,11 @@ visible extents say it is of another size than the object
 scaled fit replaces the plain one when it scores clearly better; the transferred grasps then scale with
 it. Trouble with one object (too few points, no candidate, every registration failed) is reported in
 that object's :class:`MatchResult` and the others are still matched.
+
+Each result says how its reference's category stands to the object's (same, related, other or
+unknown, :func:`~beltgrasp.matching.prescreen_categories.category_relation`). A reference of another
+category is a fallback: it is logged as a warning and recorded (``category_fallback`` and why), so an
+episode's ``matches`` show which objects were matched outside their category.
 """
 
 from __future__ import annotations
@@ -24,6 +29,12 @@ from numpy.typing import NDArray
 from beltgrasp.errors import InputDataError
 from beltgrasp.geometry.se3 import transform_points
 from beltgrasp.interfaces import RGBDFrame
+from beltgrasp.matching.prescreen_categories import (
+    IN_CATEGORY,
+    OTHER,
+    category_pool,
+    category_relation,
+)
 from beltgrasp.matching.prescreen_interface import PreScreener
 from beltgrasp.matching.prescreen_offline import OfflineConfig, size_fit
 from beltgrasp.matching.registration import prepare_observation, register
@@ -99,6 +110,12 @@ class MatchResult:
         seconds: time per step ("cloud", "features", "prescreen", "registration" with its parts
             "model_features", "ransac", "icp", "score", and "total").
         error: what went wrong, or None.
+        reference_category: the reference's category in the database, or None.
+        category_relation: how it stands to the object's category: "same", "related", "other" or
+            "unknown" (either names nothing); None when matching failed.
+        category_fallback: the reference is of another category than the object's.
+        category_note: why it is (the database holds no model of the category, or the pre-screener
+            proposed none, or theirs fitted worse), or None.
     """
 
     category: str
@@ -117,6 +134,10 @@ class MatchResult:
     seconds: dict[str, float]
     error: str | None = None
     scale: float = 1.0
+    reference_category: str | None = None
+    category_relation: str | None = None
+    category_fallback: bool = False
+    category_note: str | None = None
 
     @property
     def ok(self) -> bool:
@@ -137,6 +158,10 @@ class MatchResult:
             "inlier_rmse_m": round(self.inlier_rmse_m, 5),
             "near_tie": self.near_tie,
             "runner_up": self.runner_up,
+            "reference_category": self.reference_category,
+            "category_relation": self.category_relation,
+            "category_fallback": self.category_fallback,
+            "category_note": self.category_note,
             "T_world_model": None if self.T_world_model is None else np.round(self.T_world_model, 6).tolist(),
             "n_points": self.n_points,
             "seconds": {k: round(v, 4) for k, v in self.seconds.items()},
@@ -253,6 +278,19 @@ def match_cloud(
             runner.model_id,
             runner.score,
         )
+    reference_category = database.category_of(best_reg.model_id)
+    relation = category_relation(det.category, reference_category)
+    note = None
+    if relation == OTHER:
+        note = _fallback_note(det.category, candidates, database)
+        logger.warning(
+            "matched '%s' (instance %s) to %s of another category ('%s'): %s",
+            det.category,
+            det.instance_index,
+            best_reg.model_id,
+            reference_category,
+            note,
+        )
     return MatchResult(
         category=det.category,
         confidence=det.confidence,
@@ -269,6 +307,26 @@ def match_cloud(
         n_points=len(cloud),
         seconds=seconds,
         scale=best_reg.scale,
+        reference_category=reference_category,
+        category_relation=relation,
+        category_fallback=relation == OTHER,
+        category_note=note,
+    )
+
+
+def _fallback_note(category: str, candidates: Sequence[str], database: ObjectDatabase) -> str:
+    """Why an object was matched outside its category (the fallback the record carries)."""
+    pool = category_pool(database, category)
+    if pool.fallback:
+        return f"the {database.name} holds no model of category '{pool.category}' or a related one"
+    fitting = [c for c in candidates if category_relation(category, database.category_of(c)) in IN_CATEGORY]
+    if not fitting:
+        return (
+            f"the pre-screener proposed none of the {pool.in_category} models of category "
+            f"'{pool.category}' or a related one"
+        )
+    return (
+        f"it fitted better than the {len(fitting)} candidates of category '{pool.category}' or a related one"
     )
 
 

@@ -5,9 +5,10 @@ Similarity matching registers only the candidates a pre-screener proposes. All a
 (:class:`~beltgrasp.matching.prescreen_interface.PreScreener`):
 
 * ``"offline"`` (the default, :class:`~beltgrasp.matching.prescreen_offline.OfflinePreScreener`): no
-  network, milliseconds; the extents of the object's visible part against each model's extents seen
-  from a similar elevation, plus a penalty for models of an unrelated category
-  (:mod:`~beltgrasp.matching.prescreen_categories`). Without a cloud it ranks by category alone.
+  network, milliseconds; only models of the object's or a related category
+  (:mod:`~beltgrasp.matching.prescreen_categories`; others only when the database holds none), ranked
+  by the extents of the object's visible part against each model's extents seen from a similar
+  elevation; an object of category "unknown" by shape alone. Without a cloud it ranks by category.
 * ``"llm"`` (:class:`~beltgrasp.matching.prescreen_llm.LLMPreScreener`): the paper's question to any
   OpenAI-compatible chat-completions endpoint over plain HTTP; any failure logs a warning and falls
   back to the offline pre-screener.

@@ -1,94 +1,94 @@
-"""Object categories for the pre-screen of similarity matching (step 2 of the method).
+"""Object categories in the pre-screen of similarity matching (step 2 of the method).
 
-A small table of categories that grasp alike (can ~ bottle ~ cup, box ~ block ~ sponge, fruit ~ ball,
-...) and the synonyms a detector's open vocabulary may use, so that the offline pre-screener can
-penalise models of an unrelated category (:func:`category_distance`).
+The category from segmentation restricts the candidates: only database models of the same or a
+related category (:data:`~beltgrasp.objects.categories.RELATED_CATEGORIES`) are ranked by shape, and a
+model of another category is proposed only when the database holds none of them
+(:func:`category_pool`). An object of category "unknown" (a segmenter that cannot name it) is ranked
+by shape over the whole database. The vocabulary itself lives with the objects
+(:mod:`beltgrasp.objects.categories`), where the YCB table uses it too.
 """
 
 from __future__ import annotations
 
-import re
+from dataclasses import dataclass
 
-# Categories a detector may give, and the database categories that grasp alike.
-RELATED_CATEGORIES: dict[str, tuple[str, ...]] = {
-    "can": ("bottle", "cup", "pitcher", "marker"),
-    "bottle": ("can", "pitcher", "cup"),
-    "cup": ("can", "bowl", "pitcher", "bottle"),
-    "pitcher": ("bottle", "cup", "can"),
-    "bowl": ("cup", "plate"),
-    "plate": ("bowl", "lid"),
-    "lid": ("plate", "pan"),
-    "pan": ("lid", "plate"),
-    "box": ("block", "sponge"),
-    "block": ("box", "sponge"),
-    "sponge": ("box", "block"),
-    "fruit": ("ball",),
-    "ball": ("fruit",),
-    "marker": ("utensil", "tool", "can"),
-    "utensil": ("marker", "tool"),
-    "tool": ("utensil", "marker", "padlock", "key"),
-    "padlock": ("tool", "key"),
-    "key": ("tool", "padlock"),
-    "chain": ("tool",),
-    "toy": ("block", "tool"),
-}
+from beltgrasp.objects.categories import (
+    CATEGORY_SYNONYMS,
+    RELATED_CATEGORIES,
+    UNKNOWN_CATEGORY,
+    is_unknown_category,
+    normalize_category,
+)
+from beltgrasp.objects.database import ObjectDatabase
 
-# Other words for the same category (a real detector's vocabulary is open).
-CATEGORY_SYNONYMS: dict[str, str] = {
-    "tin": "can",
-    "jar": "bottle",
-    "cleanser": "bottle",
-    "carton": "box",
-    "package": "box",
-    "cube": "block",
-    "brick": "block",
-    "mug": "cup",
-    "glass": "cup",
-    "apple": "fruit",
-    "banana": "fruit",
-    "orange": "fruit",
-    "lemon": "fruit",
-    "pear": "fruit",
-    "peach": "fruit",
-    "plum": "fruit",
-    "strawberry": "fruit",
-    "vegetable": "fruit",
-    "skillet": "pan",
-    "spoon": "utensil",
-    "fork": "utensil",
-    "knife": "utensil",
-    "spatula": "utensil",
-    "hammer": "tool",
-    "wrench": "tool",
-    "screwdriver": "tool",
-    "drill": "tool",
-    "clamp": "tool",
-    "scissors": "tool",
-    "pen": "marker",
-}
+__all__ = [
+    "CATEGORY_SYNONYMS",
+    "IN_CATEGORY",
+    "RELATED_CATEGORIES",
+    "UNKNOWN_CATEGORY",
+    "CategoryPool",
+    "category_distance",
+    "category_pool",
+    "category_relation",
+    "is_unknown_category",
+    "normalize_category",
+]
+
+SAME, RELATED, OTHER, UNKNOWN = "same", "related", "other", "unknown"
+"""How a model's category stands to an object's (:func:`category_relation`)."""
+
+IN_CATEGORY = frozenset({SAME, RELATED})
+"""The relations that count as "the object's category" (the table's same or related)."""
 
 
-def normalize_category(category: str) -> str:
-    """Lower-case category with synonyms and plurals mapped to the table's names ("soup cans" -> "can")."""
-    words = re.findall(r"[a-z]+", category.lower())
-    for word in reversed(words):  # the head noun is usually last: "soup can", "cleanser bottle"
-        for w in (
-            word,
-            word[:-1] if word.endswith("s") else word,
-            word[:-2] if word.endswith("es") else word,
-        ):
-            if w in RELATED_CATEGORIES:
-                return w
-            if w in CATEGORY_SYNONYMS:
-                return CATEGORY_SYNONYMS[w]
-    return category.strip().lower()
+def category_relation(category: str, model_category: str) -> str:
+    """ "same", "related" or "other"; "unknown" when either category names nothing."""
+    a, b = normalize_category(category), normalize_category(model_category)
+    if UNKNOWN_CATEGORY in (a, b):
+        return UNKNOWN
+    if a == b:
+        return SAME
+    if b in RELATED_CATEGORIES.get(a, ()) or a in RELATED_CATEGORIES.get(b, ()):
+        return RELATED
+    return OTHER
 
 
 def category_distance(category: str, model_category: str) -> float:
-    """0 for the same category, 0.5 for a related one, 1 otherwise."""
-    a, b = normalize_category(category), normalize_category(model_category)
-    if a == b:
-        return 0.0
-    if b in RELATED_CATEGORIES.get(a, ()) or a in RELATED_CATEGORIES.get(b, ()):
-        return 0.5
-    return 1.0
+    """0 for the same category, 0.5 for a related one, 1 otherwise (an unknown one too)."""
+    return {SAME: 0.0, RELATED: 0.5}.get(category_relation(category, model_category), 1.0)
+
+
+@dataclass(frozen=True)
+class CategoryPool:
+    """The database models an object's category lets the pre-screen rank.
+
+    Attributes:
+        category: the object's category, normalised.
+        ids: the models to rank, in database order.
+        fallback: True when the category is known but the database holds no model of it or of a
+            related category, so ``ids`` is the whole database.
+        in_category: how many models of the same or a related category the database holds.
+    """
+
+    category: str
+    ids: tuple[str, ...]
+    fallback: bool
+    in_category: int
+
+
+def category_pool(database: ObjectDatabase, category: str) -> CategoryPool:
+    """The models an object of ``category`` may be matched to.
+
+    Those of the same or a related category, and with them those of unknown category (a scan nobody
+    could name might be anything); the whole database when the object's category is unknown, and, as
+    the fallback, when the database holds no model of the same or a related category.
+    """
+    name = normalize_category(category)
+    ids = database.ids()
+    if name == UNKNOWN_CATEGORY:
+        return CategoryPool(name, ids, False, 0)
+    relations = {i: category_relation(name, database.category_of(i)) for i in ids}
+    in_category = sum(1 for r in relations.values() if r in IN_CATEGORY)
+    if in_category == 0:
+        return CategoryPool(name, ids, True, 0)
+    return CategoryPool(name, tuple(i for i in ids if relations[i] != OTHER), False, in_category)

@@ -5,6 +5,11 @@ local vLLM, Ollama or llama.cpp server); indices and names are pulled out of the
 matched to real ids (:func:`extract_model_ids`); answers are cached on disk per (database, category,
 model); any failure logs a warning and falls back to the offline pre-screener
 (:class:`~beltgrasp.matching.prescreen_offline.OfflinePreScreener`).
+
+As in the paper, the category is honoured by asking about it: the model names the database objects
+similar to it, and they are used as named, whatever their category in the database (the matcher
+records a reference of another category as a fallback). An object of category "unknown" is not asked
+about, as a question about it names nothing; the offline pre-screener ranks it by shape.
 """
 
 from __future__ import annotations
@@ -22,6 +27,7 @@ from dataclasses import dataclass
 
 from beltgrasp.errors import ServiceUnavailableError
 from beltgrasp.matching.prescreen_interface import PreScreener
+from beltgrasp.objects.categories import is_unknown_category
 from beltgrasp.objects.database import ObjectDatabase
 from beltgrasp.paths import cache_dir
 from beltgrasp.perception.clouds import ObjectCloud
@@ -135,7 +141,8 @@ class LLMPreScreener:
         self.config = config or LLMConfig()
         self.fallback = fallback
         self.last_source = ""
-        """Where the last answer came from: "llm", "cache" or "fallback"."""
+        """Where the last answer came from: "llm", "cache", "fallback" (the endpoint failed) or
+        "shape" (an object of unknown category, ranked by the fallback by shape)."""
 
     @property
     def endpoint(self) -> str:
@@ -197,7 +204,13 @@ class LLMPreScreener:
         return content
 
     def candidates(self, category: str, k: int, cloud: ObjectCloud | None = None) -> list[str]:
-        """Ids from the model's answer (cached), or the fallback's with a warning when that fails."""
+        """Ids from the model's answer (cached), or the fallback's with a warning when that fails.
+
+        An unknown category goes to the fallback at once, without a warning: there is nothing to ask.
+        """
+        if is_unknown_category(category):
+            self.last_source = "shape"
+            return self.fallback.candidates(category, k, cloud)
         path = self._cache_path(category, k)
         if self.config.disk_cache and os.path.isfile(path):
             try:

@@ -1,11 +1,19 @@
-"""The offline pre-screener of similarity matching (step 2 of the method): extents and category.
+"""The offline pre-screener of similarity matching (step 2 of the method): category, then extents.
 
-No network, milliseconds. It ranks models by how well the extents of the object's visible part (height
-above the belt, and the two extents of its footprint) match each model's extents seen from a similar
-elevation (precomputed once per mesh by ray casting from 8 azimuths at several elevations, cached on
-disk), plus a penalty for models of an unrelated category
-(:func:`~beltgrasp.matching.prescreen_categories.category_distance`). Without a cloud it ranks by
-category alone. :func:`size_fit` also tells the matcher at which size to register a model.
+No network, milliseconds. The object's category restricts the candidates to the database models of
+the same or a related category (:func:`~beltgrasp.matching.prescreen_categories.category_pool`); a
+model of another category is proposed only when the database holds none, and that is logged (the
+matcher records it with the match). Within the pool, models are ranked by how well the extents of the
+object's visible part (height above the belt, and the two extents of its footprint) match each
+model's extents seen from a similar elevation (precomputed once per mesh by ray casting from 8
+azimuths at several elevations, cached on disk), a related category costing a little more than the
+same one. An object of category "unknown" is ranked by shape alone over the whole database. Without a
+cloud it ranks by category alone. :func:`size_fit` also tells the matcher at which size to register a
+model.
+
+On the 58 YCB scans left out in turn, the earlier ranking (every model, an unrelated category only
+penalised) chose a reference of another category for some of them, a "box" matched to an orange
+(``benchmarks/matching.py`` measures both in one run).
 """
 
 from __future__ import annotations
@@ -21,7 +29,12 @@ from numpy.typing import NDArray
 
 from beltgrasp.geometry.camera import PinholeIntrinsics
 from beltgrasp.geometry.se3 import look_at
-from beltgrasp.matching.prescreen_categories import category_distance
+from beltgrasp.matching.prescreen_categories import (
+    UNKNOWN_CATEGORY,
+    CategoryPool,
+    category_distance,
+    category_pool,
+)
 from beltgrasp.objects.database import ObjectDatabase
 from beltgrasp.objects.model import ObjectModel
 from beltgrasp.paths import cache_dir
@@ -56,8 +69,15 @@ class OfflineConfig:
         elevations_deg: view elevations (above the horizontal) at which model extents are precomputed.
         azimuths: number of view azimuths per elevation.
         view_distance_m: distance of the virtual camera from the model's centre.
-        category_weight: weight of the category distance (0, 0.5, 1) against the shape distance
-            (sum of absolute log ratios of the three extents, after removing a common scale).
+        restrict_to_category: rank only the models of the object's or a related category
+            (:func:`~beltgrasp.matching.prescreen_categories.category_pool`). False ranks every model
+            with the category only as a penalty: the ranking before issue 15, kept as the baseline
+            ``benchmarks/matching.py`` measures against.
+        category_weight: weight of the category distance (0 same, 0.5 related, 1 other or unknown)
+            against the shape distance (sum of absolute log ratios of the three extents, after
+            removing a common scale). Within a restricted pool it puts the same category a little
+            ahead of a related one; it is not applied to an object of unknown category, nor to the
+            fallback pool (every model there is of another category).
         size_weight: weight of the size distance (``|log scale|``): below 3, a similar shape of
             another size ranks above a different shape of the same size.
         max_scale_ratio: the largest size ratio the matcher rescales by; beyond it a model costs
@@ -68,6 +88,7 @@ class OfflineConfig:
     elevations_deg: tuple[float, ...] = (20.0, 35.0, 50.0, 65.0, 80.0)
     azimuths: int = 8
     view_distance_m: float = 0.8
+    restrict_to_category: bool = True
     category_weight: float = 0.3
     size_weight: float = 1.0
     max_scale_ratio: float = 1.6
@@ -162,12 +183,35 @@ def size_fit(
     return SizeFit(float(np.exp(log_scale[j])), float(shape[j]), float(abs(log_scale[j])))
 
 
-class OfflinePreScreener:
-    """Category table plus visible-extent matching; no network, no model download.
+@dataclass(frozen=True)
+class Screening:
+    """What the offline pre-screen proposed for one object.
 
-    The cost of a model is ``category_weight * category distance + shape distance + size_weight *
-    size distance`` (:class:`SizeFit`), plus three times the part of the size distance beyond
-    ``max_scale_ratio``, because the matcher does not rescale that far.
+    Attributes:
+        ids: the proposed model ids, lowest cost first.
+        costs: the cost of every model ranked (the pool's), lower is more similar.
+        pool: the models the category allowed, and whether that was the fallback to every model.
+    """
+
+    ids: tuple[str, ...]
+    costs: dict[str, float]
+    pool: CategoryPool
+
+    @property
+    def fallback(self) -> bool:
+        """Whether the proposals are of another category (the database holds none of the object's)."""
+        return self.pool.fallback
+
+
+class OfflinePreScreener:
+    """Category restriction plus visible-extent matching; no network, no model download.
+
+    The models ranked are the object's category pool
+    (:func:`~beltgrasp.matching.prescreen_categories.category_pool`; all of them with
+    ``restrict_to_category`` off). The cost of a model is ``category_weight * category distance +
+    shape distance + size_weight * size distance`` (:class:`SizeFit`), plus three times the part of
+    the size distance beyond ``max_scale_ratio``, because the matcher does not rescale that far. For an
+    object of unknown category, and in the fallback pool, there is no category term: shape alone.
 
     Args:
         database: the models to choose from.
@@ -188,19 +232,36 @@ class OfflinePreScreener:
         excess = max(0.0, fit.size_distance - math.log(c.max_scale_ratio))
         return fit.shape_distance + c.size_weight * fit.size_distance + 3.0 * excess
 
-    def scores(self, category: str, cloud: ObjectCloud | None = None) -> dict[str, float]:
-        """Cost per model id (lower is more similar)."""
-        out = {}
-        for model_id in self.database.ids():
-            cost = self.config.category_weight * category_distance(
-                category, self.database.category_of(model_id)
+    def _pool(self, category: str) -> CategoryPool:
+        if self.config.restrict_to_category:
+            return category_pool(self.database, category)
+        pool = category_pool(self.database, category)
+        return CategoryPool(pool.category, self.database.ids(), False, pool.in_category)
+
+    def screen(self, category: str, k: int, cloud: ObjectCloud | None = None) -> Screening:
+        """The ``k`` lowest-cost ids of the category's pool (ties in id order), with the costs."""
+        pool = self._pool(category)
+        if pool.fallback:
+            logger.info(
+                "the %s holds no model of category '%s' or a related one; proposing models of other "
+                "categories by shape",
+                self.database.name,
+                pool.category,
             )
+        weight = 0.0 if pool.fallback or pool.category == UNKNOWN_CATEGORY else self.config.category_weight
+        costs = {}
+        for model_id in pool.ids:
+            cost = weight * category_distance(pool.category, self.database.category_of(model_id))
             if cloud is not None:
                 cost += self._shape_cost(cloud, model_id)
-            out[model_id] = cost
-        return out
+            costs[model_id] = cost
+        ranked = sorted(costs, key=lambda i: (costs[i], i))[: max(k, 0)]
+        return Screening(tuple(ranked), costs, pool)
+
+    def scores(self, category: str, cloud: ObjectCloud | None = None) -> dict[str, float]:
+        """Cost per model id of the category's pool (lower is more similar)."""
+        return self.screen(category, 0, cloud).costs
 
     def candidates(self, category: str, k: int, cloud: ObjectCloud | None = None) -> list[str]:
-        """The ``k`` lowest-cost ids (ties in id order)."""
-        scores = self.scores(category, cloud)
-        return sorted(scores, key=lambda i: (scores[i], i))[: max(k, 0)]
+        """The ``k`` lowest-cost ids of the category's pool (ties in id order)."""
+        return list(self.screen(category, k, cloud).ids)

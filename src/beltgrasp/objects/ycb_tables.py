@@ -1,11 +1,20 @@
 """What the YCB objects are, by id: category, published mass, symmetry, display name (database, step 2).
 
 The category a detector would give each object is what the pre-screen of similarity matching (step 2
-of the method) compares; masses and symmetries go into the models the YCB loader builds
-(:mod:`beltgrasp.objects.ycb`).
+of the method) restricts its candidates by; masses and symmetries go into the models the YCB loader
+builds (:mod:`beltgrasp.objects.ycb`). Every category of :data:`YCB_CATEGORIES` is one the category
+vocabulary relates (:data:`beltgrasp.objects.categories.RELATED_CATEGORIES`); a scan whose name is
+not in the table gets its category from its words, or "unknown" (:func:`ycb_category`).
 """
 
 from __future__ import annotations
+
+import logging
+import re
+
+from beltgrasp.objects.categories import UNKNOWN_CATEGORY, is_table_category, normalize_category
+
+logger = logging.getLogger(__name__)
 
 # Category a detector would give each YCB object (keyed by the name after the index).
 YCB_CATEGORIES: dict[str, str] = {
@@ -152,15 +161,40 @@ YCB_SYMMETRY: dict[str, str] = {
 }
 
 
+_INDEX_PREFIX = re.compile(r"^\d{1,3}(-[a-z])?_")
+_WARNED_UNKNOWN: set[str] = set()
+
+
 def ycb_category(model_id: str) -> str:
-    """Category of a YCB id ("005_tomato_soup_can" -> "can"); "object" for unknown names."""
-    name = model_id.split("_", 1)[-1]
+    """Category of a YCB id ("005_tomato_soup_can" -> "can").
+
+    A name not in :data:`YCB_CATEGORIES` ("073_blue_mug", a user's scan) is read by its words: the
+    longest tail of them that the table lists ("big_softball" -> "ball"), else the category
+    vocabulary's head noun ("blue_mug" -> "cup"). A name none of that reads is "unknown" (logged once
+    per id): the pre-screen then keeps the model among the candidates of every category, behind the
+    models of the object's own (:func:`beltgrasp.matching.prescreen_categories.category_pool`).
+    """
+    name = _INDEX_PREFIX.sub("", model_id)
     if name in YCB_CATEGORIES:
         return YCB_CATEGORIES[name]
-    for key, category in YCB_CATEGORIES.items():
-        if key in name:
-            return category
-    return "object"
+    words = [w for w in re.split(r"[^a-z0-9]+", name.lower()) if w]
+    for start in range(len(words)):
+        tail = "_".join(words[start:])
+        if tail in YCB_CATEGORIES:
+            return YCB_CATEGORIES[tail]
+    category = normalize_category(" ".join(words))
+    if is_table_category(category):
+        return category
+    if model_id not in _WARNED_UNKNOWN:
+        _WARNED_UNKNOWN.add(model_id)
+        logger.warning(
+            "YCB item '%s' is not in the category table and its name names no known category; its "
+            "category is '%s' (the pre-screen keeps it among the candidates of every category, behind "
+            "the models of the object's own). Add it to YCB_CATEGORIES to give it one.",
+            model_id,
+            UNKNOWN_CATEGORY,
+        )
+    return UNKNOWN_CATEGORY
 
 
 def display_name(model_id: str) -> str:

@@ -13,8 +13,9 @@ Each connected piece large enough is one instance, and the cut pixels go back to
 Its limits, on purpose written down: objects that touch with no valley between them (two boxes of one
 height side by side, seen from above) stay one instance; a textured object is not split (colour is not
 used); the thresholds were set on a few views in the twin (``benchmarks/segmentation.py`` measures it
-on all 150). The category is "unknown", so the pre-screen ranks database models by shape
-alone (:func:`~beltgrasp.matching.prescreen_categories.category_distance` is 1 for every model).
+on all 150). The category is "unknown", so the pre-screen ranks every database model by shape
+alone, with no category restriction or penalty
+(:func:`~beltgrasp.matching.prescreen_categories.category_pool`).
 
 The confidence ``S_c`` says how clearly a piece stands apart: the fraction of its boundary that borders
 the belt (or nothing), rather than a neighbour across a depth jump.
