@@ -181,6 +181,22 @@ def test_hang_past_the_timeout_falls_back(
     assert any("did not answer" in r.getMessage() for r in caplog.records)
 
 
+def test_unknown_category_is_not_asked_about(
+    database: ObjectDatabase, server: _Server, isolated_cache, caplog
+) -> None:
+    """An object nobody could name goes to the offline pre-screener (shape) without a request or a
+    warning; a named one is still asked about."""
+    server.reply = (200, "005_tomato_soup_can")
+    llm = _llm(database, server)
+    with caplog.at_level(logging.WARNING, logger="beltgrasp.matching.prescreen_llm"):
+        assert llm.candidates("unknown", 5) == ["fallback"]
+        assert llm.candidates("object", 5) == ["fallback"]
+    assert llm.last_source == "shape"
+    assert server.requests == [] and not caplog.records
+    assert llm.candidates("can", 5) == ["005_tomato_soup_can"]
+    assert len(server.requests) == 1
+
+
 def test_unreachable_endpoint_falls_back(database: ObjectDatabase, isolated_cache, caplog) -> None:
     llm = LLMPreScreener(database, LLMConfig(url="http://127.0.0.1:9/v1", timeout_s=1.0), _FixedFallback())
     with caplog.at_level(logging.WARNING):
