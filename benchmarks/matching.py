@@ -23,8 +23,9 @@ pre-grasp opening).
         [--methods offline,offline_penalty_only,offline_unknown,none] [--limit N] [--no-rescale]
 
 Writes ``category_check`` (per method, over the objects whose category the table knows: the share
-whose chosen reference, and whose first pre-screen candidate, has the object's category; the objects
-that missed; ``passed``: the offline share is at least 90%), ``speedup_offline_vs_none`` (mean time
+whose chosen reference, and whose first pre-screen candidate, has the object's category, an object
+left unmatched counting as a miss; the same share among the matched ones; the objects that missed;
+``passed``: the offline share is at least 90%), ``speedup_offline_vs_none`` (mean time
 with none / mean time with offline), ``transfer_valid_<method>`` (means over objects) and per-object
 records.
 """
@@ -259,9 +260,16 @@ def _category_check(records: list[dict], methods: list[str]) -> dict[str, object
             continue
         hits = [bool(r[method]["reference_in_category"]) for r in done]
         top = [bool(r[method]["prescreen_top_in_category"]) for r in done]
+        matched = [r for r in done if r[method]["reference"] is not None]
         out[method] = {
             "n_objects": len(done),
             "reference_in_category_share": round(float(np.mean(hits)), 4),
+            "matched_share": round(len(matched) / len(done), 4),
+            "reference_in_category_share_of_matched": round(
+                float(np.mean([bool(r[method]["reference_in_category"]) for r in matched])), 4
+            )
+            if matched
+            else None,
             "prescreen_top_in_category_share": round(float(np.mean(top)), 4),
             "fallbacks": sum(1 for r in done if r[method]["category_fallback"]),
             "missed": [
