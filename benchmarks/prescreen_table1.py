@@ -28,8 +28,12 @@ from typing import Any
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
+# One thread, as sweep workers run: Open3D's RANSAC repeats bit for bit only then, so a reference that
+# differs between the two rankings differs because of them.
+os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 import numpy as np
+import open3d as o3d
 
 from beltgrasp.experiments.episode import episode_world
 from beltgrasp.experiments.settings import Settings
@@ -46,6 +50,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--out", type=Path, required=True)
     p.add_argument("--limit", type=int, default=None, help="only the first N scenarios")
     args = p.parse_args(argv)
+    o3d.utility.set_max_threads(1)
     settings = Settings().with_overrides({"clock": {"compute_time_scale": 0.0}})
     pipeline = settings.pipeline
     k = pipeline.match.k
