@@ -11,9 +11,12 @@ same one. An object of category "unknown" is ranked by shape alone over the whol
 cloud it ranks by category alone. :func:`size_fit` also tells the matcher at which size to register a
 model.
 
-On the 58 YCB scans left out in turn, the earlier ranking (every model, an unrelated category only
-penalised) chose a reference of another category for some of them, a "box" matched to an orange
-(``benchmarks/matching.py`` measures both in one run).
+On the 58 YCB scans left out in turn (``benchmarks/matching.py``, both in one run), the matcher's
+reference has the object's category (same or related) for 55 of them with the restriction, the other
+3 being left unmatched; with the earlier ranking (every model, another category only penalised by
+``category_weight``) for 41, a mug matched to an apple, a padlock to a strawberry. The share of
+transferred grasps still valid fell from 0.38 to 0.34 with it: a few shapes transfer better from a
+model of another category (a bleach bottle from the sugar box, a banana from a screwdriver).
 """
 
 from __future__ import annotations
