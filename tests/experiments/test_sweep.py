@@ -318,9 +318,7 @@ def test_both_families_run_in_one_sweep_each_against_its_database(tmp_path: Path
     plan = plan_episodes(config)
     assert len(plan) == 8 == config.episodes
     assert [s for s, _, _ in plan[:2]] == ["P1-C1-A1", "real-P1-C1-A1"]
-    result = run_sweep(
-        tmp_path / "out", config, episode_fn=fake_episode, progress=False, prepare=False
-    )
+    result = run_sweep(tmp_path / "out", config, episode_fn=fake_episode, progress=False, prepare=False)
     assert (result.planned, result.finished) == (8, 8)
     records = load_records(tmp_path / "out" / "episodes.jsonl")
     databases = {r["scenario"].startswith("real-"): r["database"] for r in records}

@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import hashlib
 import logging
-import os
 from dataclasses import dataclass
 from typing import Any
 
@@ -20,7 +19,7 @@ import numpy as np
 import trimesh
 from numpy.typing import NDArray
 
-from beltgrasp.objects.ycb_hulls import DEFAULT_MAX_HULLS, cache_dir, merge_convex_pieces
+from beltgrasp.objects.ycb_hulls import DEFAULT_MAX_HULLS, cache_dir, merge_convex_pieces, write_hull_cache
 
 logger = logging.getLogger(__name__)
 
@@ -117,12 +116,5 @@ def decomposed_hulls(
             return [mesh.convex_hull]
         arrays = merge_convex_pieces(pieces, cfg.max_hulls)
         if cfg.use_cache:
-            try:
-                path.parent.mkdir(parents=True, exist_ok=True)
-                tmp = path.with_suffix(f".{os.getpid()}.tmp.npz")
-                payload: dict[str, Any] = {f"hull_{i}": a for i, a in enumerate(arrays)}
-                np.savez(tmp, count=np.array(len(arrays)), **payload)
-                tmp.replace(path)
-            except OSError as exc:
-                logger.warning("cannot write decomposition cache %s: %s", path, exc)
+            write_hull_cache(path, arrays, "decomposition cache")
     return [trimesh.convex.convex_hull(a) for a in arrays]

@@ -149,12 +149,18 @@ def vhacd_hulls(
             raise InputDataError(f"V-HACD file {path} holds no hull")
         arrays = merge_convex_pieces(pieces, max_hulls)
         if use_cache:
-            try:
-                cache_file.parent.mkdir(parents=True, exist_ok=True)
-                tmp = cache_file.with_suffix(f".{os.getpid()}.tmp.npz")
-                payload: dict[str, Any] = {f"hull_{i}": a for i, a in enumerate(arrays)}
-                np.savez(tmp, count=np.array(len(arrays)), **payload)
-                tmp.replace(cache_file)
-            except OSError as exc:
-                logger.warning("cannot write hull cache %s: %s", cache_file, exc)
+            write_hull_cache(cache_file, arrays, "hull cache")
     return [trimesh.convex.convex_hull(a) for a in arrays]
+
+
+def write_hull_cache(path: Path, arrays: list[NDArray[np.float64]], what: str) -> None:
+    """Store merged hull vertex arrays at ``path`` (written whole, then moved into place, so a reader
+    never sees half a file); a cache that cannot be written is logged, never raised."""
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_suffix(f".{os.getpid()}.tmp.npz")
+        payload: dict[str, Any] = {f"hull_{i}": a for i, a in enumerate(arrays)}
+        np.savez(tmp, count=np.array(len(arrays)), **payload)
+        tmp.replace(path)
+    except OSError as exc:
+        logger.warning("cannot write %s %s: %s", what, path, exc)
