@@ -23,10 +23,11 @@ the belt (or nothing), rather than a neighbour across a depth jump.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import cv2
 import numpy as np
+import shapely
 from numpy.typing import NDArray
 
 from beltgrasp.cell import BeltConfig
@@ -34,6 +35,7 @@ from beltgrasp.errors import ConfigError
 from beltgrasp.geometry.se3 import transform_points
 from beltgrasp.interfaces import RGBDFrame
 from beltgrasp.perception.segmentation import Detection
+from beltgrasp.perception.shape_category import ShapeCategoryConfig, classify_shape
 
 UNKNOWN_CATEGORY = "unknown"
 
@@ -62,6 +64,15 @@ class GeometricSegmenterConfig:
             from 37% to 35% (more over-splits of P2 and P3 than fixed merges of P1).
         neck_fraction: the split's seeds are where the piece is thicker than this share of its
             thickest (the distance to its rim), so a neck between two cores parts them.
+        on_top_share: a piece this share of whose points lie inside a touching piece's footprint
+            (its points' x-y convex hull), all above that piece's top, is part of it: the neck and cap
+            of a bottle, which the concave seam at the neck cuts off; 0 turns the merge off.
+            Measured on the 150 global views with D435 depth: (filled in below).
+        on_top_tolerance_m: "above the top": the piece's 10th-percentile height is at least the
+            other's 90th-percentile height minus this.
+        shape: how each piece's category is read from its shape
+            (:func:`~beltgrasp.perception.shape_category.classify_shape`); None labels every piece
+            "unknown".
     """
 
     min_height_m: float = 0.008
@@ -75,6 +86,9 @@ class GeometricSegmenterConfig:
     smoothing_px: int = 7
     min_solidity: float = 0.0
     neck_fraction: float = 0.5
+    on_top_share: float = 0.8
+    on_top_tolerance_m: float = 0.01
+    shape: ShapeCategoryConfig | None = field(default_factory=ShapeCategoryConfig)
 
     def __post_init__(self) -> None:
         for name in ("min_height_m", "max_height_m", "depth_jump_m"):
@@ -87,6 +101,8 @@ class GeometricSegmenterConfig:
             raise ConfigError(
                 "GeometricSegmenterConfig: concave_angle_deg in [0, 90); normal_stride_px, smoothing_px >= 1"
             )
+        if not 0.0 <= self.on_top_share <= 1.0 or self.on_top_tolerance_m < 0.0:
+            raise ConfigError("GeometricSegmenterConfig: on_top_share in [0, 1], on_top_tolerance_m >= 0")
         if self.belt_margin_m < 0.0 or self.depth_jump_fraction < 0.0 or self.min_pixels < 1:
             raise ConfigError("GeometricSegmenterConfig: margins and fractions must be >= 0, min_pixels >= 1")
 
@@ -117,8 +133,10 @@ class GeometricSegmenter:
 
     def foreground(self, frame: RGBDFrame) -> NDArray[np.bool_]:
         """Pixels whose points stand on the belt, between the height bounds."""
+        return self._foreground(*_world_points(frame))
+
+    def _foreground(self, world: NDArray[np.float64], valid: NDArray[np.bool_]) -> NDArray[np.bool_]:
         c = self.config
-        world, valid = _world_points(frame)
         height = world[..., 2] - self.belt.top_z_m
         on_belt = self.belt.contains_xy(world.reshape(-1, 3), margin_m=c.belt_margin_m).reshape(valid.shape)
         return valid & on_belt & (height > c.min_height_m) & (height < c.max_height_m)
@@ -213,7 +231,8 @@ class GeometricSegmenter:
     def segment(self, frame: RGBDFrame) -> list[Detection]:
         """One detection per piece of foreground between depth jumps and concave seams, largest first."""
         c = self.config
-        fg = self.foreground(frame)
+        world, valid = _world_points(frame)
+        fg = self._foreground(world, valid)
         smooth = self.smoothed_depth(frame, fg)
         cuts = self.depth_edges(smooth) | self.concave_seams(frame, fg)
         count, found = cv2.connectedComponents((fg & ~cuts).astype(np.uint8), connectivity=4)
@@ -232,6 +251,7 @@ class GeometricSegmenter:
             grown = cv2.dilate(labels.astype(np.float32), kernel).astype(labels.dtype)
             labels = np.where(free, grown, labels)
         labels = self.split_at_necks(labels, frame.rgb)
+        labels = self.merge_pieces_on_top(labels, world)
         detections = []
         for label in np.unique(labels[labels > 0]):
             mask = labels == label
@@ -240,11 +260,57 @@ class GeometricSegmenter:
             against_others = rim & (labels > 0)
             confidence = 1.0 - int(against_others.sum()) / max(int(rim.sum()), 1)
             if mask.sum() >= c.min_pixels:
-                detections.append(
-                    Detection.from_mask(mask, UNKNOWN_CATEGORY, float(np.clip(confidence, 0.0, 1.0)))
-                )
+                category = self.category_of(mask, world, valid)
+                detections.append(Detection.from_mask(mask, category, float(np.clip(confidence, 0.0, 1.0))))
         detections.sort(key=lambda d: -d.n_pixels)
         return detections
+
+    def category_of(
+        self, mask: NDArray[np.bool_], world: NDArray[np.float64], valid: NDArray[np.bool_]
+    ) -> str:
+        """The piece's category from its shape, or "unknown" (the mask is eroded by a pixel first: the
+        pixels on a silhouette mix the depths of both sides)."""
+        if self.config.shape is None:
+            return UNKNOWN_CATEGORY
+        inner = cv2.erode(mask.astype(np.uint8), np.ones((3, 3), np.uint8)).astype(bool) & valid
+        return classify_shape(world[inner], self.belt.top_z_m, self.config.shape).category
+
+    def merge_pieces_on_top(self, labels: NDArray[np.int32], world: NDArray[np.float64]) -> NDArray[np.int32]:
+        """Pieces that stand on a touching piece (inside its footprint, above its top) joined to it.
+
+        Args:
+            labels: piece per pixel (h, w), 0 for none.
+            world: each pixel's world point (h, w, 3).
+        """
+        c = self.config
+        if c.on_top_share <= 0.0:
+            return labels
+        out = labels.copy()
+        kernel = np.ones((3, 3), np.uint8)
+        merged = True
+        while merged:
+            merged = False
+            ids = [int(v) for v in np.unique(out[out > 0])]
+            points = {k: world[out == k] for k in ids}
+            order = sorted(ids, key=lambda k: len(points[k]))
+            for small in order:
+                mask = (out == small).astype(np.uint8)
+                rim = cv2.dilate(mask, kernel, iterations=2).astype(bool) & (out > 0) & (out != small)
+                low = float(np.percentile(points[small][:, 2], 10))
+                for big in (int(v) for v in np.unique(out[rim])):
+                    if len(points[big]) <= len(points[small]):
+                        continue
+                    if low < float(np.percentile(points[big][:, 2], 90)) - c.on_top_tolerance_m:
+                        continue
+                    hull = shapely.MultiPoint(points[big][:, :2]).convex_hull
+                    inside = shapely.contains_xy(hull, points[small][:, 0], points[small][:, 1])
+                    if float(np.mean(inside)) >= c.on_top_share:
+                        out[out == small] = big
+                        merged = True
+                        break
+                if merged:
+                    break
+        return out
 
     def split_at_necks(self, labels: NDArray[np.int32], rgb: NDArray[np.uint8]) -> NDArray[np.int32]:
         """Pieces that are far from convex, split by a watershed from their thick cores (OpenCV's

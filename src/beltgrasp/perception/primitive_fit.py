@@ -1,0 +1,186 @@
+"""Robust fits of upright primitives (cylinder, box, sphere, ellipsoid) to an object's visible surface.
+
+The clutter stands on a known plane, so every primitive here rests on it: a cylinder or a box stands
+upright with its base on the belt, a sphere or an ellipsoid touches it at its lowest point. That takes
+the unknowns down to a position on the plane, a yaw and the sizes, which one view of the upper surface
+fixes well; a free 3-D fit to half a surface does not.
+
+Each fit minimises the points' distances to the primitive's surface with scipy's ``least_squares``
+under a soft-L1 loss (Huber-like), so flying pixels at the silhouette and a neighbour's pixels that
+leaked into the mask pull little. The distances are exact signed distances for the cylinder and the box
+and the radial approximation for the ellipsoid (exact for a sphere). Starting values come from the
+points' footprint (OpenCV's minimum-area rectangle) and their height.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+from numpy.typing import NDArray
+from scipy.optimize import least_squares
+
+FloatArray = NDArray[np.float64]
+
+PRIMITIVES = ("cylinder", "box", "sphere", "ellipsoid")
+"""The primitives fitted, simplest round ones first."""
+
+
+@dataclass(frozen=True)
+class PrimitiveFit:
+    """One primitive fitted to a cloud resting on the plane z = 0.
+
+    Attributes:
+        primitive: "cylinder", "box", "sphere" or "ellipsoid".
+        center_xy_m: centre of the primitive's footprint (2,), plane frame.
+        yaw_rad: rotation of the box's or ellipsoid's first axis about z (0 for round ones).
+        size_m: full extents (3,) along the primitive's axes: (diameter, diameter, height) for a
+            cylinder, (x, y, z) for a box or an ellipsoid, (d, d, d) for a sphere.
+        residual_m: robust scale of the points' distances to the surface (1.4826 · median |d|).
+        inlier_share: share of the points within ``inlier_m`` of the surface.
+    """
+
+    primitive: str
+    center_xy_m: FloatArray
+    yaw_rad: float
+    size_m: FloatArray
+    residual_m: float
+    inlier_share: float
+
+
+def _rot(yaw: float) -> FloatArray:
+    c, s = math.cos(yaw), math.sin(yaw)
+    return np.array([[c, -s], [s, c]])
+
+
+def _local_xy(points: FloatArray, cx: float, cy: float, yaw: float) -> FloatArray:
+    """Points' x-y in the primitive's frame (n, 2)."""
+    return (points[:, :2] - np.array([cx, cy])) @ _rot(yaw)
+
+
+def cylinder_distance(points: FloatArray, params: FloatArray) -> FloatArray:
+    """Signed distance (n,) of points (n, 3) to an upright cylinder ``(cx, cy, r, h)`` on z = 0."""
+    cx, cy, r, h = params
+    rho = np.hypot(points[:, 0] - cx, points[:, 1] - cy)
+    d = np.column_stack([rho - r, np.abs(points[:, 2] - 0.5 * h) - 0.5 * h])
+    return np.minimum(d.max(axis=1), 0.0) + np.linalg.norm(np.maximum(d, 0.0), axis=1)
+
+
+def box_distance(points: FloatArray, params: FloatArray) -> FloatArray:
+    """Signed distance (n,) of points (n, 3) to an upright box ``(cx, cy, yaw, a, b, h)`` on z = 0."""
+    cx, cy, yaw, a, b, h = params
+    local = _local_xy(points, cx, cy, yaw)
+    d = np.column_stack(
+        [
+            np.abs(local[:, 0]) - 0.5 * a,
+            np.abs(local[:, 1]) - 0.5 * b,
+            np.abs(points[:, 2] - 0.5 * h) - 0.5 * h,
+        ]
+    )
+    return np.minimum(d.max(axis=1), 0.0) + np.linalg.norm(np.maximum(d, 0.0), axis=1)
+
+
+def sphere_distance(points: FloatArray, params: FloatArray) -> FloatArray:
+    """Signed distance (n,) of points (n, 3) to a sphere ``(cx, cy, r)`` resting on z = 0."""
+    cx, cy, r = params
+    return np.asarray(np.linalg.norm(points - np.array([cx, cy, r]), axis=1) - r)
+
+
+def ellipsoid_distance(points: FloatArray, params: FloatArray) -> FloatArray:
+    """Radial distance (n,) of points (n, 3) to an ellipsoid ``(cx, cy, yaw, a, b, c)`` (half-axes) on z = 0.
+
+    The distance along the ray from the centre through the point: exact for a sphere, and within a few
+    per cent of the true distance for the axis ratios of fruit (below 2:1).
+    """
+    cx, cy, yaw, a, b, c = params
+    local = np.column_stack([_local_xy(points, cx, cy, yaw), points[:, 2] - c])
+    norm = np.linalg.norm(local, axis=1)
+    k = np.linalg.norm(local / np.array([a, b, c]), axis=1)
+    return np.asarray(norm * (1.0 - 1.0 / np.maximum(k, 1e-9)))
+
+
+def footprint_rectangle(points: FloatArray) -> tuple[FloatArray, float, FloatArray]:
+    """Minimum-area rectangle of the points' x-y: centre (2,), yaw [rad] of its first side, sides (2,)."""
+    xy = np.ascontiguousarray(points[:, :2], dtype=np.float32)
+    (cx, cy), (w, h), angle_deg = cv2.minAreaRect(xy)
+    return np.array([cx, cy], dtype=float), math.radians(angle_deg), np.array([w, h], dtype=float)
+
+
+def _robust(d: FloatArray, inlier_m: float) -> tuple[float, float]:
+    return float(1.4826 * np.median(np.abs(d))), float(np.mean(np.abs(d) < inlier_m))
+
+
+def _start(primitive: str, p: FloatArray) -> tuple[FloatArray, FloatArray, list[int]]:
+    """Starting parameters, their lower bounds and which of them are footprint sizes."""
+    center, yaw, sides = footprint_rectangle(p)
+    sides = np.maximum(sides, 2e-3)
+    height = max(float(np.percentile(p[:, 2], 98)), 2e-3)
+    inf = -np.inf
+    if primitive == "cylinder":
+        x0 = [center[0], center[1], 0.25 * (sides[0] + sides[1]), height]
+        return np.array(x0), np.array([inf, inf, 1e-3, 1e-3]), [2]
+    if primitive == "box":
+        x0 = [center[0], center[1], yaw, sides[0], sides[1], height]
+        return np.array(x0), np.array([inf, inf, inf, 1e-3, 1e-3, 1e-3]), [3, 4]
+    if primitive == "sphere":
+        return np.array([center[0], center[1], 0.5 * height]), np.array([inf, inf, 1e-3]), []
+    x0 = [center[0], center[1], yaw, 0.5 * sides[0], 0.5 * sides[1], 0.5 * height]
+    return np.array(x0), np.array([inf, inf, inf, 1e-3, 1e-3, 1e-3]), [3, 4]
+
+
+_DISTANCE = {
+    "cylinder": cylinder_distance,
+    "box": box_distance,
+    "sphere": sphere_distance,
+    "ellipsoid": ellipsoid_distance,
+}
+
+
+def _size(primitive: str, x: FloatArray) -> tuple[float, FloatArray]:
+    """Yaw and full extents (3,) from a primitive's parameters."""
+    if primitive == "cylinder":
+        return 0.0, np.array([2 * x[2], 2 * x[2], x[3]])
+    if primitive == "box":
+        return float(x[2]), np.array(x[3:6])
+    if primitive == "sphere":
+        return 0.0, np.full(3, 2 * x[2])
+    return float(x[2]), 2.0 * np.array(x[3:6])
+
+
+def fit_primitive(
+    primitive: str, points: FloatArray, loss_scale_m: float, inlier_m: float, shrink_weight: float = 0.5
+) -> PrimitiveFit:
+    """Fit one primitive to points (n, 3) given in a frame whose z = 0 is the supporting plane.
+
+    One view sees an object's near side and top; its far side could extend any way without moving a
+    visible point off the surface. A small pull on the footprint sizes (``shrink_weight`` times each
+    size, as extra residuals) makes the fit the tightest that holds every point, as the top face,
+    seen whole from above, bounds it.
+
+    Args:
+        primitive: one of :data:`PRIMITIVES`.
+        points: the visible surface (n, 3) [m], n >= 10.
+        loss_scale_m: the soft-L1 loss's scale: distances beyond it count linearly, not squared.
+        inlier_m: a point this close to the surface is an inlier (for ``inlier_share``).
+        shrink_weight: weight of the pull on the footprint sizes (0: none).
+
+    Raises:
+        ValueError: unknown primitive or fewer than 10 points.
+    """
+    if primitive not in PRIMITIVES:
+        raise ValueError(f"unknown primitive '{primitive}'; one of {PRIMITIVES}")
+    if len(points) < 10:
+        raise ValueError(f"a primitive needs at least 10 points, got {len(points)}")
+    p = np.asarray(points, dtype=float)
+    x0, lo, sizes = _start(primitive, p)
+    distance = _DISTANCE[primitive]
+
+    def residuals(x: FloatArray) -> FloatArray:
+        return np.concatenate([distance(p, x), shrink_weight * x[sizes]])
+
+    res = least_squares(residuals, x0, bounds=(lo, np.inf), loss="soft_l1", f_scale=loss_scale_m)
+    yaw, size = _size(primitive, res.x)
+    scale, share = _robust(distance(p, res.x), inlier_m)
+    return PrimitiveFit(primitive, np.array(res.x[:2]), yaw, size, scale, share)
