@@ -24,6 +24,8 @@ from scipy.optimize import least_squares
 
 FloatArray = NDArray[np.float64]
 
+XTOL = 1e-4
+FTOL = 1e-4
 PRIMITIVES = ("cylinder", "box", "sphere", "ellipsoid")
 """The primitives fitted, simplest round ones first."""
 
@@ -60,45 +62,92 @@ def _local_xy(points: FloatArray, cx: float, cy: float, yaw: float) -> FloatArra
     return (points[:, :2] - np.array([cx, cy])) @ _rot(yaw)
 
 
-def cylinder_distance(points: FloatArray, params: FloatArray) -> FloatArray:
-    """Signed distance (n,) of points (n, 3) to an upright cylinder ``(cx, cy, r, h)`` on z = 0."""
+def _capped(d: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """Signed distance (n,) from per-axis excesses ``d`` (n, k) of a capped shape, and its gradient (n, k).
+
+    Outside (some excess positive) it is the length of the positive part; inside, the largest excess.
+    """
+    outside = np.maximum(d, 0.0)
+    norm = np.linalg.norm(outside, axis=1)
+    is_out = norm > 0.0
+    grad = np.zeros_like(d)
+    grad[is_out] = outside[is_out] / norm[is_out, None]
+    inside = ~is_out
+    grad[inside, np.argmax(d[inside], axis=1)] = 1.0
+    dist = np.where(is_out, norm, d.max(axis=1))
+    return dist, grad
+
+
+def cylinder_distance(points: FloatArray, params: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """Signed distance (n,) of points (n, 3) to an upright cylinder ``(cx, cy, r, h)`` on z = 0, and its
+    Jacobian (n, 4) with respect to the parameters."""
     cx, cy, r, h = params
-    rho = np.hypot(points[:, 0] - cx, points[:, 1] - cy)
-    d = np.column_stack([rho - r, np.abs(points[:, 2] - 0.5 * h) - 0.5 * h])
-    return np.minimum(d.max(axis=1), 0.0) + np.linalg.norm(np.maximum(d, 0.0), axis=1)
+    v = points[:, :2] - np.array([cx, cy])
+    rho = np.maximum(np.linalg.norm(v, axis=1), 1e-12)
+    dz = points[:, 2] - 0.5 * h
+    dist, g = _capped(np.column_stack([rho - r, np.abs(dz) - 0.5 * h]))
+    jac = np.empty((len(points), 4))
+    jac[:, :2] = -g[:, :1] * v / rho[:, None]
+    jac[:, 2] = -g[:, 0]
+    jac[:, 3] = g[:, 1] * (-0.5 * np.sign(dz) - 0.5)
+    return dist, jac
 
 
-def box_distance(points: FloatArray, params: FloatArray) -> FloatArray:
-    """Signed distance (n,) of points (n, 3) to an upright box ``(cx, cy, yaw, a, b, h)`` on z = 0."""
+def box_distance(points: FloatArray, params: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """Signed distance (n,) of points (n, 3) to an upright box ``(cx, cy, yaw, a, b, h)`` on z = 0, and its
+    Jacobian (n, 6) with respect to the parameters."""
     cx, cy, yaw, a, b, h = params
     local = _local_xy(points, cx, cy, yaw)
-    d = np.column_stack(
-        [
-            np.abs(local[:, 0]) - 0.5 * a,
-            np.abs(local[:, 1]) - 0.5 * b,
-            np.abs(points[:, 2] - 0.5 * h) - 0.5 * h,
-        ]
+    dz = points[:, 2] - 0.5 * h
+    dist, g = _capped(
+        np.column_stack([np.abs(local[:, 0]) - 0.5 * a, np.abs(local[:, 1]) - 0.5 * b, np.abs(dz) - 0.5 * h])
     )
-    return np.minimum(d.max(axis=1), 0.0) + np.linalg.norm(np.maximum(d, 0.0), axis=1)
+    gs = g[:, :2] * np.sign(local)  # d dist / d local
+    jac = np.empty((len(points), 6))
+    jac[:, :2] = -gs @ _rot(yaw).T
+    jac[:, 2] = gs[:, 0] * local[:, 1] - gs[:, 1] * local[:, 0]
+    jac[:, 3] = -0.5 * g[:, 0]
+    jac[:, 4] = -0.5 * g[:, 1]
+    jac[:, 5] = g[:, 2] * (-0.5 * np.sign(dz) - 0.5)
+    return dist, jac
 
 
-def sphere_distance(points: FloatArray, params: FloatArray) -> FloatArray:
-    """Signed distance (n,) of points (n, 3) to a sphere ``(cx, cy, r)`` resting on z = 0."""
+def sphere_distance(points: FloatArray, params: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """Signed distance (n,) of points (n, 3) to a sphere ``(cx, cy, r)`` resting on z = 0, and its
+    Jacobian (n, 3)."""
     cx, cy, r = params
-    return np.asarray(np.linalg.norm(points - np.array([cx, cy, r]), axis=1) - r)
+    v = points - np.array([cx, cy, r])
+    norm = np.maximum(np.linalg.norm(v, axis=1), 1e-12)
+    unit = v / norm[:, None]
+    jac = np.column_stack([-unit[:, 0], -unit[:, 1], -unit[:, 2] - 1.0])
+    return norm - r, jac
 
 
-def ellipsoid_distance(points: FloatArray, params: FloatArray) -> FloatArray:
-    """Radial distance (n,) of points (n, 3) to an ellipsoid ``(cx, cy, yaw, a, b, c)`` (half-axes) on z = 0.
+def ellipsoid_distance(points: FloatArray, params: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """Radial distance (n,) of points (n, 3) to an ellipsoid ``(cx, cy, yaw, a, b, c)`` (half-axes) resting
+    on z = 0, and its Jacobian (n, 6).
 
     The distance along the ray from the centre through the point: exact for a sphere, and within a few
     per cent of the true distance for the axis ratios of fruit (below 2:1).
     """
     cx, cy, yaw, a, b, c = params
+    axes = np.array([a, b, c])
     local = np.column_stack([_local_xy(points, cx, cy, yaw), points[:, 2] - c])
-    norm = np.linalg.norm(local, axis=1)
-    k = np.linalg.norm(local / np.array([a, b, c]), axis=1)
-    return np.asarray(norm * (1.0 - 1.0 / np.maximum(k, 1e-9)))
+    norm = np.maximum(np.linalg.norm(local, axis=1), 1e-12)
+    u = local / axes
+    k = np.maximum(np.linalg.norm(u, axis=1), 1e-9)
+    dist = norm * (1.0 - 1.0 / k)
+    # d dist / d local and d dist / d axes (at fixed local).
+    coef = (norm / (k * k * k))[:, None]
+    g_local = local / norm[:, None] * (1.0 - 1.0 / k)[:, None] + coef * u / axes
+    g_axes = -coef * u * u / axes
+    jac = np.empty((len(points), 6))
+    jac[:, :2] = -g_local[:, :2] @ _rot(yaw).T
+    jac[:, 2] = g_local[:, 0] * local[:, 1] - g_local[:, 1] * local[:, 0]
+    jac[:, 3] = g_axes[:, 0]
+    jac[:, 4] = g_axes[:, 1]
+    jac[:, 5] = g_axes[:, 2] - g_local[:, 2]  # the centre's height is c: it moves with it
+    return dist, jac
 
 
 def footprint_rectangle(points: FloatArray) -> tuple[FloatArray, float, FloatArray]:
@@ -177,10 +226,25 @@ def fit_primitive(
     x0, lo, sizes = _start(primitive, p)
     distance = _DISTANCE[primitive]
 
-    def residuals(x: FloatArray) -> FloatArray:
-        return np.concatenate([distance(p, x), shrink_weight * x[sizes]])
+    pull = np.zeros((len(sizes), len(x0)))
+    pull[np.arange(len(sizes)), sizes] = shrink_weight
 
-    res = least_squares(residuals, x0, bounds=(lo, np.inf), loss="soft_l1", f_scale=loss_scale_m)
+    def residuals(x: FloatArray) -> FloatArray:
+        return np.concatenate([distance(p, x)[0], shrink_weight * x[sizes]])
+
+    def jacobian(x: FloatArray) -> FloatArray:
+        return np.vstack([distance(p, x)[1], pull])
+
+    res = least_squares(
+        residuals,
+        x0,
+        jac=jacobian,
+        bounds=(lo, np.inf),
+        loss="soft_l1",
+        f_scale=loss_scale_m,
+        xtol=XTOL,
+        ftol=FTOL,
+    )
     yaw, size = _size(primitive, res.x)
-    scale, share = _robust(distance(p, res.x), inlier_m)
+    scale, share = _robust(distance(p, res.x)[0], inlier_m)
     return PrimitiveFit(primitive, np.array(res.x[:2]), yaw, size, scale, share)
