@@ -199,7 +199,11 @@ def _size(primitive: str, x: FloatArray) -> tuple[float, FloatArray]:
 
 
 def fit_primitive(
-    primitive: str, points: FloatArray, loss_scale_m: float, inlier_m: float, shrink_weight: float = 0.5
+    primitive: str,
+    points: FloatArray,
+    loss_scale_m: float,
+    inlier_m: float,
+    shrink_weight: float = 0.5,
 ) -> PrimitiveFit:
     """Fit one primitive to points (n, 3) given in a frame whose z = 0 is the supporting plane.
 

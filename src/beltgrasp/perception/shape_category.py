@@ -56,6 +56,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
+import cv2
 import numpy as np
 import open3d as o3d
 from numpy.typing import ArrayLike, NDArray
@@ -104,6 +105,10 @@ class ShapeCategoryConfig:
         bottle_min_height_m: bottles are at least this tall.
         can_diameter_m: diameters a can may have.
         can_height_m: heights a can may have.
+        min_side_share: with less than this share of the points below the top band (the view is
+            from straight above, no side shows), the top face's outline tells a cylinder from a box.
+        box_min_rectangularity: that outline is a box's when its hull fills at least this share of its
+            smallest rectangle (a disc fills pi/4 = 0.785, a rectangle nearly 1).
         small_block_max_m: a box with no side longer than this is a block (a die).
         flat_box_max_height_ratio: a box lower than this share of its shorter side is a flat box.
         slab_max_section_ratio: a box whose shorter side is below this share of its longer is a box.
@@ -138,6 +143,8 @@ class ShapeCategoryConfig:
     can_diameter_m: tuple[float, float] = (0.02, 0.16)
     can_height_m: tuple[float, float] = (0.015, 0.30)
     small_block_max_m: float = 0.035
+    min_side_share: float = 0.2
+    box_min_rectangularity: float = 0.86
     flat_box_max_height_ratio: float = 0.6
     slab_max_section_ratio: float = 0.6
     box_max_side_m: float = 0.30
@@ -290,7 +297,7 @@ def classify_shape(
     body = robust_extent(p[:, :2])
     features.update(height_m=height, width_m=float(body.max()))
     # The rim: is the top band a ring with nothing high inside it?
-    rim = p[p[:, 2] > height - max(c.rim_band_m, 0.1 * height)]
+    rim = p[p[:, 2] > height - c.rim_band_m]
     roughness, fill, rim_diameter = 1.0, 1.0, 0.0
     if len(rim) >= 8:
         center, radius, spread = circle_fit(rim[:, :2])
@@ -298,6 +305,15 @@ def classify_shape(
         fill = float(np.mean(np.linalg.norm(rim[:, :2] - center, axis=1) < 0.7 * radius))
         rim_diameter = 2.0 * radius
     features.update(ring_roughness=roughness, top_fill=fill, rim_diameter_m=rim_diameter)
+    if len(rim) >= 8:
+        hull = cv2.convexHull(rim[:, :2].astype(np.float32))
+        area = float(cv2.contourArea(hull))
+        (_, _), (w, l), _ = cv2.minAreaRect(hull)
+        (_, _), rad = cv2.minEnclosingCircle(hull)
+        features.update(
+            top_rectangularity=area / max(w * l, 1e-12),
+            top_circularity=area / max(math.pi * rad * rad, 1e-12),
+        )
     if roughness < c.ring_max_roughness and fill < c.ring_max_fill:
         size = np.array([rim_diameter, rim_diameter, height])
         deep = height >= c.cup_min_depth_ratio * rim_diameter
@@ -317,9 +333,17 @@ def classify_shape(
     fits = {k: fit_primitive(k, q, c.loss_scale_m, c.inlier_m) for k in ("cylinder", "box", "ellipsoid")}
     for k, f in fits.items():
         features[f"residual_{k}_m"] = f.residual_m
-    ranked = sorted(fits, key=lambda k: fits[k].residual_m)
+    ranked = sorted(("cylinder", "box", "ellipsoid"), key=lambda k: fits[k].residual_m)
+    # Seen from straight above, a top face fits a cylinder as well as a box (no side shows which);
+    # its outline does: a rectangle fills its smallest box, a disc only pi/4 of it.
+    side_share = float(np.mean(p[:, 2] < height - c.rim_band_m))
+    features["side_share"] = side_share
+    if side_share < c.min_side_share and ranked[0] != "ellipsoid":
+        rectangular = features.get("top_rectangularity", 0.0) >= c.box_min_rectangularity
+        ranked = ["box", "cylinder"] if rectangular else ["cylinder", "box"]
+        ranked.append("ellipsoid")
     best, fit = ranked[0], fits[ranked[0]]
-    lead = 1.0 - fit.residual_m / max(fits[ranked[1]].residual_m, 1e-9)
+    lead = abs(1.0 - fit.residual_m / max(fits[ranked[1]].residual_m, 1e-9))
     tolerance = max(c.max_residual_m, c.max_residual_fraction * float(body.max()))
     quality = _margin(fit.residual_m, tolerance, above=False)
     features.update(fit_lead=lead, fit_quality=quality)
@@ -365,10 +389,11 @@ def classify_shape(
     if float(axes.max()) > c.round_max_diameter_m:
         return ShapeCategory(UNKNOWN, 0.0, best, axes, "a round object too large", fits, features)
     ratio = float(axes.min() / axes.max())
-    features["axis_ratio"] = ratio
+    sphere = fit_primitive("sphere", q, c.loss_scale_m, c.inlier_m)
+    fits["sphere"] = sphere
+    sphere_excess = sphere.residual_m / max(fit.residual_m, 1e-9)
+    features.update(axis_ratio=ratio, sphere_excess=sphere_excess)
     if ratio >= c.sphere_min_axis_ratio:
-        sphere = fit_primitive("sphere", q, c.loss_scale_m, c.inlier_m)
-        fits["sphere"] = sphere
         confidence = min(fit_confidence, 4.0 * _margin(ratio, c.sphere_min_axis_ratio, above=True) + 0.3)
         return _decided("ball", confidence, "sphere", sphere.size_m, "a sphere", fits, features, c)
     confidence = min(fit_confidence, 4.0 * _margin(ratio, c.sphere_min_axis_ratio, above=False) + 0.3)
