@@ -42,6 +42,8 @@ class PrimitiveFit:
             cylinder, (x, y, z) for a box or an ellipsoid, (d, d, d) for a sphere.
         residual_m: robust scale of the points' distances to the surface (1.4826 · median |d|).
         inlier_share: share of the points within ``inlier_m`` of the surface.
+        p90_m: 90th percentile of the points' distances to the surface (an irregular object's lobes
+            stand off it where a noisy regular one's points do not).
     """
 
     primitive: str
@@ -50,6 +52,7 @@ class PrimitiveFit:
     size_m: FloatArray
     residual_m: float
     inlier_share: float
+    p90_m: float
 
 
 def _rot(yaw: float) -> FloatArray:
@@ -157,8 +160,9 @@ def footprint_rectangle(points: FloatArray) -> tuple[FloatArray, float, FloatArr
     return np.array([cx, cy], dtype=float), math.radians(angle_deg), np.array([w, h], dtype=float)
 
 
-def _robust(d: FloatArray, inlier_m: float) -> tuple[float, float]:
-    return float(1.4826 * np.median(np.abs(d))), float(np.mean(np.abs(d) < inlier_m))
+def _robust(d: FloatArray, inlier_m: float) -> tuple[float, float, float]:
+    a = np.abs(d)
+    return float(1.4826 * np.median(a)), float(np.mean(a < inlier_m)), float(np.percentile(a, 90))
 
 
 def _start(primitive: str, p: FloatArray) -> tuple[FloatArray, FloatArray, list[int]]:
@@ -250,5 +254,5 @@ def fit_primitive(
         ftol=FTOL,
     )
     yaw, size = _size(primitive, res.x)
-    scale, share = _robust(distance(p, res.x)[0], inlier_m)
-    return PrimitiveFit(primitive, np.array(res.x[:2]), yaw, size, scale, share)
+    scale, share, p90 = _robust(distance(p, res.x)[0], inlier_m)
+    return PrimitiveFit(primitive, np.array(res.x[:2]), yaw, size, scale, share, p90)

@@ -94,10 +94,16 @@ class ShapeCategoryConfig:
         max_residual_m: a fit whose robust residual exceeds this (or ``max_residual_fraction`` of
             the object's width, whichever is larger) does not fit: an irregular object is "unknown".
         max_residual_fraction: see ``max_residual_m``.
+        min_inlier_share: and a fit holding less than this share of the points within ``inlier_m``
+            does not fit either (a lumpy object's lobes stand off any primitive; the paper's objects
+            seen whole hold 0.8 or more, 0.93 or more in nine views of ten).
         rim_band_m: the top band of a can or cup is at least this thick (3 x the depth noise).
         ring_max_roughness: the top band is a ring when its points lie this close to one circle
             (robust radial spread / radius); a filled top face scores 0.25 or more, a rim below 0.1.
         ring_max_fill: and when at most this share of its points lie inside 0.7 of the radius.
+        open_max_roughness: a top band with nothing inside 0.7 of its radius and its points this
+            close to a circle is open (a thick ring, a bowl's rim); a can or a box is never open, a
+            bottle's cap may look it (its side shows in the band).
         cup_min_depth_ratio: a cup is at least this tall for its rim's diameter (bowls are not).
         cup_diameter_m: rim diameters a cup may have.
         cap_band_fraction: the cap is the points in this top share of the height.
@@ -132,9 +138,11 @@ class ShapeCategoryConfig:
     inlier_m: float = 0.006
     max_residual_m: float = 0.006
     max_residual_fraction: float = 0.08
+    min_inlier_share: float = 0.8
     rim_band_m: float = 0.008
     ring_max_roughness: float = 0.12
     ring_max_fill: float = 0.1
+    open_max_roughness: float = 0.25
     cup_min_depth_ratio: float = 0.4
     cup_diameter_m: tuple[float, float] = (0.04, 0.15)
     cap_band_fraction: float = 0.15
@@ -314,7 +322,10 @@ def classify_shape(
             top_rectangularity=area / max(w * l, 1e-12),
             top_circularity=area / max(math.pi * rad * rad, 1e-12),
         )
-    if roughness < c.ring_max_roughness and fill < c.ring_max_fill:
+    # Nothing high inside the top band: the top is open (a cup, a bowl, a ring), not a can's or box's.
+    open_top = fill < c.ring_max_fill and roughness < c.open_max_roughness
+    features["open_top"] = float(open_top)
+    if open_top and roughness < c.ring_max_roughness:
         size = np.array([rim_diameter, rim_diameter, height])
         deep = height >= c.cup_min_depth_ratio * rim_diameter
         if deep and _in(rim_diameter, c.cup_diameter_m):
@@ -324,7 +335,6 @@ def classify_shape(
                 1.0,
             )
             return _decided("cup", confidence, "open cylinder", size, "an open rim", {}, features, c)
-        return ShapeCategory(UNKNOWN, 0.0, "open cylinder", size, "an open rim, not a cup's", {}, features)
     # The cap: the top band of a bottle is its cap, narrower than the body.
     cap = p[p[:, 2] > height - max(c.cap_band_fraction * height, c.rim_band_m)]
     cap_fraction = float(robust_extent(cap[:, :2]).max()) / max(float(body.max()), 1e-6)
@@ -333,6 +343,8 @@ def classify_shape(
     fits = {k: fit_primitive(k, q, c.loss_scale_m, c.inlier_m) for k in ("cylinder", "box", "ellipsoid")}
     for k, f in fits.items():
         features[f"residual_{k}_m"] = f.residual_m
+        features[f"p90_{k}_m"] = f.p90_m
+        features[f"inliers_{k}"] = f.inlier_share
     ranked = sorted(("cylinder", "box", "ellipsoid"), key=lambda k: fits[k].residual_m)
     # Seen from straight above, a top face fits a cylinder as well as a box (no side shows which);
     # its outline does: a rectangle fills its smallest box, a disc only pi/4 of it.
@@ -352,7 +364,9 @@ def classify_shape(
         return _decided(
             "bottle", confidence, "capped body", fits["box"].size_m, "a body with a cap", fits, features, c
         )
-    if fit.residual_m > tolerance:
+    if open_top:
+        return ShapeCategory(UNKNOWN, 0.0, best, fit.size_m, "an open top, no cup's", fits, features)
+    if fit.residual_m > tolerance or fit.inlier_share < c.min_inlier_share:
         return ShapeCategory(UNKNOWN, 0.0, best, fit.size_m, "no primitive fits", fits, features)
     fit_confidence = min(2.0 * lead + 0.3, 0.5 * quality + 0.5)
     if best == "cylinder":
