@@ -31,24 +31,48 @@ def _view(scenario: str):
         frame = scene.world.camera.capture()
         lo, hi = scene.world.cell.belt_roi()
         truth = filter_contained(filter_belt_roi(frame, scene.segmenter.segment(frame), lo, hi))
-        return frame, [t.mask for t in truth], scene.world.cell.belt
+        return frame, [t.mask for t in truth], scene.world.cell.belt, [t.category for t in truth]
+
+
+def _iou(a, b):
+    return (a & b).sum() / (a | b).sum()
 
 
 def _best_iou(mask, detections):
-    return max(((mask & d.mask).sum() / (mask | d.mask).sum() for d in detections), default=0.0)
+    return max((_iou(mask, d.mask) for d in detections), default=0.0)
 
 
-def test_objects_apart_on_the_belt_are_one_detection_each():
-    frame, truth, belt = _view("P2-C3-A3")
+def _best(mask, detections):
+    return max(detections, key=lambda d: _iou(mask, d.mask))
+
+
+def test_objects_apart_on_the_belt_are_one_detection_each_with_their_category():
+    """P2-C3-A3: a bottle, a block and a can, each named from its shape alone."""
+    frame, truth, belt, categories = _view("P2-C3-A3")
     detections = GeometricSegmenter(belt).segment(frame)
     assert len(detections) == len(truth) == 3
     assert all(_best_iou(m, detections) > 0.8 for m in truth)
-    assert all(d.category == UNKNOWN_CATEGORY and 0.0 <= d.confidence <= 1.0 for d in detections)
+    assert sorted(categories) == ["block", "bottle", "can"]
+    assert [_best(m, detections).category for m in truth] == categories
+    assert all(0.0 <= d.confidence <= 1.0 for d in detections)
     assert frame.instance_ids is not None  # the twin's ids exist, and the segmenter never reads them
+    unnamed = GeometricSegmenter(belt, GeometricSegmenterConfig(shape=None)).segment(frame)
+    assert [d.category for d in unnamed] == [UNKNOWN_CATEGORY] * 3
+
+
+def test_a_bottles_cap_stays_with_its_bottle():
+    """P1-C3-A1: three bottles. The concave seam at each neck cuts its neck and cap off; the piece
+    standing on the body's top, inside its footprint, is joined back to it."""
+    frame, truth, belt, categories = _view("P1-C3-A1")
+    joined = GeometricSegmenter(belt).segment(frame)
+    apart = GeometricSegmenter(belt, GeometricSegmenterConfig(on_top_share=0.0)).segment(frame)
+    assert len(truth) == len(joined) == 3 and len(apart) > 3
+    assert all(_best_iou(m, joined) > 0.85 for m in truth)
+    assert [d.category for d in joined] == ["bottle"] * 3 == categories
 
 
 def test_the_foreground_is_what_stands_on_the_belt():
-    frame, truth, belt = _view("P3-C2-A10")
+    frame, truth, belt, _ = _view("P3-C2-A10")
     fg = GeometricSegmenter(belt).foreground(frame)
     objects = np.logical_or.reduce(truth)
     assert (fg & objects).sum() / objects.sum() > 0.9
@@ -57,7 +81,7 @@ def test_the_foreground_is_what_stands_on_the_belt():
 
 def test_touching_objects_of_different_heights_are_cut_at_their_seam():
     """P3-C2-A10: five objects, several touching; each comes out as its own piece."""
-    frame, truth, belt = _view("P3-C2-A10")
+    frame, truth, belt, _ = _view("P3-C2-A10")
     detections = GeometricSegmenter(belt).segment(frame)
     assert len(detections) == len(truth)
     assert np.median([_best_iou(m, detections) for m in truth]) > 0.8
@@ -68,3 +92,5 @@ def test_bad_configs_are_refused():
         GeometricSegmenterConfig(min_height_m=0.5, max_height_m=0.3)
     with pytest.raises(ConfigError, match="depth_jump_m"):
         GeometricSegmenterConfig(depth_jump_m=0.0)
+    with pytest.raises(ConfigError, match="on_top_share"):
+        GeometricSegmenterConfig(on_top_share=1.5)

@@ -32,7 +32,6 @@ from numpy.typing import NDArray
 
 from beltgrasp.cell import BeltConfig
 from beltgrasp.errors import ConfigError
-from beltgrasp.geometry.se3 import transform_points
 from beltgrasp.interfaces import RGBDFrame
 from beltgrasp.perception.segmentation import Detection
 from beltgrasp.perception.shape_category import ShapeCategoryConfig, classify_shape
@@ -108,14 +107,21 @@ class GeometricSegmenterConfig:
 
 
 def _world_points(frame: RGBDFrame) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
-    """World points (h, w, 3) of every pixel, and where depth is valid."""
+    """World points (h, w, 3) of every pixel, and where depth is valid.
+
+    The rotation is applied coordinate by coordinate: a (n, 3) @ (3, 3) product goes through BLAS,
+    whose threads took 0.09 s of CPU (0.25 s wall) per 640 x 480 frame on the shared 2-core machine,
+    against 0.004 s this way.
+    """
     k = frame.intrinsics
     depth = np.asarray(frame.depth_m, dtype=float)
     valid = np.isfinite(depth) & (depth > 0.0)
     v, u = np.mgrid[0 : depth.shape[0], 0 : depth.shape[1]]
     z = np.where(valid, depth, 0.0)
-    cam = np.stack([(u - k.cx_px) / k.fx_px * z, (v - k.cy_px) / k.fy_px * z, z], axis=-1)
-    world = transform_points(frame.T_world_camera, cam.reshape(-1, 3)).reshape(cam.shape)
+    x = (u - k.cx_px) / k.fx_px * z
+    y = (v - k.cy_px) / k.fy_px * z
+    T = np.asarray(frame.T_world_camera, dtype=float)
+    world = np.stack([T[i, 0] * x + T[i, 1] * y + T[i, 2] * z + T[i, 3] for i in range(3)], axis=-1)
     return world, valid
 
 

@@ -55,14 +55,21 @@ class PrimitiveFit:
     p90_m: float
 
 
-def _rot(yaw: float) -> FloatArray:
-    c, s = math.cos(yaw), math.sin(yaw)
-    return np.array([[c, -s], [s, c]])
-
-
 def _local_xy(points: FloatArray, cx: float, cy: float, yaw: float) -> FloatArray:
-    """Points' x-y in the primitive's frame (n, 2)."""
-    return (points[:, :2] - np.array([cx, cy])) @ _rot(yaw)
+    """Points' x-y in the primitive's frame (n, 2): turned by -yaw about its centre.
+
+    Written out rather than as a product with a 2 x 2 matrix: BLAS's threads cost more than the
+    arithmetic on a few hundred points (here, on a shared 2-core machine).
+    """
+    c, s = math.cos(yaw), math.sin(yaw)
+    dx, dy = points[:, 0] - cx, points[:, 1] - cy
+    return np.column_stack([c * dx + s * dy, c * dy - s * dx])
+
+
+def _to_plane(g: FloatArray, yaw: float) -> FloatArray:
+    """A gradient (n, 2) in the primitive's frame turned back by +yaw into the plane's."""
+    c, s = math.cos(yaw), math.sin(yaw)
+    return np.column_stack([c * g[:, 0] - s * g[:, 1], s * g[:, 0] + c * g[:, 1]])
 
 
 def _capped(d: FloatArray) -> tuple[FloatArray, FloatArray]:
@@ -107,7 +114,7 @@ def box_distance(points: FloatArray, params: FloatArray) -> tuple[FloatArray, Fl
     )
     gs = g[:, :2] * np.sign(local)  # d dist / d local
     jac = np.empty((len(points), 6))
-    jac[:, :2] = -gs @ _rot(yaw).T
+    jac[:, :2] = -_to_plane(gs, yaw)
     jac[:, 2] = gs[:, 0] * local[:, 1] - gs[:, 1] * local[:, 0]
     jac[:, 3] = -0.5 * g[:, 0]
     jac[:, 4] = -0.5 * g[:, 1]
@@ -145,7 +152,7 @@ def ellipsoid_distance(points: FloatArray, params: FloatArray) -> tuple[FloatArr
     g_local = local / norm[:, None] * (1.0 - 1.0 / k)[:, None] + coef * u / axes
     g_axes = -coef * u * u / axes
     jac = np.empty((len(points), 6))
-    jac[:, :2] = -g_local[:, :2] @ _rot(yaw).T
+    jac[:, :2] = -_to_plane(g_local[:, :2], yaw)
     jac[:, 2] = g_local[:, 0] * local[:, 1] - g_local[:, 1] * local[:, 0]
     jac[:, 3] = g_axes[:, 0]
     jac[:, 4] = g_axes[:, 1]
