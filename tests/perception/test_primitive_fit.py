@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import trimesh
+from shape_views import global_view, object_points
 
 from beltgrasp.objects.shapes import box_parts, can_parts, ellipsoid_parts, sphere_parts
 from beltgrasp.perception.primitive_fit import (
@@ -15,9 +16,8 @@ from beltgrasp.perception.primitive_fit import (
     fit_primitive,
     sphere_distance,
 )
-from beltgrasp.perception.shape_category import ShapeCategoryConfig, clean_points
-
-from shape_views import global_view, object_points
+from beltgrasp.perception.shape_category_config import ShapeCategoryConfig
+from beltgrasp.perception.shape_cues import clean_points
 
 DISTANCES = {
     "cylinder": (cylinder_distance, [0.01, -0.01, 0.04, 0.08]),

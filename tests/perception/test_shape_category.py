@@ -77,7 +77,6 @@ def test_builtin_models_in_the_global_view_read_as_their_category() -> None:
             assert s.primitive != "none" and np.all(s.size_m > 0.0)
 
 
-@pytest.mark.slow
 def test_builtin_models_seen_from_straight_above_read_as_their_category() -> None:
     _, target = global_view()
     exact, related, other_ok = _shares(_classify_all(topdown_at(target), target))

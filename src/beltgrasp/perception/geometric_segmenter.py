@@ -9,12 +9,19 @@ footprint. The depth is smoothed inside them, and they are cut apart:
   faces of one convex object meet in ridges (the convexity rule of LCCP, Stein et al. 2014).
 
 Each connected piece large enough is one instance, and the cut pixels go back to the pieces they touch.
+A piece that stands on a touching piece (inside its footprint, above its top) is joined to it: a
+bottle's neck meets its shoulder in a valley, and the seam cut its neck and cap off.
+
+Each piece's category is read from its shape (:func:`~beltgrasp.perception.shape_category.classify_shape`:
+upright primitives fitted to its points, and a table of the paper's categories by primitive and
+size), or is "unknown" when nothing fits; for "unknown" the pre-screen ranks database models by shape
+alone.
 
 Its limits, on purpose written down: objects that touch with no valley between them (two boxes of one
-height side by side, seen from above) stay one instance; a textured object is not split (colour is not
+height side by side, seen from above) stay one instance, and such a piece is named from the shape of
+the two together (two cans side by side read as a box); a textured object is not split (colour is not
 used); the thresholds were set on a few views in the twin (``benchmarks/segmentation.py`` measures it
-on all 150). The category is "unknown", so the pre-screen ranks database models by shape
-alone (:func:`~beltgrasp.matching.prescreen_categories.category_distance` is 1 for every model).
+on all 150); an object lying on top of another would be joined to it.
 
 The confidence ``S_c`` says how clearly a piece stands apart: the fraction of its boundary that borders
 the belt (or nothing), rather than a neighbour across a depth jump.
@@ -66,7 +73,8 @@ class GeometricSegmenterConfig:
         on_top_share: a piece this share of whose points lie inside a touching piece's footprint
             (its points' x-y convex hull), all above that piece's top, is part of it: the neck and cap
             of a bottle, which the concave seam at the neck cuts off; 0 turns the merge off.
-            Measured on the 150 global views with D435 depth: (filled in below).
+            Measured on the 150 global views with D435 depth: the views with the count right went
+            from 39% to 47%, the median matched IoU from 0.83 to 0.86.
         on_top_tolerance_m: "above the top": the piece's 10th-percentile height is at least the
             other's 90th-percentile height minus this.
         shape: how each piece's category is read from its shape
