@@ -9,13 +9,20 @@ footprint. The depth is smoothed inside them, and they are cut apart:
   faces of one convex object meet in ridges (the convexity rule of LCCP, Stein et al. 2014).
 
 Each connected piece large enough is one instance, and the cut pixels go back to the pieces they touch.
+A piece that stands on a touching piece (inside its footprint, above its top) is joined to it: a
+bottle's neck meets its shoulder in a valley, and the seam cut its neck and cap off.
+
+Each piece's category is read from its shape (:func:`~beltgrasp.perception.shape_category.classify_shape`:
+upright primitives fitted to its points, and a table of the paper's categories by primitive and
+size), or is "unknown" when nothing fits; for "unknown" the pre-screen ranks database models by shape
+alone.
 
 Its limits, on purpose written down: objects that touch with no valley between them (two boxes of one
-height side by side, seen from above) stay one instance; a textured object is not split (colour is not
+height side by side, seen from above) stay one instance, and such a piece is named from the shape of
+the two together (two cans side by side read as a box); a textured object is not split (colour is not
 used); the thresholds were set on a few views in the twin (``benchmarks/segmentation.py`` measures it
-on all 150). The category is "unknown", so the pre-screen ranks every database model by shape
-alone, with no category restriction or penalty
-(:func:`~beltgrasp.matching.prescreen_categories.category_pool`).
+on all 150); an object lying on top of another is joined to it. Each piece's category comes from a
+primitive fit to its points (:mod:`.shape_category`), or is "unknown".
 
 The confidence ``S_c`` says how clearly a piece stands apart: the fraction of its boundary that borders
 the belt (or nothing), rather than a neighbour across a depth jump.
@@ -28,14 +35,15 @@ from dataclasses import dataclass, field
 
 import cv2
 import numpy as np
+import shapely
 from numpy.typing import NDArray
 
 from beltgrasp.cell import BeltConfig
 from beltgrasp.errors import ConfigError
-from beltgrasp.geometry.se3 import transform_points
 from beltgrasp.interfaces import RGBDFrame
 from beltgrasp.perception.footprint_segmentation import FootprintConfig, HeightMap, split_footprint
 from beltgrasp.perception.segmentation import Detection
+from beltgrasp.perception.shape_category import ShapeCategoryConfig, classify_shape
 
 UNKNOWN_CATEGORY = "unknown"
 
@@ -70,6 +78,16 @@ class GeometricSegmenterConfig:
             from 37% to 35% (more over-splits of P2 and P3 than fixed merges of P1).
         neck_fraction: the split's seeds are where the piece is thicker than this share of its
             thickest (the distance to its rim), so a neck between two cores parts them.
+        on_top_share: (the image method) a piece this share of whose points lie inside a touching piece's footprint
+            (its points' x-y convex hull), all above that piece's top, is part of it: the neck and cap
+            of a bottle, which the concave seam at the neck cuts off; 0 turns the merge off.
+            Measured on the 150 global views with D435 depth: the views with the count right went
+            from 39% to 47%, the median matched IoU from 0.83 to 0.86.
+        on_top_tolerance_m: "above the top": the piece's 10th-percentile height is at least the
+            other's 90th-percentile height minus this.
+        shape: how each piece's category is read from its shape
+            (:func:`~beltgrasp.perception.shape_category.classify_shape`); None labels every piece
+            "unknown".
     """
 
     min_height_m: float = 0.008
@@ -85,6 +103,9 @@ class GeometricSegmenterConfig:
     neck_fraction: float = 0.5
     method: str = "footprint"
     footprint: FootprintConfig = field(default_factory=FootprintConfig)
+    on_top_share: float = 0.8
+    on_top_tolerance_m: float = 0.01
+    shape: ShapeCategoryConfig | None = field(default_factory=ShapeCategoryConfig)
 
     def __post_init__(self) -> None:
         for name in ("min_height_m", "max_height_m", "depth_jump_m"):
@@ -101,19 +122,28 @@ class GeometricSegmenterConfig:
             raise ConfigError(
                 f"GeometricSegmenterConfig.method must be 'footprint' or 'image', got {self.method!r}"
             )
+        if not 0.0 <= self.on_top_share <= 1.0 or self.on_top_tolerance_m < 0.0:
+            raise ConfigError("GeometricSegmenterConfig: on_top_share in [0, 1], on_top_tolerance_m >= 0")
         if self.belt_margin_m < 0.0 or self.depth_jump_fraction < 0.0 or self.min_pixels < 1:
             raise ConfigError("GeometricSegmenterConfig: margins and fractions must be >= 0, min_pixels >= 1")
 
 
 def _world_points(frame: RGBDFrame) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
-    """World points (h, w, 3) of every pixel, and where depth is valid."""
+    """World points (h, w, 3) of every pixel, and where depth is valid.
+
+    The rotation is applied coordinate by coordinate: a (n, 3) @ (3, 3) product goes through BLAS,
+    whose threads took 0.09 s of CPU (0.25 s wall) per 640 x 480 frame on the shared 2-core machine,
+    against 0.004 s this way.
+    """
     k = frame.intrinsics
     depth = np.asarray(frame.depth_m, dtype=float)
     valid = np.isfinite(depth) & (depth > 0.0)
     v, u = np.mgrid[0 : depth.shape[0], 0 : depth.shape[1]]
     z = np.where(valid, depth, 0.0)
-    cam = np.stack([(u - k.cx_px) / k.fx_px * z, (v - k.cy_px) / k.fy_px * z, z], axis=-1)
-    world = transform_points(frame.T_world_camera, cam.reshape(-1, 3)).reshape(cam.shape)
+    x = (u - k.cx_px) / k.fx_px * z
+    y = (v - k.cy_px) / k.fy_px * z
+    T = np.asarray(frame.T_world_camera, dtype=float)
+    world = np.stack([T[i, 0] * x + T[i, 1] * y + T[i, 2] * z + T[i, 3] for i in range(3)], axis=-1)
     return world, valid
 
 
@@ -131,8 +161,10 @@ class GeometricSegmenter:
 
     def foreground(self, frame: RGBDFrame) -> NDArray[np.bool_]:
         """Pixels whose points stand on the belt, between the height bounds."""
+        return self._foreground(*_world_points(frame))
+
+    def _foreground(self, world: NDArray[np.float64], valid: NDArray[np.bool_]) -> NDArray[np.bool_]:
         c = self.config
-        world, valid = _world_points(frame)
         height = world[..., 2] - self.belt.top_z_m
         on_belt = self.belt.contains_xy(world.reshape(-1, 3), margin_m=c.belt_margin_m).reshape(valid.shape)
         return valid & on_belt & (height > c.min_height_m) & (height < c.max_height_m)
@@ -227,7 +259,11 @@ class GeometricSegmenter:
     def segment(self, frame: RGBDFrame) -> list[Detection]:
         """One detection per object found (by ``config.method``), largest first."""
         c = self.config
-        labels = self.footprint_labels(frame) if c.method == "footprint" else self.image_labels(frame)
+        world, valid = _world_points(frame)
+        if c.method == "footprint":
+            labels = self.footprint_labels(world, self._foreground(world, valid))
+        else:
+            labels = self.image_labels(frame)
         kernel = np.ones((3, 3), np.uint8)
         detections = []
         for label in np.unique(labels[labels > 0]):
@@ -237,19 +273,17 @@ class GeometricSegmenter:
             against_others = rim & (labels > 0)
             confidence = 1.0 - int(against_others.sum()) / max(int(rim.sum()), 1)
             if mask.sum() >= c.min_pixels:
-                detections.append(
-                    Detection.from_mask(mask, UNKNOWN_CATEGORY, float(np.clip(confidence, 0.0, 1.0)))
-                )
+                category = self.category_of(mask, world, valid)
+                detections.append(Detection.from_mask(mask, category, float(np.clip(confidence, 0.0, 1.0))))
         detections.sort(key=lambda d: -d.n_pixels)
         return detections
 
-    def footprint_labels(self, frame: RGBDFrame) -> NDArray[np.int32]:
-        """Pixel labels from the clutter's footprint on the belt (:mod:`.footprint_segmentation`)."""
-        fg = self.foreground(frame)
+    def footprint_labels(self, world: NDArray[np.float64], fg: NDArray[np.bool_]) -> NDArray[np.int32]:
+        """Pixel labels from the clutter's footprint on the belt (:mod:`.footprint_segmentation`), given
+        each pixel's world point and the foreground."""
         labels = np.zeros(fg.shape, np.int32)
         if not fg.any():
             return labels
-        world, _ = _world_points(frame)
         height_map = HeightMap(world[fg], self.belt.top_z_m, self.config.footprint)
         labels[fg] = height_map.labels_of_points(split_footprint(height_map))
         return labels
@@ -257,7 +291,8 @@ class GeometricSegmenter:
     def image_labels(self, frame: RGBDFrame) -> NDArray[np.int32]:
         """Pixel labels from cuts in the image: depth jumps and concave seams, necks if asked."""
         c = self.config
-        fg = self.foreground(frame)
+        world, valid = _world_points(frame)
+        fg = self._foreground(world, valid)
         smooth = self.smoothed_depth(frame, fg)
         cuts = self.depth_edges(smooth) | self.concave_seams(frame, fg)
         count, found = cv2.connectedComponents((fg & ~cuts).astype(np.uint8), connectivity=4)
@@ -275,7 +310,55 @@ class GeometricSegmenter:
                 break
             grown = cv2.dilate(labels.astype(np.float32), kernel).astype(labels.dtype)
             labels = np.where(free, grown, labels)
-        return self.split_at_necks(labels, frame.rgb)
+        labels = self.split_at_necks(labels, frame.rgb)
+        return self.merge_pieces_on_top(labels, world)
+
+    def category_of(
+        self, mask: NDArray[np.bool_], world: NDArray[np.float64], valid: NDArray[np.bool_]
+    ) -> str:
+        """The piece's category from its shape, or "unknown" (the mask is eroded by a pixel first: the
+        pixels on a silhouette mix the depths of both sides)."""
+        if self.config.shape is None:
+            return UNKNOWN_CATEGORY
+        inner = cv2.erode(mask.astype(np.uint8), np.ones((3, 3), np.uint8)).astype(bool) & valid
+        return classify_shape(world[inner], self.belt.top_z_m, self.config.shape).category
+
+    def merge_pieces_on_top(self, labels: NDArray[np.int32], world: NDArray[np.float64]) -> NDArray[np.int32]:
+        """Pieces that stand on a touching piece (inside its footprint, above its top) joined to it.
+
+        Args:
+            labels: piece per pixel (h, w), 0 for none.
+            world: each pixel's world point (h, w, 3).
+        """
+        c = self.config
+        if c.on_top_share <= 0.0:
+            return labels
+        out = labels.copy()
+        kernel = np.ones((3, 3), np.uint8)
+        merged = True
+        while merged:
+            merged = False
+            ids = [int(v) for v in np.unique(out[out > 0])]
+            points = {k: world[out == k] for k in ids}
+            order = sorted(ids, key=lambda k: len(points[k]))
+            for small in order:
+                mask = (out == small).astype(np.uint8)
+                rim = cv2.dilate(mask, kernel, iterations=2).astype(bool) & (out > 0) & (out != small)
+                low = float(np.percentile(points[small][:, 2], 10))
+                for big in (int(v) for v in np.unique(out[rim])):
+                    if len(points[big]) <= len(points[small]):
+                        continue
+                    if low < float(np.percentile(points[big][:, 2], 90)) - c.on_top_tolerance_m:
+                        continue
+                    hull = shapely.MultiPoint(points[big][:, :2]).convex_hull
+                    inside = shapely.contains_xy(hull, points[small][:, 0], points[small][:, 1])
+                    if float(np.mean(inside)) >= c.on_top_share:
+                        out[out == small] = big
+                        merged = True
+                        break
+                if merged:
+                    break
+        return out
 
     def split_at_necks(self, labels: NDArray[np.int32], rgb: NDArray[np.uint8]) -> NDArray[np.int32]:
         """Pieces that are far from convex, split by a watershed from their thick cores (OpenCV's
