@@ -78,8 +78,9 @@ class GeometricSegmenterConfig:
             from 37% to 35% (more over-splits of P2 and P3 than fixed merges of P1).
         neck_fraction: the split's seeds are where the piece is thicker than this share of its
             thickest (the distance to its rim), so a neck between two cores parts them.
-        on_top_share: (the image method) a piece this share of whose points lie inside a touching piece's footprint
-            (its points' x-y convex hull), all above that piece's top, is part of it: the neck and cap
+        on_top_share: (the image method) a piece this share of whose points lie inside a touching
+            piece's footprint (its points' x-y convex hull), all above that piece's top, is part of it:
+            the neck and cap
             of a bottle, which the concave seam at the neck cuts off; 0 turns the merge off.
             Measured on the 150 global views with D435 depth: the views with the count right went
             from 39% to 47%, the median matched IoU from 0.83 to 0.86.
