@@ -93,8 +93,10 @@ def matched_pairs(truth: list[np.ndarray], found: list[np.ndarray]) -> tuple[lis
 def summary(rows: list[dict[str, Any]], most_common: str) -> dict[str, Any]:
     ious = np.concatenate([r["ious"] for r in rows]) if rows else np.zeros(0)
     times = np.array([r["seconds"] for r in rows])
+    # A true instance without a matched partner (none, or one overlapping it by less than MATCH_IOU)
+    # has no category said for it.
     pairs = [
-        (true, said)
+        (true, said if iou >= MATCH_IOU else "none")
         for r in rows
         for true, said, iou in zip(r["truth_categories"], r["categories"], r["ious"], strict=True)
     ]
