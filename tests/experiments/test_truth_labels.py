@@ -50,5 +50,7 @@ def test_an_episode_segmented_from_rgbd_alone():
     ep = run_episode("P2-C3-A3", 5.5, open_database("builtin"), None, None, 0, settings)
     assert ep["error"] is None
     assert ep["targets"] == 2 and ep["performed"] >= 1
-    assert all(m["category"] == "unknown" for m in ep["matches"])
+    # Categories come from the pieces' shapes (or "unknown"), never from the simulator.
+    named = {"can", "box", "bottle", "cup", "fruit", "ball", "block", "unknown"}
+    assert all(m["category"] in named for m in ep["matches"]), [m["category"] for m in ep["matches"]]
     assert all(m["instance_index"] is not None for m in ep["matches"]), "the judge knows each piece"

@@ -67,7 +67,7 @@ def test_box_labelled_round_object_gets_only_box_like_candidates(
     ranked as the old ranking ranks them among themselves."""
     _, cloud = _seen(database, "017_orange", "box", render_frame)
     old = OfflinePreScreener(database, OfflineConfig(restrict_to_category=False), belt_z_m=0.0)
-    new = OfflinePreScreener(database, belt_z_m=0.0)
+    new = OfflinePreScreener(database, OfflineConfig(restrict_to_category=True), belt_z_m=0.0)
     assert database.category_of(old.candidates("box", 5, cloud)[0]) in ROUND  # the test can fail
     ids = new.candidates("box", 5, cloud)
     assert len(ids) == 5
@@ -114,7 +114,7 @@ def test_fallback_to_another_category_is_logged_and_recorded(
     frame, cloud = _seen(database, "009_gelatin_box", "box", render_frame)
     pool = category_pool(no_boxes, "box")
     assert pool.fallback and pool.ids == no_boxes.ids() and pool.in_category == 0
-    pre = OfflinePreScreener(no_boxes, belt_z_m=0.0)
+    pre = OfflinePreScreener(no_boxes, OfflineConfig(restrict_to_category=True), belt_z_m=0.0)
     shape_only = OfflinePreScreener(
         no_boxes, OfflineConfig(restrict_to_category=False, category_weight=0.0), belt_z_m=0.0
     ).scores("box", cloud)
@@ -136,7 +136,12 @@ def test_fallback_to_another_category_is_logged_and_recorded(
     caplog.clear()
     with caplog.at_level(logging.WARNING, logger="beltgrasp.matching.matcher"):
         (ok,) = match_objects(
-            frame, [cloud], database, OfflinePreScreener(database, belt_z_m=0.0), config, belt_z_m=0.0
+            frame,
+            [cloud],
+            database,
+            OfflinePreScreener(database, OfflineConfig(restrict_to_category=True), belt_z_m=0.0),
+            config,
+            belt_z_m=0.0,
         )
     assert ok.ok and not ok.category_fallback and ok.category_note is None
     assert ok.category_relation in ("same", "related") and ok.reference_category in BOX_LIKE

@@ -75,8 +75,12 @@ class OfflineConfig:
         view_distance_m: distance of the virtual camera from the model's centre.
         restrict_to_category: rank only the models of the object's or a related category
             (:func:`~beltgrasp.matching.prescreen_categories.category_pool`). False ranks every model
-            with the category only as a penalty: the ranking before issue 15, kept as the baseline
-            ``benchmarks/matching.py`` measures against.
+            with the category only as a penalty: the ranking before issue 15, and still the default.
+            The restriction puts 55 of 58 YCB references in category (41 without), but the grasps
+            transferred from the in-category references are fewer: 0.34 valid against 0.38 on the
+            YCB scans, and in the built-in P1-C1-A1 the cans' references (007_tuna_fish_can at x1.36)
+            left 12, 0 and 0 usable grasps where 061_foam_brick gave 36, 38 and 50, so a closed-loop
+            episode there found no feasible grasp. It stays opt-in until the transfer is mended.
         category_weight: weight of the category distance (0 same, 0.5 related, 1 other or unknown)
             against the shape distance (sum of absolute log ratios of the three extents, after
             removing a common scale). Within a restricted pool it puts the same category a little
@@ -92,7 +96,7 @@ class OfflineConfig:
     elevations_deg: tuple[float, ...] = (20.0, 35.0, 50.0, 65.0, 80.0)
     azimuths: int = 8
     view_distance_m: float = 0.8
-    restrict_to_category: bool = True
+    restrict_to_category: bool = False
     category_weight: float = 0.3
     size_weight: float = 1.0
     max_scale_ratio: float = 1.6
