@@ -95,9 +95,14 @@ def hand_at_width(gripper: GripperSpec, width_m: float, flange_boxes: Sequence[B
     return Hand(tuple(names), centres, half, np.asarray(gripper.T_flange_tcp, dtype=float))
 
 
+def hand_corners_tcp(hand: Hand) -> FloatArray:
+    """The corners (B·8, 3) of the hand's (ungrown) boxes in the TCP frame."""
+    return np.asarray((hand.centres[:, None, :] + _CORNERS[None] * hand.half[:, None, :]).reshape(-1, 3))
+
+
 def _hand_corners(T_world_tcp: FloatArray, hand: Hand) -> FloatArray:
     """World corners (S, B·8, 3) of the hand's (ungrown) boxes."""
-    corners = (hand.centres[:, None, :] + _CORNERS[None] * hand.half[:, None, :]).reshape(-1, 3)
+    corners = hand_corners_tcp(hand)
     return np.asarray(np.einsum("sij,cj->sci", T_world_tcp[:, :3, :3], corners) + T_world_tcp[:, None, :3, 3])
 
 

@@ -265,6 +265,23 @@ def choose_grasp(
     return int(idx[best])
 
 
+def _nearest_untried(
+    check: FeasibleGrasps,
+    feasible: NDArray[np.bool_],
+    blocked_before: set[int],
+    q_current_rad: NDArray[np.float64],
+    max_distance_rad: float,
+) -> int | None:
+    """The nearest feasible grasp not blocked at an earlier state; else the nearest feasible one."""
+    fresh = feasible.copy()
+    fresh[[i for i in blocked_before if i < len(fresh)]] = False
+    for mask in (fresh, feasible):
+        best = choose_grasp(FeasibleGrasps(check.grasps, mask, check.q_rad), q_current_rad, max_distance_rad)
+        if best is not None:
+            return best
+    return None
+
+
 def grasp_moving_object(
     name: str,
     motion: MotionModel,
@@ -314,6 +331,9 @@ def _algorithm_1(
     excluded: set[int],
 ) -> DynamicAttempt:
     n = cfg.first_n
+    # Grasps whose move was blocked at an earlier state go to the back of the queue: the next
+    # state's nearest grasps are mostly the same ones, and each state checks only a few.
+    blocked_before: set[int] = set()
     while (n - 2) * cfg.dt_s <= cfg.max_lookahead_s:
         t_n = motion.t_2_s + (n - 2) * cfg.dt_s
         offset = motion.offset_at(t_n)
@@ -326,20 +346,17 @@ def _algorithm_1(
             # Beside the clutter (after a first pregrasp move) only small moves are safe, unless the
             # robot checks each move against the clutter itself.
             limit = cfg.max_switch_rad if attempt.t_m_s > 0.0 and not robot.checks_motions else np.inf
-            best = choose_grasp(
-                FeasibleGrasps(check.grasps, feasible, check.q_rad), robot.joint_positions(), limit
-            )
+            best = _nearest_untried(check, feasible, blocked_before, robot.joint_positions(), limit)
             while best is not None and not robot.path_is_clear(
                 check.grasps.T_frame_grasp[best], check.q_rad[best], float(check.grasps.width_m[best]), t_n
             ):
                 feasible[best] = False
+                blocked_before.add(best)
                 blocked += 1
                 if blocked >= cfg.max_blocked_per_state:
                     best = None
                     break
-                best = choose_grasp(
-                    FeasibleGrasps(check.grasps, feasible, check.q_rad), robot.joint_positions(), limit
-                )
+                best = _nearest_untried(check, feasible, blocked_before, robot.joint_positions(), limit)
         t_p = clock.now_s() - start
         attempt.t_p_s += t_p
         t_m = 0.0

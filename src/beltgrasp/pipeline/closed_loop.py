@@ -31,6 +31,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from beltgrasp.geometry.se3 import invert
+from beltgrasp.grasping.arm_geometry import hand_at_width, hand_corners_tcp
 from beltgrasp.grasping.dynamic_planner import GraspDecision
 from beltgrasp.grasping.motion_check import motion_is_clear
 from beltgrasp.grasping.verification import verify_grasp
@@ -39,6 +40,7 @@ from beltgrasp.perception.clutter_shift import fit_clutter_shift
 from beltgrasp.perception.object_track_types import PoseMeasurement
 from beltgrasp.perception.pregrasp_view import cut_out_target, predicted_box, tcp_at_capture
 from beltgrasp.pipeline.actions import WorldGraspActions
+from beltgrasp.pipeline.pregrasp_route import PregraspRoute, candidate_routes, hand_lowest_offset_m
 from beltgrasp.pipeline.tracked_clutter import TrackedClutter, TrackedObject
 from beltgrasp.robot.camera_poses import camera_housing_box
 from beltgrasp.robot.cartesian import UnreachableError
@@ -68,6 +70,7 @@ class ClosedLoopActions(WorldGraspActions):
             "checks": [],
         }
         self._approach: tuple[FloatArray, JointTrajectory] | None = None
+        self._route: tuple[FloatArray, PregraspRoute] | None = None
 
     checks_motions = True
     """Every move to a pregrasp is checked against the clutter's predicted places."""
@@ -104,38 +107,81 @@ class ClosedLoopActions(WorldGraspActions):
     def path_is_clear(
         self, T_world_grasp: FloatArray, q_grasp_rad: FloatArray, width_m: float, t_close_s: float
     ) -> bool:
-        """Whether the joint move from here to this grasp's pregrasp, and the wait there until the
-        approach, keep clear of every object (the belt brings them to the waiting hand)."""
-        q_pre = self.kin.ik_nearest(self.pregrasp_of(T_world_grasp), q_grasp_rad)
+        """Whether some route from here to this grasp's pregrasp (:mod:`.pregrasp_route`: leaving
+        late, directly or over the pregrasp), with the stand before it and the wait after it until
+        the approach, keeps clear of every object (the belt brings them on). The first clear route
+        is kept for :meth:`move_to_pregrasp`."""
+        self._route = None
+        T_pre = self.pregrasp_of(T_world_grasp)
+        q_pre = self.kin.ik_nearest(T_pre, q_grasp_rad)
         if q_pre is None:
             return False
         w = self.world
-        move = plan_point_to_point(w.arm.joint_positions(), q_pre, w.arm.limits)
-        hold_s = t_close_s - self.cfg.dynamic.approach_s - (w.clock.now_s() + move.duration_s)
+        now = w.clock.now_s()
+        approach_starts = t_close_s - self.cfg.dynamic.approach_s
+        opening = max(w.gripper.width_m(), self.pre_close_width(width_m))
+        housing = (camera_housing_box(w.camera.T_flange_camera),)
+        lowest = hand_lowest_offset_m(
+            hand_corners_tcp(hand_at_width(w.gripper.spec, opening, housing)), T_pre[:3, :3]
+        )
+        hits: list[str] = []
         with w.clock.compute("closed_loop:motion_check"):
-            check = motion_is_clear(
-                _then_hold(move, hold_s),
+            routes = candidate_routes(
                 self.kin,
-                w.gripper.spec,
-                max(w.gripper.width_m(), self.pre_close_width(width_m)),
-                lambda t: self.loop.clutter_points_at(t, skip=self.name),
-                w.clock.now_s(),
-                self.cfg.closed_loop.motion,
-                target_points_at=lambda t: self.loop.object_points_at(self.name, t),
-                belt=w.cell.belt,
-                flange_boxes=(camera_housing_box(w.camera.T_flange_camera),),
+                w.arm.limits,
+                w.arm.joint_positions(),
+                q_pre,
+                T_pre,
+                now,
+                approach_starts,
+                lowest,
+                self.loop.clutter_top_z_m(now),
+                self.cfg.closed_loop.route,
             )
-        if not check.clear:
-            self.log["blocked_moves"] += 1
-            what = f"{check.hit_link}/{check.hit_box or '-'} on the {check.hit_obstacle}"
+            for route in routes:
+                check = motion_is_clear(
+                    route.trajectory(now, approach_starts),
+                    self.kin,
+                    w.gripper.spec,
+                    opening,
+                    lambda t: self.loop.clutter_points_at(t, skip=self.name),
+                    now,
+                    self.cfg.closed_loop.motion,
+                    target_points_at=lambda t: self.loop.object_points_at(self.name, t),
+                    belt=w.cell.belt,
+                    flange_boxes=housing,
+                )
+                if check.clear:
+                    self._route = (np.array(T_world_grasp, dtype=float), route)
+                    return True
+                hits.append(f"{check.hit_link}/{check.hit_box or '-'} on the {check.hit_obstacle}")
+        self.log["blocked_moves"] += 1
+        for what in hits:
             self.log["blocked_by"][what] = self.log["blocked_by"].get(what, 0) + 1
-            log.debug(
-                "%s: the move to a pregrasp would hit the %s with the %s",
-                self.name,
-                check.hit_obstacle,
-                check.hit_link,
-            )
-        return bool(check.clear)
+        log.debug("%s: every route to a pregrasp is blocked (%s)", self.name, "; ".join(hits))
+        return False
+
+    def move_to_pregrasp(self, T_world_grasp: FloatArray, q_grasp_rad: FloatArray, width_m: float) -> float:
+        """Take the route :meth:`path_is_clear` found for this grasp: stand until it leaves, then its
+        legs. Returns the time in motion (the stand is a wait, not motion)."""
+        if self._route is None or not np.allclose(self._route[0], T_world_grasp):
+            return super().move_to_pregrasp(T_world_grasp, q_grasp_rad, width_m)
+        route = self._route[1]
+        self._route = None
+        w = self.world
+        w.clock.wait_until(route.depart_s, "wait_before_pregrasp")
+        self.raise_if_stopped()
+        w.gripper.open(self.pre_close_width(width_m), blocking=False)
+        legs = route.legs
+        if np.max(np.abs(w.arm.joint_positions() - legs[0].start)) > 1e-4:
+            # Compute after the check moved nothing, but a stand can drift a real arm by a hair.
+            legs = (plan_point_to_point(w.arm.joint_positions(), legs[0].end, w.arm.limits), *legs[1:])
+        for leg in legs:
+            w.arm.move(leg, "motion:to_pregrasp")
+        self.log.setdefault("routes", []).append(
+            {"via": route.via, "left_s": round(route.depart_s, 3), "motion_s": round(route.motion_s, 3)}
+        )
+        return route.motion_s
 
     # -- the wait at the pregrasp: look, re-register, correct, check ---------------------------------
     def wait_for_object(
@@ -464,15 +510,6 @@ def contacts_in_view(
         u, v = K.fx_px * x / z + K.cx_px, K.fy_px * y / z + K.cy_px
         out[i] = margin <= u <= K.width_px - margin and margin <= v <= K.height_px - margin
     return out
-
-
-def _then_hold(move: JointTrajectory, hold_s: float) -> JointTrajectory:
-    """``move`` followed by standing still at its end for ``hold_s`` (nothing when not positive)."""
-    if hold_s <= 1e-3:
-        return move
-    return JointTrajectory(
-        np.append(move.times_s, move.duration_s + hold_s), np.vstack([move.positions_rad, move.end])
-    )
 
 
 def _yaw_between(T_a: FloatArray, T_b: FloatArray) -> float:

@@ -24,6 +24,7 @@ from beltgrasp.perception.clutter_shift import ClutterShiftConfig
 from beltgrasp.perception.object_track_config import ObjectTrackerConfig
 from beltgrasp.perception.pregrasp_view import PregraspViewConfig
 from beltgrasp.perception.speed_types import SpeedConfig
+from beltgrasp.pipeline.pregrasp_route import RouteConfig
 
 log = logging.getLogger(__name__)
 
@@ -129,6 +130,8 @@ class ClosedLoopConfig:
         motion: checking a move to a pregrasp against the clutter: the hand keeps 1 cm from the
             neighbours and 2 cm from the target (the predictions err by several millimetres, and a
             hand that touches an object on its way stops the arm).
+        route: when the arm leaves for a pregrasp and which way it goes
+            (:mod:`beltgrasp.pipeline.pregrasp_route`).
     """
 
     observe_fps_hz: float = 15.0
@@ -157,6 +160,7 @@ class ClosedLoopConfig:
     motion: MotionCheckConfig = field(
         default_factory=lambda: MotionCheckConfig(hand_margin_m=0.01, target_margin_m=0.02)
     )
+    route: RouteConfig = field(default_factory=RouteConfig)
 
     def __post_init__(self) -> None:
         if self.observe_fps_hz <= 0.0 or self.max_frames < 1 or self.max_retries < 0:
@@ -167,6 +171,11 @@ class ClosedLoopConfig:
             raise ValueError(
                 "belt_change_tolerance_m must be >= 0 (0: off), 0 <= belt_change_min_fraction < "
                 "belt_change_max_fraction"
+            )
+        if self.route.max_wait_s < self.observe_window_s:
+            raise ValueError(
+                f"route.max_wait_s ({self.route.max_wait_s} s) must be at least observe_window_s "
+                f"({self.observe_window_s} s): the target is looked at in the last part of the wait"
             )
 
 
