@@ -245,3 +245,26 @@ def test_a_grasp_whose_pregrasp_move_is_blocked_gives_way_to_the_next_nearest() 
     )
     assert not none.grasped and none.reason == "no_feasible_grasp_before_belt_end"
     assert all(t.blocked == 3 and t.feasible == 0 for t in none.tries)
+
+
+def test_grasps_blocked_at_an_earlier_state_are_tried_after_the_fresh_ones() -> None:
+    # The three nearest grasps are always blocked, and each state checks at most two: without the
+    # queue, every state would check grasps 0 and 1 and the attempt would never grasp.
+    clock = ScriptedClock(t0_s=10.0, planning_s=0.05)
+    robot = ScriptedRobot(clock, [0.3], blocked_x_m=(0.0, 0.01, 0.02))
+    checked: list[int] = []
+    clear = robot.path_is_clear
+
+    def recording(T: np.ndarray, q: np.ndarray, width_m: float, t_close_s: float) -> bool:
+        checked.append(round(float(T[0, 3]) / 0.01))
+        return clear(T, q, width_m, t_close_s)
+
+    robot.path_is_clear = recording  # type: ignore[method-assign]
+    motion = ClutterMotion(t_2_s=10.0, p_2_x_m=-0.4, speed_m_s=0.055, lead_p0_x_m=0.05)
+    grasps = _grasps(8)
+    attempt = grasp_moving_object(
+        "obj", motion, lambda _o, _q: grasps, robot, clock, DynamicPlannerConfig(max_blocked_per_state=2)
+    )
+    assert attempt.grasped and attempt.grasp_index == 3
+    assert checked == [0, 1, 2, 3]
+    assert [t.blocked for t in attempt.tries] == [2, 1]
