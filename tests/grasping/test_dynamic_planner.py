@@ -74,6 +74,7 @@ class ScriptedRobot:
         self.reject = reject  # the first ``reject`` grasps seen at the pregrasp are rejected
         self.blocked_x_m = blocked_x_m  # grasps (by x) whose pregrasp move would hit the clutter
         self.waited: list[float] = []
+        self.gave_way = 0
 
     def joint_positions(self) -> np.ndarray:
         return self.q
@@ -100,6 +101,9 @@ class ScriptedRobot:
         self.clock.t += t
         self.q = q_grasp_rad.copy()
         return t
+
+    def give_way(self) -> None:
+        self.gave_way += 1
 
     def approach_and_grasp(self, T_world_grasp: np.ndarray, width_m: float, approach_s: float) -> None:
         self.approach_started_s = self.clock.t

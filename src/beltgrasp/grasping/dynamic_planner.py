@@ -190,6 +190,11 @@ class GraspActions(Protocol):
         """Approach the grasp pose in ``approach_s`` and close the gripper (blocking)."""
         ...
 
+    def give_way(self) -> None:
+        """A state ended without a grasp: move out of the clutter's way if the arm stands in it
+        (the paper's execution stays where it is)."""
+        ...
+
 
 @dataclass
 class StateTry:
@@ -391,6 +396,10 @@ def _algorithm_1(
         )
         if accepted:
             return attempt
+        if best is not None or blocked:
+            # Left beside the clutter (the time condition failed, the grasp was rejected, or every
+            # move was blocked from where it stands): the belt brings the objects on towards it.
+            robot.give_way()
         n += 1
     attempt.reason = "no_feasible_grasp_before_belt_end"
     log.info("%s: no future state within %.0f s met the time condition", attempt.object, cfg.max_lookahead_s)

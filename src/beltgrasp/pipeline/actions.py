@@ -60,6 +60,9 @@ class WorldGraspActions:
         self.raise_if_stopped()
         return GraspDecision(T_world_grasp, width_m)
 
+    def give_way(self) -> None:
+        """The paper's execution stays where it is between future states."""
+
     def raise_if_stopped(self) -> None:
         """Raise the protective stop that came while the arm stood still (the belt pushed an
         object into the waiting hand): the attempt ends as a collision, as one during a motion does.
@@ -230,13 +233,34 @@ def recover_from_stop(world: World, config: PipelineConfig) -> None:
 
 def _back_up(world: World, config: PipelineConfig) -> None:
     """Move the TCP straight up by the retreat height (drawn in towards the base where the arm's
-    reach ends, see :func:`.rise_path`)."""
+    reach ends, see :func:`.rise_path`); where the arm cannot start straight up (an IK branch ends a
+    few centimetres up, measured beside a wrist singularity), back out along the approach axis, the
+    way the hand came in, and rise from there as far as the arm allows."""
     kin = kinematics_for(world)
     ex = config.execution
+    duration_s = ex.lift_s * ex.retreat_m / ex.lift_m
     q = world.arm.joint_positions()
     try:
-        world.arm.move(
-            rise_path(kin, q, ex.retreat_m, ex.lift_s * ex.retreat_m / ex.lift_m), "motion:retreat"
-        )
+        world.arm.move(rise_path(kin, q, ex.retreat_m, duration_s), "motion:retreat")
+        return
     except UnreachableError as exc:
-        raise TaskCycleError(f"the arm cannot back away from the collision: {exc}") from exc
+        up_exc = exc
+    T = kin.tcp_pose(q)
+    T_out = T.copy()
+    T_out[:3, 3] -= ex.retreat_m * T[:3, 2]
+    if T_out[2, 3] < T[2, 3] - 1e-3:
+        raise TaskCycleError(f"the arm cannot back away from the collision: {up_exc}") from up_exc
+    try:
+        world.arm.move(linear_path(kin, q, T_out, duration_s), "motion:retreat")
+    except UnreachableError as exc:
+        raise TaskCycleError(
+            f"the arm cannot back away from the collision: {up_exc}; nor back along the approach: {exc}"
+        ) from exc
+    log.info("backed out along the approach (straight up was out of reach: %s)", up_exc)
+    try:
+        world.arm.move(
+            rise_path(kin, world.arm.joint_positions(), ex.retreat_m, duration_s, min_straight_m=0.0),
+            "motion:retreat",
+        )
+    except UnreachableError:
+        log.info("no rise after backing out along the approach; the arm stays there")

@@ -43,7 +43,7 @@ from beltgrasp.pipeline.actions import WorldGraspActions
 from beltgrasp.pipeline.pregrasp_route import PregraspRoute, candidate_routes, hand_lowest_offset_m
 from beltgrasp.pipeline.tracked_clutter import TrackedClutter, TrackedObject
 from beltgrasp.robot.camera_poses import camera_housing_box
-from beltgrasp.robot.cartesian import UnreachableError
+from beltgrasp.robot.cartesian import UnreachableError, rise_path
 from beltgrasp.robot.trajectory import JointTrajectory, plan_point_to_point
 
 log = logging.getLogger(__name__)
@@ -138,23 +138,17 @@ class ClosedLoopActions(WorldGraspActions):
                 self.loop.clutter_top_z_m(now),
                 self.cfg.closed_loop.route,
             )
-            for route in routes:
-                check = motion_is_clear(
-                    route.trajectory(now, approach_starts),
-                    self.kin,
-                    w.gripper.spec,
-                    opening,
-                    lambda t: self.loop.clutter_points_at(t, skip=self.name),
-                    now,
-                    self.cfg.closed_loop.motion,
-                    target_points_at=lambda t: self.loop.object_points_at(self.name, t),
-                    belt=w.cell.belt,
-                    flange_boxes=housing,
-                )
-                if check.clear:
-                    self._route = (np.array(T_world_grasp, dtype=float), route)
-                    return True
-                hits.append(f"{check.hit_link}/{check.hit_box or '-'} on the {check.hit_obstacle}")
+            for late in routes:
+                # Standing where the arm is may not be safe (beside the clutter after a rejected
+                # grasp, the objects come on): then the same route, leaving at once.
+                for route in (late, dataclasses.replace(late, depart_s=now)):
+                    check = self._motion_check(route.trajectory(now, approach_starts), opening)
+                    if check.clear:
+                        self._route = (np.array(T_world_grasp, dtype=float), route)
+                        return True
+                    hits.append(f"{check.hit_link}/{check.hit_box or '-'} on the {check.hit_obstacle}")
+                    if late.depart_s <= now or (check.hit_time_s or now) >= late.depart_s:
+                        break
         self.log["blocked_moves"] += 1
         for what in hits:
             self.log["blocked_by"][what] = self.log["blocked_by"].get(what, 0) + 1
@@ -228,6 +222,63 @@ class ClosedLoopActions(WorldGraspActions):
             return self._reject("approach_unreachable", {})
         self._approach = (T_corrected, path)
         return self._check(T_world_grasp, T_corrected, width_m, t_close, last_view)
+
+    # -- between future states ---------------------------------------------------------------------
+    def give_way(self) -> None:
+        """Where the hand stands in the clutter's way, raise it over the clutter.
+
+        After a rejected grasp, or a move that came too late for its state, the hand waits at a
+        pregrasp it will not use while the belt brings the objects on: within a few tenths of a
+        second every route from there starts inside the target's margin and is blocked (measured on
+        P2-C5-A6 at 5.5 cm/s: every route of the second target's last 30 states, until the belt's
+        end). Whether it stands in the way is the motion check of standing still for ``dt_s``. It
+        then rises straight up (at least ``route.step_up_m``) until the hand's lowest point is
+        ``route.over_clearance_m`` above the clutter's top, where the next route starts. The rise is
+        checked against the neighbours and the belt, not against the target the hand stands beside
+        (it starts inside the target's margin by the premise).
+        """
+        w = self.world
+        rc = self.cfg.closed_loop.route
+        if rc.step_up_m <= 0.0:
+            return
+        q = w.arm.joint_positions()
+        with w.clock.compute("closed_loop:motion_check"):
+            stand = JointTrajectory(np.array([0.0, self.cfg.dynamic.dt_s]), np.vstack([q, q]))
+            if self._motion_check(stand).clear:
+                return
+            T = self.kin.tcp_pose(q)
+            housing = (camera_housing_box(w.camera.T_flange_camera),)
+            corners = hand_corners_tcp(hand_at_width(w.gripper.spec, w.gripper.width_m(), housing))
+            lowest = float(T[2, 3]) + hand_lowest_offset_m(corners, T[:3, :3])
+            top = self.loop.clutter_top_z_m(w.clock.now_s())
+            up_m = max(rc.step_up_m, top + rc.over_clearance_m - lowest)
+            try:
+                path = rise_path(self.kin, q, up_m, up_m / rc.descent_speed_m_s, w.arm.limits, 0.0)
+            except UnreachableError:
+                return
+            clear = self._motion_check(path, with_target=False).clear
+        if clear:
+            w.arm.move(path, "motion:give_way")
+            self.log["gave_way"] = self.log.get("gave_way", 0) + 1
+
+    def _motion_check(
+        self, trajectory: JointTrajectory, opening_m: float | None = None, with_target: bool = True
+    ) -> Any:
+        """The motion check of ``trajectory`` from now against the clutter's and (``with_target``)
+        the target's predicted points, the belt and the hand with its camera housing."""
+        w = self.world
+        return motion_is_clear(
+            trajectory,
+            self.kin,
+            w.gripper.spec,
+            w.gripper.width_m() if opening_m is None else opening_m,
+            lambda t: self.loop.clutter_points_at(t, skip=self.name),
+            w.clock.now_s(),
+            self.cfg.closed_loop.motion,
+            target_points_at=(lambda t: self.loop.object_points_at(self.name, t)) if with_target else None,
+            belt=w.cell.belt,
+            flange_boxes=(camera_housing_box(w.camera.T_flange_camera),),
+        )
 
     def approach_path(self, T_world_grasp: FloatArray, approach_s: float) -> JointTrajectory:
         """The approach planned at the decision, when it is the one asked for; else a new one."""

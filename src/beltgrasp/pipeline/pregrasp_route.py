@@ -86,19 +86,23 @@ class RouteConfig:
             straight descent.
         over_clearance_m: above the pregrasp, the hand's lowest point is this far above the clutter's
             top.
-        descent_speed_m_s: the straight descent's speed (the joint limits may slow it).
+        descent_speed_m_s: the straight descent's speed (the joint limits may slow it), and the
+            step up's.
+        step_up_m: after a grasp rejected at its pregrasp, the hand rises this far before the next
+            state is planned (0: it stays), so the belt does not bring the target into it.
     """
 
     max_wait_s: float = 1.0
     over: bool = True
     over_clearance_m: float = 0.04
     descent_speed_m_s: float = 0.3
+    step_up_m: float = 0.05
 
     def __post_init__(self) -> None:
         if not self.max_wait_s > 0.0:
             raise ValueError(f"max_wait_s must be positive (inf: leave at once), got {self.max_wait_s}")
-        if self.over_clearance_m < 0.0 or not self.descent_speed_m_s > 0.0:
-            raise ValueError("over_clearance_m must be >= 0 and descent_speed_m_s > 0")
+        if self.over_clearance_m < 0.0 or self.step_up_m < 0.0 or not self.descent_speed_m_s > 0.0:
+            raise ValueError("over_clearance_m and step_up_m must be >= 0, and descent_speed_m_s > 0")
 
 
 def candidate_routes(
