@@ -267,7 +267,12 @@ def test_grasps_blocked_at_an_earlier_state_are_tried_after_the_fresh_ones() -> 
     motion = ClutterMotion(t_2_s=10.0, p_2_x_m=-0.4, speed_m_s=0.055, lead_p0_x_m=0.05)
     grasps = _grasps(8)
     attempt = grasp_moving_object(
-        "obj", motion, lambda _o, _q: grasps, robot, clock, DynamicPlannerConfig(max_blocked_per_state=2)
+        "obj",
+        motion,
+        lambda _o, _q: grasps,
+        robot,
+        clock,
+        DynamicPlannerConfig(max_blocked_per_state=2, requeue_blocked=True),
     )
     assert attempt.grasped and attempt.grasp_index == 3
     assert checked == [0, 1, 2, 3]

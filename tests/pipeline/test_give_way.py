@@ -6,6 +6,7 @@ come from a stand-in for the tracks: a 12 cm box riding the belt towards the han
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Iterator
 from typing import Any
 
@@ -16,7 +17,7 @@ from beltgrasp.geometry.se3 import make_transform
 from beltgrasp.grasping.arm_geometry import hand_at_width, hand_corners_tcp
 from beltgrasp.pipeline.closed_loop import ClosedLoopActions
 from beltgrasp.pipeline.config import PipelineConfig
-from beltgrasp.pipeline.pregrasp_route import hand_lowest_offset_m
+from beltgrasp.pipeline.pregrasp_route import RouteConfig, hand_lowest_offset_m
 from beltgrasp.pipeline.stages import kinematics_for
 from beltgrasp.robot.camera_poses import camera_housing_box
 from beltgrasp.robot.trajectory import plan_point_to_point
@@ -41,7 +42,11 @@ class RidingBox:
 
     def __init__(self, world: Any, gap_m: float) -> None:
         self.world = world
-        self.config = PipelineConfig()
+        # give_way is off by default (route.step_up_m = 0).
+        cl = PipelineConfig().closed_loop
+        self.config = dataclasses.replace(
+            PipelineConfig(), closed_loop=dataclasses.replace(cl, route=RouteConfig(step_up_m=0.05))
+        )
         self.speed_m_s = SPEED_M_S
         self.t0_s = world.clock.now_s()
         self.x0_m = float(T_WAIT[0, 3]) - 0.06 - gap_m - 0.05  # the hand reaches 6 cm upstream
@@ -88,6 +93,17 @@ def test_a_hand_the_box_rides_into_rises_over_the_box(world: Any) -> None:
     )
     lowest = T[2, 3] + hand_lowest_offset_m(hand_corners_tcp(hand), T[:3, :3])
     assert lowest == pytest.approx(BOX_TOP_M + actions.cfg.closed_loop.route.over_clearance_m, abs=2e-3)
+
+
+def test_by_default_the_hand_stays_where_it_is(world: Any) -> None:
+    _wait_beside_the_belt(world)
+    q = world.arm.joint_positions().copy()
+    loop = RidingBox(world, gap_m=0.02)
+    loop.config = PipelineConfig()
+    actions = ClosedLoopActions(loop, "box")  # type: ignore[arg-type]
+    actions.give_way()
+    assert "gave_way" not in actions.log
+    np.testing.assert_allclose(world.arm.joint_positions(), q, atol=1e-6)
 
 
 def test_a_hand_clear_of_the_clutter_stays_where_it_is(world: Any) -> None:

@@ -58,13 +58,16 @@ Q_PRE = KIN.ik_nearest(T_PRE, Q_START)
 LOWEST_M = hand_lowest_offset_m(hand_corners_tcp(HAND), R_SIDE)
 
 
+ON = RouteConfig(max_wait_s=1.0, over=True)  # both off by default
+
+
 def _routes(
     now_s: float = 0.0, approach_s: float = 6.0, cfg: RouteConfig | None = None
 ) -> list[PregraspRoute]:
     assert Q_START is not None and Q_PRE is not None
     return list(
         candidate_routes(
-            KIN, LIMITS, Q_START, Q_PRE, T_PRE, now_s, approach_s, LOWEST_M, BOX_TOP_M, cfg or RouteConfig()
+            KIN, LIMITS, Q_START, Q_PRE, T_PRE, now_s, approach_s, LOWEST_M, BOX_TOP_M, cfg or ON
         )
     )
 
@@ -96,7 +99,7 @@ def test_the_route_over_clears_a_tall_box_that_the_direct_swing_hits() -> None:
 
 
 def test_a_route_leaves_late_to_arrive_the_configured_wait_before_the_approach() -> None:
-    cfg = RouteConfig(max_wait_s=0.8)
+    cfg = RouteConfig(max_wait_s=0.8, over=True)
     for route in _routes(now_s=10.0, approach_s=16.0, cfg=cfg):
         assert route.depart_s == pytest.approx(16.0 - 0.8 - route.motion_s)
         traj = route.trajectory(10.0, 16.0)
@@ -114,8 +117,10 @@ def test_a_route_leaves_at_once_when_there_is_no_time_to_stand() -> None:
         assert route.trajectory(10.0, 10.5).duration_s == pytest.approx(route.motion_s)
 
 
-def test_leaving_at_once_as_the_paper_does_is_a_setting() -> None:
-    for route in _routes(now_s=10.0, approach_s=16.0, cfg=RouteConfig(max_wait_s=math.inf)):
+def test_by_default_the_arm_leaves_at_once_and_swings_directly_as_the_paper_does() -> None:
+    routes = _routes(now_s=10.0, approach_s=16.0, cfg=RouteConfig())
+    assert [(r.via, r.depart_s) for r in routes] == [("direct", 10.0)]
+    for route in _routes(now_s=10.0, approach_s=16.0, cfg=RouteConfig(max_wait_s=math.inf, over=True)):
         assert route.depart_s == 10.0
 
 
@@ -125,7 +130,7 @@ def test_no_route_over_a_pregrasp_already_above_the_clutter_or_when_switched_off
         candidate_routes(KIN, LIMITS, Q_START, Q_PRE, T_PRE, 0.0, 6.0, LOWEST_M, 0.02, RouteConfig())
     )
     assert [r.via for r in low_clutter] == ["direct"]
-    assert [r.via for r in _routes(cfg=RouteConfig(over=False))] == ["direct"]
+    assert [r.via for r in _routes(cfg=RouteConfig(max_wait_s=1.0, over=False))] == ["direct"]
 
 
 def test_bad_route_settings_are_refused_with_the_reason() -> None:
@@ -135,3 +140,5 @@ def test_bad_route_settings_are_refused_with_the_reason() -> None:
         RouteConfig(descent_speed_m_s=-1.0)
     with pytest.raises(ValueError, match="observe_window_s"):
         ClosedLoopConfig(observe_window_s=0.5, route=RouteConfig(max_wait_s=0.3))
+    with pytest.raises(ValueError, match="step_up_m"):
+        RouteConfig(step_up_m=-0.01)

@@ -50,6 +50,10 @@ class DynamicPlannerConfig:
             Following the same grasp along the belt turns joints by about 0.1 rad per Δt.
         max_blocked_per_state: grasps whose move to the pregrasp would hit the clutter are skipped
             for the next nearest, at most this many per state.
+        requeue_blocked: grasps whose move was blocked at an earlier state are tried after the
+            fresh ones (each state checks only ``max_blocked_per_state``, mostly the same nearest
+            ones). Off by default: with the routes of ``pipeline.closed_loop.route`` it lost ER on
+            a 59-episode A/B (see the README's closed-loop figures).
     """
 
     dt_s: float = 1.0
@@ -58,6 +62,7 @@ class DynamicPlannerConfig:
     max_lookahead_s: float = 40.0
     max_switch_rad: float = 0.5
     max_blocked_per_state: int = 5
+    requeue_blocked: bool = False
 
     def __post_init__(self) -> None:
         if self.dt_s <= 0.0 or self.approach_s < 0.0 or self.first_n < 3:
@@ -351,7 +356,8 @@ def _algorithm_1(
             # Beside the clutter (after a first pregrasp move) only small moves are safe, unless the
             # robot checks each move against the clutter itself.
             limit = cfg.max_switch_rad if attempt.t_m_s > 0.0 and not robot.checks_motions else np.inf
-            best = _nearest_untried(check, feasible, blocked_before, robot.joint_positions(), limit)
+            queue = blocked_before if cfg.requeue_blocked else set()
+            best = _nearest_untried(check, feasible, queue, robot.joint_positions(), limit)
             while best is not None and not robot.path_is_clear(
                 check.grasps.T_frame_grasp[best], check.q_rad[best], float(check.grasps.width_m[best]), t_n
             ):
@@ -361,7 +367,7 @@ def _algorithm_1(
                 if blocked >= cfg.max_blocked_per_state:
                     best = None
                     break
-                best = _nearest_untried(check, feasible, blocked_before, robot.joint_positions(), limit)
+                best = _nearest_untried(check, feasible, queue, robot.joint_positions(), limit)
         t_p = clock.now_s() - start
         attempt.t_p_s += t_p
         t_m = 0.0

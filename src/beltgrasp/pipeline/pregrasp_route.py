@@ -12,12 +12,14 @@ target blocked: 69 of 117 in the swing, its fingers through the top of a tall bo
 - **Go over.** When the direct swing is blocked, the arm swings to a pose above the pregrasp with the
   hand's lowest point clear of the clutter's top, and descends along a straight line to it.
 
+Both are settings of :class:`RouteConfig`, off by default (its docstring gives the A/B).
 Each candidate :class:`PregraspRoute` is checked against the clutter as a whole (standing, moving,
 waiting) by the caller, which executes the first that is clear.
 """
 
 from __future__ import annotations
 
+import math
 from collections.abc import Iterator
 from dataclasses import dataclass
 
@@ -78,25 +80,33 @@ class PregraspRoute:
 class RouteConfig:
     """How routes to a pregrasp are made (:mod:`beltgrasp.pipeline.pregrasp_route`).
 
+    The defaults are the earlier behaviour (leave at once, the direct swing only, stay between
+    states): on a 59-episode A/B (P1-P3 x C1-C5 x A3,A6, both speeds, CPU-timed) leaving late with
+    ``max_wait_s = 1``, going over and stepping up by 5 cm, with the planner's ``requeue_blocked``,
+    performed 66 grasps where the defaults performed 71 (57 and 60 successes), although they turn
+    the two episodes they were made on (P3-C1-A4, P2-C5-A6 at 5.5 cm/s) from 0 and 1 placed of 2
+    into 2 of 2. Each is a setting to measure on its own.
+
     Attributes:
         max_wait_s: the arm leaves so as to reach the pregrasp at most this long before the approach
             (at least the closed loop's look window: the look happens in the last part of the wait).
-            ``inf``: leave at once, as the paper does.
+            ``inf`` (default): leave at once, as the paper does.
         over: whether a blocked direct swing may be replaced by a swing over the pregrasp and a
             straight descent.
         over_clearance_m: above the pregrasp, the hand's lowest point is this far above the clutter's
             top.
         descent_speed_m_s: the straight descent's speed (the joint limits may slow it), and the
             step up's.
-        step_up_m: after a grasp rejected at its pregrasp, the hand rises this far before the next
-            state is planned (0: it stays), so the belt does not bring the target into it.
+        step_up_m: a hand left in the clutter's way between future states (a rejected grasp, a
+            move too late for its state) rises over the clutter, by at least this
+            (``ClosedLoopActions.give_way``; 0, the default: it stays).
     """
 
-    max_wait_s: float = 1.0
-    over: bool = True
+    max_wait_s: float = math.inf
+    over: bool = False
     over_clearance_m: float = 0.04
     descent_speed_m_s: float = 0.3
-    step_up_m: float = 0.05
+    step_up_m: float = 0.0
 
     def __post_init__(self) -> None:
         if not self.max_wait_s > 0.0:
