@@ -11,7 +11,8 @@ For a target object its grasps are checked, all at once with NumPy:
 4. no observed point of the target (or sampled point of its registered model) lies in those boxes,
    and enough lie between the pads (closing region);
 5. no point of a neighbour lies in those boxes inflated by a margin;
-6. the pose is IK-solvable with the arm clear of the belt (:mod:`beltgrasp.grasping.reachability`).
+6. the pose is IK-solvable with the arm clear of the belt (:mod:`beltgrasp.grasping.reachability`),
+   and (``check_pregrasp_reach``) so is its pregrasp: the robot waits there before every grasp.
 
 Each test runs only on the grasps the earlier ones left, and a grasp's reason is its first failure
 (:data:`~beltgrasp.grasping.static_types.REJECTION_REASONS`).
@@ -352,17 +353,18 @@ def check_prepared(
             if missing:
                 mi = np.asarray(missing)
                 qm, reach, free = solve_ik(grasps.T_frame_grasp[mi], kinematics, q_ref, cfg, belt=scene.belt)
+                codes = np.where(
+                    free,
+                    -1,
+                    np.where(
+                        reach,
+                        REJECTION_REASONS.index("robot_collision"),
+                        REJECTION_REASONS.index("ik_unreachable"),
+                    ),
+                )
+                _pregrasp_reach(grasps.T_frame_grasp[mi], qm, codes, kinematics, cfg)
                 for j, i in enumerate(mi):
-                    code = (
-                        -1
-                        if free[j]
-                        else (
-                            REJECTION_REASONS.index("robot_collision")
-                            if reach[j]
-                            else REJECTION_REASONS.index("ik_unreachable")
-                        )
-                    )
-                    ik_cache[int(index[i])] = (qm[j], code)
+                    ik_cache[int(index[i])] = (qm[j], int(codes[j]))
             for i in todo:
                 qi, code = ik_cache[int(index[i])]
                 q[i] = qi
@@ -370,7 +372,7 @@ def check_prepared(
         else:
             qm, reach, free = solve_ik(grasps.T_frame_grasp[todo], kinematics, q_ref, cfg, belt=scene.belt)
             q[todo] = qm
-            reason[todo] = np.where(
+            codes = np.where(
                 free,
                 -1,
                 np.where(
@@ -379,7 +381,33 @@ def check_prepared(
                     REJECTION_REASONS.index("ik_unreachable"),
                 ),
             )
+            _pregrasp_reach(grasps.T_frame_grasp[todo], qm, codes, kinematics, cfg)
+            reason[todo] = codes
     return GraspCheck(grasps, reason < 0, q, reason)
+
+
+def _pregrasp_reach(
+    T_world_grasp: FloatArray,
+    q_rad: FloatArray,
+    codes: NDArray[np.int64],
+    kinematics: UR5eKinematics,
+    cfg: StaticPlannerConfig,
+) -> None:
+    """Mark (in ``codes``, in place) the reachable grasps whose pregrasp, backed off by
+    ``pregrasp_distance_m`` along the approach, the arm cannot reach at all.
+
+    The robot waits at the pregrasp before every grasp, so such a grasp is never executed. Measured
+    (P2-C3-A6): a block's 30 usable grasps all came over it from the belt's far side, towards the
+    base; their pregrasps lay 0.77 m out, beyond the reach, and the object that led the sequence was
+    never grasped at any speed.
+    """
+    if not cfg.check_pregrasp_reach:
+        return
+    for j in np.flatnonzero(codes < 0):
+        T_pre = np.array(T_world_grasp[j], dtype=float)
+        T_pre[:3, 3] -= cfg.pregrasp_distance_m * T_pre[:3, 2]
+        if kinematics.ik_nearest(T_pre, q_rad[j]) is None:
+            codes[j] = REJECTION_REASONS.index("pregrasp_unreachable")
 
 
 def _hand_reach_m(cfg: StaticPlannerConfig, gripper: GripperSpec = ROBOTIQ_2F140) -> float:

@@ -31,6 +31,7 @@ REJECTION_REASONS = (
     "neighbour_collision",
     "ik_unreachable",
     "robot_collision",
+    "pregrasp_unreachable",
     "not_checked_in_time_window",
 )
 """Keys of :attr:`PlannedObject.rejected`, in the order the checks run."""
@@ -46,6 +47,10 @@ class StaticPlannerConfig:
         time_window_s: the window ``T`` over which feasible grasps are counted, per object and round.
         theta_max_deg: largest angle between jaw axis and contact normal of a stable grasp.
         pregrasp_distance_m: back-off of the pregrasp along the approach axis.
+        check_pregrasp_reach: a grasp whose pregrasp the arm cannot reach at all is rejected
+            (``pregrasp_unreachable``). Off by default: the static planner plans later objects as
+            if the earlier ones were gone, so an object whose grasps all fail this check stays in
+            every later one's way, and in dense clutters nothing is planned (P3-C2-A3 at 5.5 cm/s).
         areas: extension lengths of the collision and overlap areas.
         aabb_down_to_belt: extend every AABB down to the belt top (objects rest on it; the camera
             does not see their bottoms).
@@ -78,6 +83,7 @@ class StaticPlannerConfig:
     time_window_s: float = 5.0
     theta_max_deg: float = 30.0
     pregrasp_distance_m: float = 0.08
+    check_pregrasp_reach: bool = False
     areas: AreaConfig = field(default_factory=AreaConfig)
     aabb_down_to_belt: bool = True
     pre_close_clearance_m: float = 0.01

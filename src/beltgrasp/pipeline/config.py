@@ -132,6 +132,14 @@ class ClosedLoopConfig:
             hand that touches an object on its way stops the arm).
         route: when the arm leaves for a pregrasp and which way it goes
             (:mod:`beltgrasp.pipeline.pregrasp_route`).
+        skip_unexecutable: before an object is made a target, its grasps are checked at every
+            future state Algorithm 1 would step through (no motion); an object with none feasible
+            anywhere is passed over for the next in the sequence, and recorded as skipped in the
+            next target's record (``skipped_before``). It is planning: the paper's Algorithm 1 on
+            such an object ends without a grasp.
+        keep_untouched_targets: a target that no grasp was executed on (none met the time
+            condition) stays in the clutter its successors are checked against, where its track
+            says; off, it is dropped from it as if it had been placed.
     """
 
     observe_fps_hz: float = 15.0
@@ -161,6 +169,8 @@ class ClosedLoopConfig:
         default_factory=lambda: MotionCheckConfig(hand_margin_m=0.01, target_margin_m=0.02)
     )
     route: RouteConfig = field(default_factory=RouteConfig)
+    skip_unexecutable: bool = True
+    keep_untouched_targets: bool = True
 
     def __post_init__(self) -> None:
         if self.observe_fps_hz <= 0.0 or self.max_frames < 1 or self.max_retries < 0:

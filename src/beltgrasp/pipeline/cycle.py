@@ -15,6 +15,7 @@ from beltgrasp.errors import ArmStoppedError, BeltgraspError, InputDataError
 from beltgrasp.grasping.dynamic_planner import (
     ClutterMotion,
     DynamicAttempt,
+    DynamicPlannerConfig,
     FeasibleGrasps,
     MotionModel,
     grasp_moving_object,
@@ -22,7 +23,7 @@ from beltgrasp.grasping.dynamic_planner import (
 from beltgrasp.grasping.feasibility import check_grasps_at
 from beltgrasp.grasping.observation import LocalObservation
 from beltgrasp.grasping.static_types import PlannedObject, PlanningObject, StaticPlan
-from beltgrasp.interfaces import World
+from beltgrasp.interfaces import Clock, World
 from beltgrasp.matching.matcher import (
     MatchResult,
 )
@@ -141,7 +142,11 @@ def dynamic_grasping(
     records: list[dict[str, Any]] = []
     remaining: list[PlannedObject] = list(sequence)
     retries = config.closed_loop.max_retries if loop is not None else 0
-    for k, entry in enumerate(sequence[:targets]):
+    skipped: list[str] = []
+    for entry in sequence:
+        if len(records) >= targets:
+            break
+        k = len(records)
         neighbours = [e.object for e in remaining if e is not entry]
         # Later objects: t_2 delayed by the time spent on the earlier ones; the first one starts from
         # the measured t_2. The paper propagates the clutter with the speed, the loop with the track.
@@ -176,6 +181,17 @@ def dynamic_grasping(
                     feasible[i] = False
             return FeasibleGrasps(chk.grasps, feasible, chk.q_rad)
 
+        if (
+            loop is not None
+            and config.closed_loop.skip_unexecutable
+            and not feasible_somewhere(m, check_at, actions.joint_positions(), world.clock, config.dynamic)
+        ):
+            # Planning, before any motion towards it: the object is not made a target.
+            log.info(
+                "%s: no grasp is feasible at any future state; the next object is the target", entry.name
+            )
+            skipped.append(entry.name)
+            continue
         earlier: list[dict[str, Any]] = []
         excluded: set[int] = set()
         for try_no in range(retries + 1):
@@ -189,6 +205,7 @@ def dynamic_grasping(
                 recover_from_stop(world, config)
             record = attempt_record(attempt)
             record["sequence_rank"] = k
+            record["skipped_before"] = list(skipped)
             record["try"] = try_no
             record["closed_width_m"] = round(world.gripper.width_m(), 5)
             if loop is not None:
@@ -232,11 +249,42 @@ def dynamic_grasping(
                 recover_from_stop(world, config)
             if on_grasped is not None:
                 on_grasped(k, record, "placed")
-        if loop is not None:
-            loop.placed.add(entry.name)  # placed or lost: no longer where its track says
         records.append(record)
-        remaining = [e for e in remaining if e is not entry]
+        skipped = []
+        touched = attempt.grasped or attempt.protective_stop is not None
+        if touched or loop is None or not config.closed_loop.keep_untouched_targets:
+            # Placed, or lost or knocked: no longer where its track says.
+            if loop is not None:
+                loop.placed.add(entry.name)
+            remaining = [e for e in remaining if e is not entry]
+        # Never touched (no grasp met the time condition): it rides on where its track says, and the
+        # later targets' checks keep it as a neighbour (measured, P1-C3-A6: dropped from them, the
+        # next target's grasp became "feasible" through it and ended in a collision).
     return records
+
+
+def feasible_somewhere(
+    motion: MotionModel,
+    check_at: Callable[[NDArray[np.float64], NDArray[np.float64]], FeasibleGrasps],
+    q_now_rad: NDArray[np.float64],
+    clock: Clock,
+    config: DynamicPlannerConfig,
+) -> bool:
+    """Whether any of the object's grasps is feasible (IK, collisions, its pregrasp) at any of
+    Algorithm 1's future states: the states it would step through, without moving.
+
+    An object whose static grasps are feasible at ``p_0`` may have none along the belt once the
+    execution's pregrasp is asked for (measured: P1-C3-A6's first bottle, 2 usable grasps at
+    ``p_0``, none at any state, at both speeds); Algorithm 1 on it ends without a grasp.
+    """
+    n = config.first_n
+    with clock.compute("dynamic_planning:scan"):
+        while (n - 2) * config.dt_s <= config.max_lookahead_s:
+            t_n = motion.t_2_s + (n - 2) * config.dt_s
+            if check_at(motion.offset_at(t_n), q_now_rad).feasible.any():
+                return True
+            n += 1
+    return False
 
 
 def is_miss(world: World, attempt: DynamicAttempt, config: PipelineConfig) -> bool:
