@@ -52,8 +52,8 @@ class DynamicPlannerConfig:
             for the next nearest, at most this many per state.
         requeue_blocked: grasps whose move was blocked at an earlier state are tried after the
             fresh ones (each state checks only ``max_blocked_per_state``, mostly the same nearest
-            ones). Off by default: with the routes of ``pipeline.closed_loop.route`` it lost ER on
-            a 59-episode A/B (see the README's closed-loop figures).
+            ones). Off by default, with the routes of ``pipeline.closed_loop.route`` (their
+            docstring gives the A/B).
     """
 
     dt_s: float = 1.0

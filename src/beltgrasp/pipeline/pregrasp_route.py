@@ -81,11 +81,11 @@ class RouteConfig:
     """How routes to a pregrasp are made (:mod:`beltgrasp.pipeline.pregrasp_route`).
 
     The defaults are the earlier behaviour (leave at once, the direct swing only, stay between
-    states): on a 59-episode A/B (P1-P3 x C1-C5 x A3,A6, both speeds, CPU-timed) leaving late with
-    ``max_wait_s = 1``, going over and stepping up by 5 cm, with the planner's ``requeue_blocked``,
-    performed 66 grasps where the defaults performed 71 (57 and 60 successes), although they turn
-    the two episodes they were made on (P3-C1-A4, P2-C5-A6 at 5.5 cm/s) from 0 and 1 placed of 2
-    into 2 of 2. Each is a setting to measure on its own.
+    states). With all three on, and the planner's ``requeue_blocked``, the two episodes they were
+    made on (P3-C1-A4, P2-C5-A6 at 5.5 cm/s) place 2 of 2 where the defaults place 0 and 1; on 60
+    episodes (P1-P3 x C1-C5 x A3,A6, both speeds, CPU-timed) they performed 66 of 90 targets where
+    the defaults performed 72, but two runs of the defaults differed by 3 on 28 of them: the A/B
+    does not tell them apart. Each is a setting to measure on a full sweep.
 
     Attributes:
         max_wait_s: the arm leaves so as to reach the pregrasp at most this long before the approach
