@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import os
-from pathlib import Path
 from typing import Any
 
 from beltgrasp.experiments.pool import THREAD_ENV_VARS, EpisodeTask, episode_config
@@ -78,18 +77,3 @@ def cache_probe_episode(task: EpisodeTask) -> dict[str, Any]:
     db = open_database(task.database)
     cached = {m.model_id: load_cached(m, gripper, cfg.pipeline.antipodal) is not None for m in db}
     return {**fake_episode(task), "cached": cached, "cache_dir": os.environ.get("BELTGRASP_CACHE_DIR")}
-
-
-def write_ycb_folder(root: Path, model_ids: tuple[str, ...]) -> Path:
-    """A YCB-layout database folder holding these built-in models (mesh and collision hulls)."""
-    import trimesh
-
-    from beltgrasp.objects.builtin import build_builtin
-
-    for model_id in model_ids:
-        model = build_builtin(model_id)
-        folder = root / model_id / "google_16k"
-        folder.mkdir(parents=True)
-        model.mesh.export(folder / "textured.obj")
-        trimesh.util.concatenate(list(model.collision_hulls)).export(folder / "textured_vhacd.stl")
-    return root

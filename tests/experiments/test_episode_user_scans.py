@@ -11,13 +11,13 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from sweep_fakes import write_ycb_folder
 
 from beltgrasp.experiments.episode import episode_world, run_episode
 from beltgrasp.experiments.settings import Settings
 from beltgrasp.objects import open_database
 from beltgrasp.objects.ycb import YcbDatabase
 from textured_scans import write_textured_cup
+from ycb_folders import write_ycb_folder
 
 pytestmark = pytest.mark.usefixtures("one_open3d_thread")
 

@@ -17,7 +17,6 @@ from sweep_fakes import (
     cache_probe_episode,
     fake_episode,
     raising_episode,
-    write_ycb_folder,
 )
 
 from beltgrasp.errors import ConfigError, MissingDependencyError
@@ -33,6 +32,7 @@ from beltgrasp.experiments.pool import THREAD_ENV_VARS, episode_config
 from beltgrasp.experiments.report import CSV_COLUMNS, render_report
 from beltgrasp.experiments.sweep import plan_episodes, prepare_sweep_database, run_sweep
 from beltgrasp.experiments.sweep_config import SweepConfig
+from ycb_folders import write_ycb_folder
 
 CONFIG = SweepConfig(**SMALL, workers=2)
 """8 episodes on two workers."""

@@ -10,14 +10,13 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-import trimesh
 
 from beltgrasp.errors import InputDataError
 from beltgrasp.experiments.settings import load_settings
 from beltgrasp.objects import open_database
-from beltgrasp.objects.builtin import build_builtin
 from beltgrasp.pipeline.prepare import PARTS, prepare_database
 from beltgrasp.robot.gripper import gripper_preset
+from ycb_folders import write_ycb_folder
 
 MODELS = ("005_tomato_soup_can", "036_wood_block")
 FAST_TOML = """
@@ -27,17 +26,6 @@ max_grasps = 60
 max_sampling_rounds = 1
 """
 """Planner settings that plan a model in well under a second (the grasp cache key includes them)."""
-
-
-def _ycb_folder(root: Path, ids: tuple[str, ...] = MODELS) -> Path:
-    """A YCB-layout folder holding these built-in models (mesh and hulls as the scans have them)."""
-    for model_id in ids:
-        model = build_builtin(model_id)
-        folder = root / model_id / "google_16k"
-        folder.mkdir(parents=True)
-        model.mesh.export(folder / "textured.obj")
-        trimesh.util.concatenate(list(model.collision_hulls)).export(folder / "textured_vhacd.stl")
-    return root
 
 
 @pytest.fixture
@@ -54,7 +42,7 @@ def setup(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> tuple[Path, Path]:
     monkeypatch.setattr(cache, "_MEMORY", {})
     config = tmp_path / "fast.toml"
     config.write_text(FAST_TOML)
-    return _ycb_folder(tmp_path / "ycb"), config
+    return write_ycb_folder(tmp_path / "ycb", MODELS), config
 
 
 def _prepare_in_a_fresh_process(database: Path, config: Path) -> dict[str, Any]:
