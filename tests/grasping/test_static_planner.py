@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -346,3 +347,18 @@ def test_grasps_from_above_settle_to_the_targets_mid_height() -> None:
     cloud = np.array([[0.0, 0.5, 0.10], [0.01, 0.5, 0.02]])
     out = settle_into_object(g, cloud, CELL.belt)
     np.testing.assert_allclose(out.T_frame_grasp[:, 2, 3], [0.05, 0.03, 0.08], atol=1e-12)
+
+
+def test_a_grasp_whose_pregrasp_is_beyond_the_reach_is_rejected_when_asked() -> None:
+    # From the belt's far side towards the base, 5 cm up: the grasp is reachable, its pregrasp 8 cm
+    # further out is not (no IK solution at all).
+    side = grasp((X0, 0.47, 0.05), (0, -1, 0), (1, 0, 0), 0.06)
+    far_side = obj("far_side", (X0, 0.47), grasps=side)
+    default = plan_static([far_side], KIN, config=HAND_BUILT, cell=CELL).sequence[0]
+    assert default.G_p == 1 and default.rejected.get("pregrasp_unreachable", 0) == 0
+    T_pre = default.grasps.T_frame_grasp[0].copy()
+    T_pre[:3, 3] -= HAND_BUILT.pregrasp_distance_m * T_pre[:3, 2]
+    assert KIN.ik_nearest(T_pre, default.q_rad[0]) is None
+    asked = dataclasses.replace(HAND_BUILT, check_pregrasp_reach=True)
+    e = plan_static([far_side], KIN, config=asked, cell=CELL).sequence[0]
+    assert e.G_p == 0 and e.rejected["pregrasp_unreachable"] == 1

@@ -353,15 +353,7 @@ def check_prepared(
             if missing:
                 mi = np.asarray(missing)
                 qm, reach, free = solve_ik(grasps.T_frame_grasp[mi], kinematics, q_ref, cfg, belt=scene.belt)
-                codes = np.where(
-                    free,
-                    -1,
-                    np.where(
-                        reach,
-                        REJECTION_REASONS.index("robot_collision"),
-                        REJECTION_REASONS.index("ik_unreachable"),
-                    ),
-                )
+                codes = _ik_codes(reach, free)
                 _pregrasp_reach(grasps.T_frame_grasp[mi], qm, codes, kinematics, cfg)
                 for j, i in enumerate(mi):
                     ik_cache[int(index[i])] = (qm[j], int(codes[j]))
@@ -372,18 +364,19 @@ def check_prepared(
         else:
             qm, reach, free = solve_ik(grasps.T_frame_grasp[todo], kinematics, q_ref, cfg, belt=scene.belt)
             q[todo] = qm
-            codes = np.where(
-                free,
-                -1,
-                np.where(
-                    reach,
-                    REJECTION_REASONS.index("robot_collision"),
-                    REJECTION_REASONS.index("ik_unreachable"),
-                ),
-            )
+            codes = _ik_codes(reach, free)
             _pregrasp_reach(grasps.T_frame_grasp[todo], qm, codes, kinematics, cfg)
             reason[todo] = codes
     return GraspCheck(grasps, reason < 0, q, reason)
+
+
+def _ik_codes(reach: NDArray[np.bool_], free: NDArray[np.bool_]) -> NDArray[np.int64]:
+    """Reason codes (n,) from the IK: -1 where a branch clears the belt, ``robot_collision`` where
+    every branch hits it, ``ik_unreachable`` where there is none."""
+    blocked = np.where(
+        reach, REJECTION_REASONS.index("robot_collision"), REJECTION_REASONS.index("ik_unreachable")
+    )
+    return np.where(free, -1, blocked).astype(np.int64)
 
 
 def _pregrasp_reach(
