@@ -302,17 +302,23 @@ def _cmd_plan(args: argparse.Namespace) -> int:
     return 0
 
 
+_RUN_PARSER: argparse.ArgumentParser | None = None
+"""The ``run`` command's parser: the demo takes every one of its defaults from it."""
+
+
 def _cmd_demo(args: argparse.Namespace) -> int:
-    """The main job on the built-in defaults: one episode of the paper's task cycle."""
-    args.scenario = "P1-C2-A1"
-    args.speed_cm_s = 5.5
-    args.targets = None
-    args.seed = 0
-    args.database = "builtin"
-    args.config = None
-    args.compute_time_scale = None
-    args.prescreen = None
-    args.no_video = False
+    """The main job on the built-in defaults: one episode of the paper's task cycle.
+
+    The episode's settings are ``run``'s own defaults, parsed by its parser, so an option added to
+    ``run`` is never missing here (one was: ``--world``, and the demo stopped with an AttributeError).
+    """
+    assert _RUN_PARSER is not None, "register() builds the run parser"
+    run_args = _RUN_PARSER.parse_args(
+        ["--scenario", "P1-C2-A1", "--speed-cm-s", "5.5", "--out", str(args.out)]
+    )
+    for name, value in vars(run_args).items():
+        if name != "func":
+            setattr(args, name, value)
     if args.scene_only:
         args.speed_cm_s, args.seconds, args.scenario = 11.0, 3.0, None
         log.info("beltgrasp demo --scene-only: the workcell twin into %s", args.out)
@@ -387,7 +393,9 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     common(sp)
     sp.set_defaults(func=_cmd_speed)
 
+    global _RUN_PARSER
     sp = sub.add_parser("run", help="one episode of the paper's task cycle (the main job)")
+    _RUN_PARSER = sp
     sp.add_argument(
         "--scenario",
         default="P1-C2-A1",
