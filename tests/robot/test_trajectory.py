@@ -260,3 +260,13 @@ def test_scaled_limits() -> None:
     np.testing.assert_allclose(limits.max_accel_rad_s2, AMAX * 0.5, atol=0)
     limits = JointLimits().scaled(0.5, 0.25)
     np.testing.assert_allclose(limits.max_accel_rad_s2, AMAX * 0.25, atol=0)
+
+
+def test_a_hold_with_a_duration_stands_still_for_it() -> None:
+    q = np.linspace(-1.0, 1.0, 6)
+    stand = JointTrajectory.hold(q, 1.5)
+    assert stand.duration_s == 1.5
+    for t in (0.0, 0.7, 1.5):
+        np.testing.assert_array_equal(stand.position(t), q)
+        np.testing.assert_array_equal(stand.velocity(t), np.zeros(6))
+    assert JointTrajectory.hold(q, 0.0).duration_s == 0.0

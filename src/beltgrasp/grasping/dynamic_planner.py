@@ -19,7 +19,7 @@ clock in tests.
 from __future__ import annotations
 
 import logging
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from typing import Any, Protocol
 
@@ -275,6 +275,15 @@ def choose_grasp(
     return int(idx[best])
 
 
+def future_states(t_2_s: float, config: DynamicPlannerConfig) -> Iterator[tuple[int, float]]:
+    """Algorithm 1's future states in order: ``(n, t_n)`` with ``t_n = t_2 + (n − 2)·Δt``, from
+    ``first_n`` while ``t_n − t_2`` stays within ``max_lookahead_s``."""
+    n = config.first_n
+    while (n - 2) * config.dt_s <= config.max_lookahead_s:
+        yield n, t_2_s + (n - 2) * config.dt_s
+        n += 1
+
+
 def _nearest_untried(
     check: FeasibleGrasps,
     feasible: NDArray[np.bool_],
@@ -340,12 +349,10 @@ def _algorithm_1(
     cfg: DynamicPlannerConfig,
     excluded: set[int],
 ) -> DynamicAttempt:
-    n = cfg.first_n
     # Grasps whose move was blocked at an earlier state go to the back of the queue: the next
     # state's nearest grasps are mostly the same ones, and each state checks only a few.
     blocked_before: set[int] = set()
-    while (n - 2) * cfg.dt_s <= cfg.max_lookahead_s:
-        t_n = motion.t_2_s + (n - 2) * cfg.dt_s
+    for n, t_n in future_states(motion.t_2_s, cfg):
         offset = motion.offset_at(t_n)
         start = clock.now_s()
         blocked = 0
@@ -406,7 +413,6 @@ def _algorithm_1(
             # Left beside the clutter (the time condition failed, the grasp was rejected, or every
             # move was blocked from where it stands): the belt brings the objects on towards it.
             robot.give_way()
-        n += 1
     attempt.reason = "no_feasible_grasp_before_belt_end"
     log.info("%s: no future state within %.0f s met the time condition", attempt.object, cfg.max_lookahead_s)
     return attempt

@@ -44,6 +44,7 @@ from beltgrasp.pipeline.pregrasp_route import PregraspRoute, candidate_routes, h
 from beltgrasp.pipeline.tracked_clutter import TrackedClutter, TrackedObject
 from beltgrasp.robot.camera_poses import camera_housing_box
 from beltgrasp.robot.cartesian import UnreachableError, rise_path
+from beltgrasp.robot.gripper import Box
 from beltgrasp.robot.trajectory import JointTrajectory, plan_point_to_point
 
 log = logging.getLogger(__name__)
@@ -120,10 +121,7 @@ class ClosedLoopActions(WorldGraspActions):
         now = w.clock.now_s()
         approach_starts = t_close_s - self.cfg.dynamic.approach_s
         opening = max(w.gripper.width_m(), self.pre_close_width(width_m))
-        housing = (camera_housing_box(w.camera.T_flange_camera),)
-        lowest = hand_lowest_offset_m(
-            hand_corners_tcp(hand_at_width(w.gripper.spec, opening, housing)), T_pre[:3, :3]
-        )
+        lowest = self._hand_lowest_offset_m(T_pre, opening)
         hits: list[str] = []
         with w.clock.compute("closed_loop:motion_check"):
             routes = candidate_routes(
@@ -243,13 +241,10 @@ class ClosedLoopActions(WorldGraspActions):
             return
         q = w.arm.joint_positions()
         with w.clock.compute("closed_loop:motion_check"):
-            stand = JointTrajectory(np.array([0.0, self.cfg.dynamic.dt_s]), np.vstack([q, q]))
-            if self._motion_check(stand).clear:
+            if self._motion_check(JointTrajectory.hold(q, self.cfg.dynamic.dt_s)).clear:
                 return
             T = self.kin.tcp_pose(q)
-            housing = (camera_housing_box(w.camera.T_flange_camera),)
-            corners = hand_corners_tcp(hand_at_width(w.gripper.spec, w.gripper.width_m(), housing))
-            lowest = float(T[2, 3]) + hand_lowest_offset_m(corners, T[:3, :3])
+            lowest = float(T[2, 3]) + self._hand_lowest_offset_m(T, w.gripper.width_m())
             top = self.loop.clutter_top_z_m(w.clock.now_s())
             up_m = max(rc.step_up_m, top + rc.over_clearance_m - lowest)
             try:
@@ -260,6 +255,16 @@ class ClosedLoopActions(WorldGraspActions):
         if clear:
             w.arm.move(path, "motion:give_way")
             self.log["gave_way"] = self.log.get("gave_way", 0) + 1
+
+    def _housing(self) -> tuple[Box, ...]:
+        """The boxes mounted on the flange that the motion check counts as part of the hand."""
+        return (camera_housing_box(self.world.camera.T_flange_camera),)
+
+    def _hand_lowest_offset_m(self, T_world_tcp: FloatArray, opening_m: float) -> float:
+        """How far (m, <= 0) the hand's lowest corner, camera housing included, lies below the TCP
+        at this pose's orientation and this opening."""
+        hand = hand_at_width(self.world.gripper.spec, opening_m, self._housing())
+        return hand_lowest_offset_m(hand_corners_tcp(hand), T_world_tcp[:3, :3])
 
     def _motion_check(
         self, trajectory: JointTrajectory, opening_m: float | None = None, with_target: bool = True
@@ -277,7 +282,7 @@ class ClosedLoopActions(WorldGraspActions):
             self.cfg.closed_loop.motion,
             target_points_at=(lambda t: self.loop.object_points_at(self.name, t)) if with_target else None,
             belt=w.cell.belt,
-            flange_boxes=(camera_housing_box(w.camera.T_flange_camera),),
+            flange_boxes=self._housing(),
         )
 
     def approach_path(self, T_world_grasp: FloatArray, approach_s: float) -> JointTrajectory:

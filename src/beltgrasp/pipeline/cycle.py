@@ -18,6 +18,7 @@ from beltgrasp.grasping.dynamic_planner import (
     DynamicPlannerConfig,
     FeasibleGrasps,
     MotionModel,
+    future_states,
     grasp_moving_object,
 )
 from beltgrasp.grasping.feasibility import check_grasps_at
@@ -277,13 +278,10 @@ def feasible_somewhere(
     execution's pregrasp is asked for (measured: P1-C3-A6's first bottle, 2 usable grasps at
     ``p_0``, none at any state, at both speeds); Algorithm 1 on it ends without a grasp.
     """
-    n = config.first_n
     with clock.compute("dynamic_planning:scan"):
-        while (n - 2) * config.dt_s <= config.max_lookahead_s:
-            t_n = motion.t_2_s + (n - 2) * config.dt_s
+        for _, t_n in future_states(motion.t_2_s, config):
             if check_at(motion.offset_at(t_n), q_now_rad).feasible.any():
                 return True
-            n += 1
     return False
 
 

@@ -61,18 +61,13 @@ class PregraspRoute:
     def trajectory(self, now_s: float, until_s: float) -> JointTrajectory:
         """The whole route from ``now_s`` as one trajectory: standing until it leaves, the legs, and
         standing at the pregrasp until ``until_s`` (what the motion check tests)."""
-        q0 = self.legs[0].start
         stand = self.depart_s - now_s
-        traj = (
-            JointTrajectory(np.array([0.0, stand]), np.vstack([q0, q0]))
-            if stand > 1e-3
-            else JointTrajectory.hold(q0)
-        )
+        traj = JointTrajectory.hold(self.legs[0].start, stand if stand > 1e-3 else 0.0)
         for leg in self.legs:
             traj = traj.then(leg)
         hold = until_s - (now_s + traj.duration_s)
         if hold > 1e-3:
-            traj = traj.then(JointTrajectory(np.array([0.0, hold]), np.vstack([traj.end, traj.end])))
+            traj = traj.then(JointTrajectory.hold(traj.end, hold))
         return traj
 
 

@@ -115,9 +115,13 @@ class JointTrajectory:
         return JointTrajectory(times, np.vstack([self.positions_rad, other.positions_rad[1:]]))
 
     @staticmethod
-    def hold(q_rad: ArrayLike) -> JointTrajectory:
-        """A zero-length trajectory that stays at ``q_rad`` (6,)."""
-        return JointTrajectory(np.zeros(1), np.asarray(q_rad, dtype=float).reshape(1, 6))
+    def hold(q_rad: ArrayLike, duration_s: float = 0.0) -> JointTrajectory:
+        """A trajectory that stays at ``q_rad`` (6,) for ``duration_s`` (zero-length when not
+        positive)."""
+        q = np.asarray(q_rad, dtype=float).reshape(1, 6)
+        if duration_s > 0.0:
+            return JointTrajectory(np.array([0.0, duration_s]), np.vstack([q, q]))
+        return JointTrajectory(np.zeros(1), q)
 
 
 def _trapezoid_duration(distance: float, v_max: float, a_max: float) -> float:
