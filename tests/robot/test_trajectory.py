@@ -267,6 +267,6 @@ def test_a_hold_with_a_duration_stands_still_for_it() -> None:
     stand = JointTrajectory.hold(q, 1.5)
     assert stand.duration_s == 1.5
     for t in (0.0, 0.7, 1.5):
-        np.testing.assert_array_equal(stand.position(t), q)
+        np.testing.assert_allclose(stand.position(t), q, atol=1e-12)  # interpolation rounds
         np.testing.assert_array_equal(stand.velocity(t), np.zeros(6))
     assert JointTrajectory.hold(q, 0.0).duration_s == 0.0
