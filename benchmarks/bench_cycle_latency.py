@@ -72,6 +72,7 @@ from beltgrasp.robot.gripper import gripper_preset
 from beltgrasp.world.clock import ClockConfig
 from beltgrasp.world.config import WorkcellConfig
 from beltgrasp.world.sim import SimWorld
+from beltgrasp.world.sim_frame import instance_ids_of
 
 log = logging.getLogger("bench.cycle_latency")
 
@@ -163,7 +164,7 @@ def run_scenario(
                 for p, T in zip(world.placed_objects, poses, strict=True)
             ]
 
-        segmenter = SimSegmenter(truth, SimSegmenterConfig(seed=0))
+        segmenter = SimSegmenter(truth, instance_ids_of, SimSegmenterConfig(seed=0))
         world.belt.set_speed(speed_cm_s / 100.0)
         first = next(iter(variants.values()))
         n0 = len(world.clock.timeline)

@@ -63,6 +63,7 @@ from beltgrasp.objects.ycb import YcbDatabase
 from beltgrasp.perception.clouds import CloudConfig
 from beltgrasp.perception.segmentation import ObjectTruth, SimSegmenter
 from beltgrasp.robot.gripper import ROBOTIQ_2F140
+from beltgrasp.world.sim_frame import instance_ids_of
 
 log = logging.getLogger("bench.matching")
 
@@ -154,7 +155,9 @@ def observe(model: ObjectModel, rng: np.random.Generator):
         move_camera_to(world, diagonal_view(poses.global_eye_m, poses.global_target_m), "motion")
         frame = world.camera.capture()
         T_true = world.object_pose(0)
-    dets = SimSegmenter(lambda: [ObjectTruth(model.category, model.mesh, T_true)]).segment(frame)
+    dets = SimSegmenter(lambda: [ObjectTruth(model.category, model.mesh, T_true)], instance_ids_of).segment(
+        frame
+    )
     return frame, dets, T_true
 
 

@@ -143,6 +143,7 @@ def test_the_gripper_opens_and_closes(world):
     assert gripper.width_m() == pytest.approx(stroke, abs=0.003)
     closed = gripper.close()
     assert 0.0 <= closed < 0.01  # nothing between the pads
+    assert not gripper.object_detected()  # and the gripper says so
     gripper.open(0.08)
     assert gripper.width_m() == pytest.approx(0.08, abs=0.003)
 

@@ -27,7 +27,9 @@ from beltgrasp.robot.trajectory import JointLimits, JointTrajectory
 
 @dataclass(frozen=True)
 class RGBDFrame:
-    """One aligned colour + depth frame.
+    """One aligned colour + depth frame: what a camera gives, and nothing a simulator alone knows.
+
+    The twin's frames are :class:`beltgrasp.world.sim_frame.SimFrame`, which adds its ground truth.
 
     Attributes:
         rgb: colour image (h, w, 3), uint8.
@@ -35,8 +37,6 @@ class RGBDFrame:
         T_world_camera: pose (4, 4) of the optical frame (x right, y down, z forward) at capture.
         intrinsics: the colour camera's pinhole intrinsics.
         stamp_s: capture time on the world clock, seconds.
-        instance_ids: per-pixel object index (h, w), int32, -1 where no object; simulator only
-            (a real camera gives None and a segmenter must be used).
         device_stamp_s: the camera's own timestamp of the exposure, seconds on the device's clock
             (a real camera's; None in the twin, whose ``stamp_s`` is exact).
     """
@@ -46,7 +46,6 @@ class RGBDFrame:
     T_world_camera: NDArray[np.float64]
     intrinsics: PinholeIntrinsics
     stamp_s: float
-    instance_ids: NDArray[np.int32] | None = None
     device_stamp_s: float | None = None
 
 
@@ -221,6 +220,12 @@ class Gripper(Protocol):
 
     def width_m(self) -> float:
         """Current opening between the pads, metres."""
+        ...
+
+    def object_detected(self) -> bool:
+        """Whether the last motion stopped on something: the gripper's own detection (a Robotiq's
+        ``OBJ``), from fingers that stopped short of the request. It cannot tell an object from debris,
+        so the pipeline reads it beside the closed width, not instead of it."""
         ...
 
 

@@ -30,6 +30,7 @@ from beltgrasp.objects import open_database
 from beltgrasp.perception.segmentation import ObjectTruth, SimSegmenter, SimSegmenterConfig
 from beltgrasp.pipeline import global_detection, planning_objects, similarity_matching, static_planning
 from beltgrasp.world.sim import SimWorld
+from beltgrasp.world.sim_frame import instance_ids_of
 
 pytestmark = pytest.mark.usefixtures("one_open3d_thread")  # see the module docstring
 
@@ -75,7 +76,7 @@ def front_stages(scenario_id: str, seed: int = SEED) -> dict[str, Any]:
                 for i, p in enumerate(world.placed_objects)
             ]
 
-        segmenter = SimSegmenter(truth, SimSegmenterConfig(seed=seed))
+        segmenter = SimSegmenter(truth, instance_ids_of, SimSegmenterConfig(seed=seed))
         observation = global_detection(world, segmenter, pcfg)
         matches = similarity_matching(world, observation, database, pcfg)
         objects = planning_objects(observation, matches, database, world, pcfg)

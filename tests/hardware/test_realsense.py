@@ -54,7 +54,7 @@ def test_a_recording_plays_back_the_frames_it_was_written_from(tmp_path, twin_fr
         assert np.abs(back.depth_m[has] - sent.depth_m[has]).max() <= 0.0005 + 1e-6  # 1 mm counts
         np.testing.assert_allclose(back.T_world_camera, sent.T_world_camera, atol=1e-12)
         assert back.device_stamp_s == pytest.approx(sent.stamp_s, abs=1e-6)
-        assert back.instance_ids is None
+        assert type(back) is RGBDFrame  # a camera's frame: no simulator answers in it
     # The device clock maps onto the cell's: stamps keep their spacing.
     np.testing.assert_allclose(
         np.diff([f.stamp_s for f in got]), np.diff([f.stamp_s for f in twin_frames]), atol=1e-6

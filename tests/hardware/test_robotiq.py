@@ -123,18 +123,18 @@ def test_close_on_a_60_mm_object(line_end: bytes, split: bool) -> None:
         g.open()
         width = g.close()
         assert abs(width - 0.060) <= STEP_M
-        assert g.is_grasping()
+        assert g.object_detected()
         assert g.object_status() is ObjectStatus.STOPPED_CLOSING
         g.open()  # releasing: the object does not hold the fingers from opening
         assert g.width_m() == pytest.approx(STROKE_M, abs=STEP_M)
-        assert not g.is_grasping()
+        assert not g.object_detected()
 
 
 def test_close_on_nothing(gripper: RobotiqGripper) -> None:
     gripper.open()
     width = gripper.close()
     assert abs(width) <= STEP_M
-    assert not gripper.is_grasping()
+    assert not gripper.object_detected()
     assert gripper.object_status() is ObjectStatus.AT_REQUEST
 
 
@@ -145,7 +145,7 @@ def test_opening_against_an_inner_object_is_a_grasp() -> None:
         g.open()
         assert abs(g.width_m() - 0.100) <= STEP_M
         assert g.object_status() is ObjectStatus.STOPPED_OPENING
-        assert g.is_grasping()
+        assert g.object_detected()
 
 
 def test_a_width_that_is_not_a_number_is_refused(gripper: RobotiqGripper) -> None:
@@ -287,3 +287,26 @@ def test_the_stroke_mapping_follows_the_calibrated_ends() -> None:
 )
 def test_reply_framing(buf: bytes, var: str | None, state: str, value: int) -> None:
     assert _reply_state(buf, var) == (state, value)
+
+
+@pytest.mark.parametrize(
+    ("object_width_m", "miss"),
+    [(None, True), (0.002, True), (0.060, False)],
+    ids=["nothing", "a 2 mm sliver", "a 60 mm box"],
+)
+def test_the_pipeline_reads_a_miss_from_the_gripper(object_width_m: float | None, miss: bool) -> None:
+    # The task cycle's miss rule on the real gripper client: no detection is a miss; a stall on a
+    # sliver is detected by the gripper, and is still a miss by the width it closed to.
+    from types import SimpleNamespace
+
+    from beltgrasp.grasping.dynamic_planner import DynamicAttempt
+    from beltgrasp.pipeline.config import PipelineConfig
+    from beltgrasp.pipeline.cycle import is_miss
+
+    standin = RobotiqStandIn(object_width_m=object_width_m)
+    with standin, RobotiqGripper(config_for(standin)) as g:
+        g.open()
+        g.close()
+        assert g.object_detected() is (object_width_m is not None)
+        attempt = DynamicAttempt(object="o", t_2_s=0.0, width_m=0.06)
+        assert is_miss(SimpleNamespace(gripper=g), attempt, PipelineConfig()) is miss  # type: ignore[arg-type]

@@ -11,6 +11,7 @@ from beltgrasp.geometry.camera import D435_COLOR_640x480
 from beltgrasp.interfaces import RGBDFrame
 from beltgrasp.perception.raycast import raycast_depth
 from beltgrasp.robot.camera_poses import diagonal_view
+from beltgrasp.world.sim_frame import SimFrame
 
 GLOBAL_EYE_M = (-0.55, 0.22, 0.62)
 GLOBAL_TARGET_M = (-1.22, 0.50, 0.04)
@@ -41,7 +42,7 @@ def synthetic_frame(
         ids[nearer] = i
     if rng is not None and noise_per_m > 0:
         depth = depth + rng.standard_normal(depth.shape) * noise_per_m * depth**2
-    return RGBDFrame(
+    return SimFrame(
         rgb=np.zeros((h, w, 3), dtype=np.uint8),
         depth_m=depth.astype(np.float32),
         T_world_camera=T,

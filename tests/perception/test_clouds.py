@@ -15,6 +15,7 @@ from beltgrasp.interfaces import RGBDFrame
 from beltgrasp.perception.clouds import CloudConfig, erode_mask, object_cloud
 from beltgrasp.perception.raycast import raycast_depth
 from beltgrasp.perception.segmentation import Detection
+from beltgrasp.world.sim_frame import SimFrame
 
 K = PinholeIntrinsics.from_fov(320, 240, math.radians(69.0), math.radians(42.0))
 T_CAM = look_at([0.0, -0.5, 0.5], [0.0, 0.0, 0.05])
@@ -22,14 +23,15 @@ BOX = trimesh.creation.box((0.1, 0.1, 0.1))
 T_BOX = make_transform(translation=[0.0, 0.0, 0.05])
 
 
-def _frame(hole_fraction: float = 0.0, seed: int = 0) -> RGBDFrame:
+def _frame(hole_fraction: float = 0.0, seed: int = 0) -> SimFrame:
     r = raycast_depth(BOX, T_BOX, K, T_CAM, window=(0, 0, K.width_px, K.height_px))
     assert r is not None
     depth = r.depth_m.copy()
     ids = np.where(r.hit, 0, -1).astype(np.int32)
     rng = np.random.default_rng(seed)
     depth[rng.random(depth.shape) < hole_fraction] = 0.0
-    return RGBDFrame(np.zeros((*depth.shape, 3), np.uint8), depth.astype(np.float32), T_CAM, K, 0.0, ids)
+    rgb = np.zeros((*depth.shape, 3), np.uint8)
+    return SimFrame(rgb, depth.astype(np.float32), T_CAM, K, 0.0, instance_ids=ids)
 
 
 def test_raycast_depth_matches_box_face() -> None:
@@ -86,11 +88,12 @@ def test_erosion_shrinks_the_mask() -> None:
 def test_depth_scattered_off_any_surface_is_refused() -> None:
     # A specular object: its depth all over the place (±12 cm along the rays), not on its surface.
     frame = _frame()
+    assert frame.instance_ids is not None
     mask = frame.instance_ids == 0
     rng = np.random.default_rng(1)
     depth = frame.depth_m.copy()
     depth[mask] += rng.uniform(-0.12, 0.12, int(mask.sum())).astype(np.float32)
-    scattered = RGBDFrame(frame.rgb, depth, frame.T_world_camera, frame.intrinsics, 0.0, frame.instance_ids)
+    scattered = RGBDFrame(frame.rgb, depth, frame.T_world_camera, frame.intrinsics, 0.0)
     det = Detection.from_mask(mask, "box", 0.9, 0)
     with pytest.raises(InputDataError, match="does not lie on a surface"):
         object_cloud(scattered, det)

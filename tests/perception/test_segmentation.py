@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -23,12 +24,13 @@ from beltgrasp.perception.segmentation import (
     filter_contained,
     mask_bbox,
 )
+from beltgrasp.world.sim_frame import SimFrame, instance_ids_of
 
 K = PinholeIntrinsics.from_fov(160, 120, math.radians(69.0), math.radians(42.0))
 T_CAM = look_at([0.0, -0.6, 0.5], [0.0, 0.0, 0.05])
 
 
-def _frame(objects: list[tuple[trimesh.Trimesh, np.ndarray]]) -> RGBDFrame:
+def _frame(objects: list[tuple[trimesh.Trimesh, np.ndarray]]) -> SimFrame:
     depth = np.zeros((K.height_px, K.width_px))
     ids = np.full(depth.shape, -1, dtype=np.int32)
     for i, (mesh, T) in enumerate(objects):
@@ -37,7 +39,8 @@ def _frame(objects: list[tuple[trimesh.Trimesh, np.ndarray]]) -> RGBDFrame:
         nearer = r.hit & ((depth == 0) | (r.depth_m < depth))
         depth[nearer] = r.depth_m[nearer]
         ids[nearer] = i
-    return RGBDFrame(np.zeros((*depth.shape, 3), np.uint8), depth.astype(np.float32), T_CAM, K, 1.0, ids)
+    rgb = np.zeros((*depth.shape, 3), np.uint8)
+    return SimFrame(rgb, depth.astype(np.float32), T_CAM, K, 1.0, instance_ids=ids)
 
 
 def _det(
@@ -83,7 +86,7 @@ def test_sim_segmenter_confidence_follows_visibility() -> None:
     alone = make_transform(translation=[-0.25, 0.1, 0.04])
     poses = [front, back, alone]
     frame = _frame([(box, T) for T in poses])
-    seg = SimSegmenter(lambda: [ObjectTruth("box", box, T) for T in poses])
+    seg = SimSegmenter(lambda: [ObjectTruth("box", box, T) for T in poses], instance_ids_of)
     assert isinstance(seg, Segmenter)
     dets = seg.segment(frame)
     by_index = {d.instance_index: d for d in dets}
@@ -96,10 +99,14 @@ def test_sim_segmenter_confidence_follows_visibility() -> None:
 
 def test_sim_segmenter_needs_instance_ids() -> None:
     frame = _frame([])
-    no_ids = RGBDFrame(frame.rgb, frame.depth_m, frame.T_world_camera, K, 0.0, None)
-    with pytest.raises(InputDataError):
-        SimSegmenter(list).segment(no_ids)
-    assert SimSegmenter(list).segment(frame) == []
+    # A camera's frame (the shared type) carries no simulator answers, and the segmenter says so.
+    camera_frame = RGBDFrame(frame.rgb, frame.depth_m, frame.T_world_camera, K, 0.0)
+    assert not hasattr(camera_frame, "instance_ids")
+    with pytest.raises(InputDataError, match="rendered with instance ids"):
+        SimSegmenter(list, instance_ids_of).segment(camera_frame)
+    with pytest.raises(InputDataError, match="rendered with instance ids"):
+        SimSegmenter(list, instance_ids_of).segment(dataclasses.replace(frame, instance_ids=None))
+    assert SimSegmenter(list, instance_ids_of).segment(frame) == []
 
 
 def test_model_segmenter_wraps_any_predictor() -> None:

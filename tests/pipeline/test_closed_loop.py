@@ -46,6 +46,7 @@ def undisturbed(database: ObjectDatabase) -> dict[str, Any]:
     ep = run_episode(SCENARIO, SPEED, database, None, None, 0, _settings("closed"))
     attempt = ep["attempts"][0]
     assert attempt["outcome"] == "success" and attempt["closed_on_target"]
+    assert attempt["gripper_detected_object"]
     return attempt
 
 
@@ -88,7 +89,7 @@ def test_jaws_closing_on_nothing_are_noticed_and_the_target_tried_again(
     attempt = ep["attempts"][0]
     (first,) = attempt["earlier_tries"]
     assert first["outcome"] == "missed" and first["miss_detected"] and first["performed"]
-    assert first["closed_width_m"] < 0.01
+    assert first["closed_width_m"] < 0.01 and not first["gripper_detected_object"]
     # The target is tried again (it counts once for ER, performed by the missed try).
     assert attempt["try"] == 1 and attempt["performed"]
 

@@ -126,6 +126,7 @@ def test_gripper_holds_can_while_arm_lifts_20cm(radius_m: float) -> None:
         width = w.gripper.close()
         assert width == pytest.approx(2 * radius_m, abs=0.006)
         assert w.gripper.is_grasping()
+        assert w.gripper.object_detected()  # the fingers stopped short of the request
         z0 = w.object_pose(0)[2, 3]
         tcp0 = w.tcp_pose()
         offset0 = w.object_pose(0)[:3, 3] - tcp0[:3, 3]

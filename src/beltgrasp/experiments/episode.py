@@ -54,6 +54,7 @@ from beltgrasp.pipeline.prepare import DatabasePreparation, prepare_database
 from beltgrasp.robot.gripper import gripper_preset
 from beltgrasp.world.builder import EPISODE_CAMERA
 from beltgrasp.world.sim import SimWorld
+from beltgrasp.world.sim_frame import instance_ids_of
 
 log = logging.getLogger(__name__)
 
@@ -129,7 +130,7 @@ def episode_world(
         scene = EpisodeScene(
             scenario,
             world,
-            SimSegmenter(lambda: []),
+            SimSegmenter(lambda: [], instance_ids_of),
             database,
             excluded_model_ids=tuple(excluded),
             preparation=preparation,
@@ -144,7 +145,7 @@ def episode_world(
                 scene.global_view_poses.extend(t.T_world_object for t in truth)
             return truth
 
-        scene.segmenter = SimSegmenter(current_truth, SimSegmenterConfig(seed=seed))
+        scene.segmenter = SimSegmenter(current_truth, instance_ids_of, SimSegmenterConfig(seed=seed))
         if record_video:
             world.start_video(camera=EPISODE_CAMERA)
         world.belt.set_speed(speed_cm_s / 100.0)

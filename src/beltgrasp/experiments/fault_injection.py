@@ -29,6 +29,7 @@ from beltgrasp.experiments.faults import FaultsConfig
 from beltgrasp.interfaces import Camera, RGBDFrame
 from beltgrasp.perception.segmentation import Detection, Segmenter
 from beltgrasp.world.sim import SimWorld
+from beltgrasp.world.sim_frame import instance_ids_of
 
 log = logging.getLogger(__name__)
 
@@ -138,8 +139,9 @@ class FaultyCamera:
     def _corrupted(self, frame: RGBDFrame) -> RGBDFrame:
         c = self._cfg
         depth = frame.depth_m
-        if c.registration_fail_p > 0.0 and frame.instance_ids is not None:
-            depth = self._scramble(frame, depth)
+        ids = instance_ids_of(frame)
+        if c.registration_fail_p > 0.0 and ids is not None:
+            depth = self._scramble(frame, ids, depth)
         if c.depth_patch_p > 0.0 and self._rng.random() < c.depth_patch_p:
             depth = depth.copy()
             h, w = depth.shape
@@ -152,9 +154,9 @@ class FaultyCamera:
             self._log.add("depth_patches", frame.stamp_s, patches_uv=corners, side_px=s)
         return frame if depth is frame.depth_m else dataclasses.replace(frame, depth_m=depth)
 
-    def _scramble(self, frame: RGBDFrame, depth: NDArray[np.float32]) -> NDArray[np.float32]:
-        ids = frame.instance_ids
-        assert ids is not None
+    def _scramble(
+        self, frame: RGBDFrame, ids: NDArray[np.int32], depth: NDArray[np.float32]
+    ) -> NDArray[np.float32]:
         present = [int(i) for i in np.unique(ids[ids >= 0])]
         if self._scrambled is None and present:  # drawn at the first frame with objects: the global view
             self._scrambled = {i for i in present if self._rng.random() < self._cfg.registration_fail_p}

@@ -35,6 +35,7 @@ from beltgrasp.pipeline import PipelineConfig, move_camera_to
 from beltgrasp.robot.camera_poses import diagonal_view, topdown_view
 from beltgrasp.world.config import WorkcellConfig
 from beltgrasp.world.sim import SimWorld
+from beltgrasp.world.sim_frame import instance_ids_of
 
 log = logging.getLogger(__name__)
 
@@ -95,9 +96,10 @@ def run_scene(
         frame = world.camera.capture()
         iio.imwrite(out_dir / "global_rgb.png", frame.rgb)
         iio.imwrite(out_dir / "global_depth.png", colorize_depth(frame.depth_m))
-        assert frame.instance_ids is not None
-        iio.imwrite(out_dir / "global_ids.png", colorize_ids(frame.instance_ids))
-        visible = sorted({int(i) for i in np.unique(frame.instance_ids) if i >= 0})
+        ids = instance_ids_of(frame)
+        assert ids is not None  # the twin's capture renders them by default
+        iio.imwrite(out_dir / "global_ids.png", colorize_ids(ids))
+        visible = sorted({int(i) for i in np.unique(ids) if i >= 0})
         log.info("moving to the top-down observation pose")
         x = pipeline.observation.preferred_x_m
         T_cam = topdown_view([x, config.belt.center_y_m, config.belt.top_z_m + TOPDOWN_HEIGHT_M])
@@ -177,7 +179,7 @@ def observe_global_view(
         for i, p in enumerate(world.placed_objects)
     ]
     t0 = time.perf_counter()
-    detections = SimSegmenter(lambda: truths).segment(frame)
+    detections = SimSegmenter(lambda: truths, instance_ids_of).segment(frame)
     roi_lo, roi_hi = world.cell.belt_roi()
     detections = filter_contained(filter_belt_roi(frame, detections, roi_lo, roi_hi))
     return frame, detections, time.perf_counter() - t0

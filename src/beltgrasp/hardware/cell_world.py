@@ -119,6 +119,9 @@ class DryRunGripper:
     def width_m(self) -> float:
         return self._width
 
+    def object_detected(self) -> bool:
+        return False  # nothing moved, so nothing was met
+
 
 class RealWorld:
     """The real cell. Use as a context manager (see the module's docstring).

@@ -292,7 +292,7 @@ class RobotiqGripper:
         """The gripper's own object detection (``OBJ``) for the current or last motion."""
         return ObjectStatus(self._get("OBJ"))
 
-    def is_grasping(self) -> bool:
+    def object_detected(self) -> bool:
         """Whether the last motion stopped on something (``OBJ`` 1 or 2).
 
         It is the gripper's inference from fingers that stopped short of the request at the set force: it

@@ -132,30 +132,40 @@ class SimSegmenterConfig:
 class SimSegmenter:
     """Segmentation from the simulator's instance ids, with a visibility-based confidence.
 
+    The stages never see the simulator's answers: they reach this segmenter through the two
+    callables, which the experiments wire to the twin.
+
     Args:
         truth: called at each :meth:`segment`; returns per simulator object index its
             :class:`ObjectTruth` (category, mesh, current true pose).
+        instance_ids: the simulator's per-pixel object index (h, w) of a frame (-1 where no object),
+            or None for a frame it did not render.
         config: settings.
     """
 
     def __init__(
-        self, truth: Callable[[], Sequence[ObjectTruth]], config: SimSegmenterConfig | None = None
+        self,
+        truth: Callable[[], Sequence[ObjectTruth]],
+        instance_ids: Callable[[RGBDFrame], NDArray[np.int32] | None],
+        config: SimSegmenterConfig | None = None,
     ) -> None:
         self._truth = truth
+        self._instance_ids = instance_ids
         self.config = config or SimSegmenterConfig()
 
     def segment(self, frame: RGBDFrame) -> list[Detection]:
         """Detections of every object with enough visible pixels, in object-index order.
 
         Raises:
-            InputDataError: the frame has no instance ids (not a simulator frame).
+            InputDataError: the simulator has no instance ids for the frame (it did not render it).
         """
-        if frame.instance_ids is None:
+        ids = self._instance_ids(frame)
+        if ids is None:
             raise InputDataError(
-                "SimSegmenter needs a simulator frame with instance_ids; use a real segmenter"
+                "SimSegmenter needs a frame the twin rendered with instance ids; on a real camera "
+                "use --segmenter geometric or a model segmenter"
             )
         c = self.config
-        ids = frame.instance_ids
         truths = list(self._truth())
         present = np.unique(ids[ids >= 0])
         out: list[Detection] = []

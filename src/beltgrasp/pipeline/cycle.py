@@ -209,6 +209,7 @@ def dynamic_grasping(
             record["skipped_before"] = list(skipped)
             record["try"] = try_no
             record["closed_width_m"] = round(world.gripper.width_m(), 5)
+            record["gripper_detected_object"] = world.gripper.object_detected()
             if loop is not None:
                 record["closed_loop"] = actions.log if isinstance(actions, ClosedLoopActions) else {}
                 record["miss_detected"] = attempt.grasped and is_miss(world, attempt, config)
@@ -286,8 +287,11 @@ def feasible_somewhere(
 
 
 def is_miss(world: World, attempt: DynamicAttempt, config: PipelineConfig) -> bool:
-    """The jaws closed well below the planned width (or fully): they closed on nothing."""
+    """The jaws closed on nothing: the gripper detected no object, or it closed well below the
+    planned width (or fully; a stall on a sliver or on debris still reads as an object to it)."""
     cl = config.closed_loop
+    if not world.gripper.object_detected():
+        return True
     width = world.gripper.width_m()
     planned = attempt.width_m or 0.0
     return width < max(cl.miss_min_width_m, cl.miss_width_fraction * planned)

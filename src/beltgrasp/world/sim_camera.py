@@ -22,6 +22,7 @@ from beltgrasp.world.builder import WRIST_CAMERA
 from beltgrasp.world.depth_model import apply_d435_edges
 from beltgrasp.world.device_host import DeviceHost
 from beltgrasp.world.rendering import render_rgbd_ids
+from beltgrasp.world.sim_frame import SimFrame
 
 
 class SimCamera:
@@ -59,7 +60,7 @@ class SimCamera:
         R = d.cam_xmat[self._cam_id].reshape(3, 3) @ np.diag([1.0, -1.0, -1.0])
         return make_transform(R, d.cam_xpos[self._cam_id])
 
-    def capture(self, with_ids: bool = True, with_rgb: bool = True) -> RGBDFrame:
+    def capture(self, with_ids: bool = True, with_rgb: bool = True) -> SimFrame:
         """Render RGB, metric depth (noisy, with holes) and instance ids at the current world time.
 
         Args:
@@ -71,7 +72,7 @@ class SimCamera:
         rgb, z_buffer, seg = render_rgbd_ids(r, d, WRIST_CAMERA, self._w.scene_option(), with_ids, with_rgb)
         depth = self._noisy_depth(z_buffer)
         ids = self._w.instance_ids_from_segmentation(seg) if seg is not None else None
-        return RGBDFrame(
+        return SimFrame(
             rgb=rgb,
             depth_m=depth,
             T_world_camera=self.T_world_camera(),

@@ -81,6 +81,14 @@ class SimGripper:
         """Whether both pads touch something that is not the gripper."""
         return bool(self._ctl.is_grasping())
 
+    def object_detected(self) -> bool:
+        """The gripper's own detection, as a Robotiq infers it: the fingers stopped short of the
+        request by more than one position step (its 255 steps over the stroke). Like the device's, it
+        reads a stall on anything (an object, a neighbour, a finger jammed on the belt) as an object;
+        :meth:`is_grasping` is the simulator's truth of what the pads hold."""
+        step_m = self._spec.stroke_m / 255.0
+        return self.width_m() > self._ctl.target_width_m + step_m
+
     def is_squeezing(self) -> bool:
         """Whether the jaws are closing past where they are, or hold something between them."""
         return self._ctl.target_width_m < self.width_m() - 1e-3 or self.is_grasping()
