@@ -66,6 +66,13 @@ def test_it_is_a_world(world):
         (world.clock, Clock),
     ):
         assert isinstance(part, protocol), f"{type(part).__name__} is not a {protocol.__name__}"
+    # The arm's own kinematics: where it says its base is, and its flange where its joints put it.
+    np.testing.assert_allclose(world.arm.kinematics.T_world_base, world.arm.T_world_base, atol=1e-12)
+    kin, q = world.arm.kinematics, world.arm.joint_positions()
+    T_tcp = kin.tcp_pose(q)
+    q_ik = kin.ik_nearest(T_tcp, q)  # at a wrist singularity it may be another configuration
+    assert q_ik is not None
+    np.testing.assert_allclose(kin.tcp_pose(q_ik), T_tcp, atol=1e-6)
 
 
 def test_the_clock_runs_and_records(world):

@@ -22,6 +22,7 @@ from beltgrasp.cell import Cell
 from beltgrasp.errors import ArmStoppedError
 from beltgrasp.geometry.camera import PinholeIntrinsics
 from beltgrasp.robot.gripper import GripperSpec
+from beltgrasp.robot.kinematics import UR5eKinematics
 from beltgrasp.robot.trajectory import JointLimits, JointTrajectory
 
 
@@ -164,6 +165,12 @@ class Arm(Protocol):
     @property
     def limits(self) -> JointLimits:
         """The joint speed and acceleration limits every planned motion must keep (the arm's own)."""
+        ...
+
+    @property
+    def kinematics(self) -> UR5eKinematics:
+        """The arm's own kinematic model: its base pose, its factory DH calibration, its joint ranges.
+        Whatever tool it carries is the gripper's to set (``pipeline.stages.kinematics_for``)."""
         ...
 
     def joint_positions(self) -> NDArray[np.float64]:

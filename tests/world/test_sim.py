@@ -12,8 +12,11 @@ from beltgrasp.config import from_dict
 from beltgrasp.errors import ConfigError
 from beltgrasp.geometry.se3 import make_transform, translation
 from beltgrasp.objects.model import ObjectModel, PlacedObject
+from beltgrasp.pipeline.stages import kinematics_for
 from beltgrasp.robot.cartesian import linear_path
-from beltgrasp.world.config import WorkcellConfig
+from beltgrasp.robot.kinematics import UR5eKinematics
+from beltgrasp.robot.ur5e_dh import DHCalibration
+from beltgrasp.world.config import ArmConfig, WorkcellConfig
 from beltgrasp.world.sim import SimWorld
 
 TOP_DOWN = np.diag([1.0, -1.0, -1.0])  # TCP approach axis (z) pointing down, jaw axis along -y
@@ -188,3 +191,36 @@ def test_unknown_config_key_is_an_error_naming_it() -> None:
         from_dict(WorkcellConfig, {"belt": {"speed_m_s": 0.1}})
     with pytest.raises(ConfigError, match="gripper"):
         SimWorld(from_dict(WorkcellConfig, {"cell": {"gripper": "robotiq_3f"}}), [])
+
+
+def test_a_twin_of_a_calibrated_arm_moves_by_its_calibration_and_the_stages_plan_with_it() -> None:
+    # A robot whose links are not the nominal ones (link-length corrections, which the twin builds).
+    calibration = DHCalibration(
+        delta_a_m=(0.0, 4e-4, -3e-4, 0.0, 0.0, 0.0), delta_d_m=(5e-4, 0.0, 0.0, -4e-4, 3e-4, 6e-4)
+    )
+    cfg = WorkcellConfig(arm=ArmConfig(dh_calibration=calibration))
+    rng = np.random.default_rng(4)
+    with SimWorld(cfg, []) as w:
+        kin = kinematics_for(w)
+        assert kin.calibration == calibration and w.arm.kinematics.calibration == calibration
+        nominal = UR5eKinematics(T_flange_tcp=w.gripper.spec.T_flange_tcp)
+        off_nominal = []
+        for _ in range(10):
+            q = np.asarray(cfg.arm.home_q_rad) + rng.uniform(-0.8, 0.8, 6)
+            w.arm.set_joint_positions(q)
+            T_sim = w.tcp_pose()
+            assert np.linalg.norm(T_sim[:3, 3] - kin.tcp_pose(q)[:3, 3]) < 1e-6
+            off_nominal.append(np.linalg.norm(T_sim[:3, 3] - nominal.tcp_pose(q)[:3, 3]))
+            # The calibrated IK sends the simulated TCP where it was asked to go.
+            T_goal = T_sim @ make_transform(translation=[0.01, -0.02, 0.015])
+            q_goal = kin.ik_nearest(T_goal, q)
+            assert q_goal is not None
+            w.arm.set_joint_positions(q_goal)
+            assert np.linalg.norm(w.tcp_pose()[:3, 3] - T_goal[:3, 3]) < 1e-6
+        assert min(off_nominal) > 5e-4  # the nominal model would have been off by half a millimetre or more
+
+
+def test_the_twin_refuses_a_correction_it_cannot_build() -> None:
+    cfg = WorkcellConfig(arm=ArmConfig(dh_calibration=DHCalibration(delta_theta_rad=(0.0, 1e-4, 0, 0, 0, 0))))
+    with pytest.raises(ConfigError, match=r"delta_theta_rad\[1\] cannot be built"):
+        SimWorld(cfg, [])

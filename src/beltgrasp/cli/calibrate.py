@@ -1,4 +1,5 @@
-"""The ``calibrate`` commands: ``hand-eye`` (the wrist camera's mount), ``belt`` (its plane, direction)."""
+"""The ``calibrate`` commands: ``hand-eye`` (the wrist camera's mount), ``belt`` (its plane, direction),
+``ur-kinematics`` (the arm's factory DH calibration, read from its controller's file)."""
 
 from __future__ import annotations
 
@@ -79,10 +80,26 @@ def _cmd_belt(args: argparse.Namespace) -> int:
     return 0
 
 
-def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
-    cal = sub.add_parser("calibrate", help="calibrate the cell: hand-eye, belt").add_subparsers(
-        dest="calibration", required=True
+def _cmd_ur_kinematics(args: argparse.Namespace) -> int:
+    from beltgrasp.experiments.calibrate import run_ur_kinematics
+
+    record = run_ur_kinematics(args.conf, Path(args.out), args.cell)
+    shift = record["flange_shift_vs_nominal_mm"]
+    log.info(
+        "read the DH corrections of %s: they move the flange %.2f mm from the nominal UR5e (median; "
+        "max %.2f mm over 500 configurations)",
+        args.conf,
+        shift["median"],
+        shift["max"],
     )
+    log.info("wrote calibration.json in %s%s", args.out, f"; updated {args.cell}" if args.cell else "")
+    return 0
+
+
+def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
+    cal = sub.add_parser(
+        "calibrate", help="calibrate the cell: hand-eye, belt, ur-kinematics"
+    ).add_subparsers(dest="calibration", required=True)
     for name, func, text in (
         ("hand-eye", _cmd_hand_eye, "the wrist camera's pose on the flange, from views of a ChArUco board"),
         (
@@ -107,3 +124,16 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
                 help="X,Y,Z of the board's centre (world, m); real cell",
             )
         sp.set_defaults(func=func)
+    sp = cal.add_parser(
+        "ur-kinematics", help="the arm's factory DH calibration, from its controller's calibration.conf"
+    )
+    sp.add_argument(
+        "--from",
+        dest="conf",
+        type=Path,
+        required=True,
+        help="the controller's calibration.conf (its [mounting] section holds the corrections)",
+    )
+    sp.add_argument("--cell", type=Path, default=None, help="the cell's TOML to write the result into")
+    sp.add_argument("--out", default="out/calibrate-ur-kinematics", help="output directory")
+    sp.set_defaults(func=_cmd_ur_kinematics)

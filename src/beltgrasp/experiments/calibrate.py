@@ -1,15 +1,17 @@
-"""``beltgrasp calibrate hand-eye|belt``: run a calibration in the twin or on the real cell, and write it.
+"""``beltgrasp calibrate hand-eye|belt|ur-kinematics``: run or read a calibration, and write it.
 
 In the twin the truth is known (the camera's mount, the belt's frame), so the result is reported against
 it: that is how the calibrations are tested. On the real cell the same procedures run through
 :class:`~beltgrasp.hardware.cell_world.RealWorld`; every motion passes the safety envelope first.
 Results go into the cell's TOML (``--cell``) and ``calibration.json``, with a picture of a view.
+``ur-kinematics`` runs nothing: it reads the arm's factory calibration from its controller's file.
 """
 
 from __future__ import annotations
 
 import json
 import logging
+import math
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
@@ -30,6 +32,8 @@ from beltgrasp.geometry.pose_config import PoseConfig
 from beltgrasp.geometry.se3 import rotation_angle
 from beltgrasp.interfaces import World
 from beltgrasp.pipeline.stages import kinematics_for
+from beltgrasp.robot.kinematics import UR5eKinematics
+from beltgrasp.robot.ur5e_dh import DHCalibration
 from beltgrasp.world.calibration_board import CalibrationBoard
 from beltgrasp.world.sim import SimWorld
 
@@ -157,6 +161,45 @@ def run_belt(
     }
     values = {"real.arm.T_world_base": record["T_world_base"], "cell.belt.top_z_m": record["top_z_m"]}
     _finish(out_dir, record, cell_toml, values, "belt")
+    return record
+
+
+def run_ur_kinematics(conf_path: Path, out_dir: Path, cell_toml: Path | None = None) -> dict[str, Any]:
+    """Read a UR controller's ``calibration.conf`` into ``[arm.dh_calibration]``; returns the record.
+
+    The record gives how far the corrections move the flange from the nominal model (over 500 random
+    configurations), so a user sees what planning with the nominal model would have cost.
+    """
+    calibration = DHCalibration.from_calibration_conf(conf_path)
+    nominal, calibrated = UR5eKinematics(), UR5eKinematics(calibration=calibration)
+    q = np.random.default_rng(0).uniform(-math.pi, math.pi, (500, 6))
+    shift_m = np.array(
+        [np.linalg.norm(calibrated.flange_pose(qi)[:3, 3] - nominal.flange_pose(qi)[:3, 3]) for qi in q]
+    )
+    out_dir.mkdir(parents=True, exist_ok=True)
+    corrections = {
+        "delta_theta_rad": list(calibration.delta_theta_rad),
+        "delta_a_m": list(calibration.delta_a_m),
+        "delta_d_m": list(calibration.delta_d_m),
+        "delta_alpha_rad": list(calibration.delta_alpha_rad),
+    }
+    record = {
+        "calibration": "ur-kinematics",
+        "world": "real",
+        "source": str(conf_path),
+        "dh_calibration": corrections,
+        "flange_shift_vs_nominal_mm": {
+            "median": round(1000 * float(np.median(shift_m)), 3),
+            "max": round(1000 * float(shift_m.max()), 3),
+        },
+    }
+    _finish(
+        out_dir,
+        record,
+        cell_toml,
+        {f"arm.dh_calibration.{k}": v for k, v in corrections.items()},
+        "ur-kinematics",
+    )
     return record
 
 

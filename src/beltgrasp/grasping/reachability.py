@@ -18,37 +18,19 @@ from numpy.typing import ArrayLike, NDArray
 from beltgrasp.cell import BeltConfig
 from beltgrasp.grasping.static_types import StaticPlannerConfig
 from beltgrasp.robot.kinematics import UR5eKinematics
+from beltgrasp.robot.ur5e_dh import dh_frames
 
 FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
 
-# UR5e DH parameters (the model ``ur_analytic_ik`` uses, so link points agree with its FK).
-_UR5E_D = np.array([0.1625, 0.0, 0.0, 0.1333, 0.0997, 0.0996])
-_UR5E_A = np.array([0.0, -0.425, -0.3922, 0.0, 0.0, 0.0])
-_UR5E_ALPHA = np.array([math.pi / 2, 0.0, 0.0, math.pi / 2, -math.pi / 2, 0.0])
-
 
 def link_frames(q_rad: ArrayLike) -> FloatArray:
-    """DH frames 1-6 (N, 6, 4, 4) of the UR5e in the base frame for configurations (N, 6).
+    """DH frames 1-6 (N, 6, 4, 4) of the nominal UR5e in the base frame for configurations (N, 6).
 
-    Frame ``i`` (1-based) has its z along joint ``i + 1``'s axis; frame 6 is the flange (agrees with
-    :meth:`UR5eKinematics.flange_pose` for an identity base, position and orientation).
+    Frame ``i`` (1-based) has its z along joint ``i + 1``'s axis; frame 6 is the flange. The nominal
+    model is within a few millimetres of any calibrated one, far inside the links' radii.
     """
-    q = np.asarray(q_rad, dtype=float).reshape(-1, 6)
-    N = len(q)
-    T = np.broadcast_to(np.eye(4), (N, 4, 4)).copy()
-    frames = []
-    for i in range(6):
-        ct, st = np.cos(q[:, i]), np.sin(q[:, i])
-        ca, sa = math.cos(_UR5E_ALPHA[i]), math.sin(_UR5E_ALPHA[i])
-        A = np.zeros((N, 4, 4))
-        A[:, 0, 0], A[:, 0, 1], A[:, 0, 2], A[:, 0, 3] = ct, -st * ca, st * sa, _UR5E_A[i] * ct
-        A[:, 1, 0], A[:, 1, 1], A[:, 1, 2], A[:, 1, 3] = st, ct * ca, -ct * sa, _UR5E_A[i] * st
-        A[:, 2, 1], A[:, 2, 2], A[:, 2, 3] = sa, ca, _UR5E_D[i]
-        A[:, 3, 3] = 1.0
-        T = T @ A
-        frames.append(T)
-    return np.stack(frames, axis=1)
+    return dh_frames(q_rad)
 
 
 def link_points(q_rad: ArrayLike) -> FloatArray:

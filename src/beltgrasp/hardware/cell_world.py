@@ -32,6 +32,7 @@ from beltgrasp.robot.gripper import GripperSpec, gripper_preset
 from beltgrasp.robot.kinematics import UR5eKinematics
 from beltgrasp.robot.safety import check_trajectory
 from beltgrasp.robot.trajectory import JointLimits, JointTrajectory
+from beltgrasp.robot.ur5e_dh import NOMINAL, DHCalibration
 
 log = logging.getLogger(__name__)
 
@@ -67,6 +68,7 @@ class DryRunArm:
         self.sent: list[tuple[str, JointTrajectory]] = []  # (stage, motion) that a real arm would run
         self.fault: ArmStoppedError | None = None
         self.T_world_base = np.eye(4)
+        self.kinematics = UR5eKinematics()
 
     def joint_positions(self) -> NDArray[np.float64]:
         return self._q.copy()
@@ -131,6 +133,7 @@ class RealWorld:
         config: the devices.
         limits: the joint limits every plan keeps (``[arm]``'s).
         home_q_rad: where a dry run's arm starts (``[arm]``'s home; no arm is read in a dry run).
+        calibration: the arm's factory DH corrections (``[arm.dh_calibration]``).
         dry_run: connect only the camera; the arm and gripper send nothing.
         ur_connector: makes ur_rtde's interfaces (a test passes a stand-in's).
     """
@@ -141,6 +144,7 @@ class RealWorld:
         config: RealCellConfig,
         limits: JointLimits,
         home_q_rad: tuple[float, ...],
+        calibration: DHCalibration = NOMINAL,
         dry_run: bool = False,
         ur_connector: Connector | None = None,
     ) -> None:
@@ -150,7 +154,9 @@ class RealWorld:
         self._clock = WallClock()
         spec = gripper_preset(cell.gripper)
         self.kinematics = UR5eKinematics(
-            T_flange_tcp=spec.T_flange_tcp, T_world_base=config.arm.T_world_base.matrix()
+            T_flange_tcp=spec.T_flange_tcp,
+            T_world_base=config.arm.T_world_base.matrix(),
+            calibration=calibration,
         )
         self._arm: Any
         self._gripper: Any
@@ -161,6 +167,7 @@ class RealWorld:
                 lambda t: check_trajectory(t, self.kinematics, cell.belt, config.arm.envelope),
             )
             self._arm.T_world_base = self.kinematics.T_world_base.copy()
+            self._arm.kinematics = self.kinematics
             self._gripper = DryRunGripper(spec)
         else:
             if not config.arm.host:

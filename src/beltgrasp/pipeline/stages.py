@@ -9,7 +9,7 @@ from __future__ import annotations
 import dataclasses
 import logging
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
@@ -56,8 +56,8 @@ class GlobalObservation:
 
 
 def kinematics_for(world: World) -> UR5eKinematics:
-    """The arm's kinematics with the gripper's tool offset."""
-    return UR5eKinematics(T_flange_tcp=world.gripper.spec.T_flange_tcp, T_world_base=world.arm.T_world_base)
+    """The arm's own kinematics (its base pose and calibration) with the gripper's tool offset."""
+    return replace(world.arm.kinematics, T_flange_tcp=world.gripper.spec.T_flange_tcp)
 
 
 def move_camera_to(world: World, T_world_camera: NDArray[np.float64], stage: str) -> NDArray[np.float64]:

@@ -19,6 +19,7 @@ from numpy.typing import ArrayLike, NDArray
 from ur_analytic_ik import ur5e as _ur5e
 
 from beltgrasp.geometry.se3 import invert
+from beltgrasp.robot.ur5e_dh import NOMINAL, DHCalibration, dh_frames, refine_ik
 
 UR5E_JOINT_LOWER_RAD = np.array(
     [-2 * math.pi, -2 * math.pi, -math.pi, -2 * math.pi, -2 * math.pi, -2 * math.pi]
@@ -36,16 +37,22 @@ class UR5eKinematics:
         T_world_base: pose (4, 4) of the robot base in the world frame.
         lower_rad: lower joint limits (6,).
         upper_rad: upper joint limits (6,).
+        calibration: the robot's own DH corrections (its controller's factory calibration). FK then
+            runs the calibrated chain, and IK refines the nominal analytic branches on it by Newton
+            steps (about 30x the analytic IK's cost, so the twin, whose arm is nominal, keeps none).
     """
 
     T_flange_tcp: NDArray[np.float64] = field(default_factory=lambda: np.eye(4))
     T_world_base: NDArray[np.float64] = field(default_factory=lambda: np.eye(4))
     lower_rad: NDArray[np.float64] = field(default_factory=lambda: UR5E_JOINT_LOWER_RAD.copy())
     upper_rad: NDArray[np.float64] = field(default_factory=lambda: UR5E_JOINT_UPPER_RAD.copy())
+    calibration: DHCalibration = NOMINAL
     # Cached in __post_init__ from the fields above.
     _T_base_world: NDArray[np.float64] = field(init=False, repr=False)
+    _T_tcp_flange: NDArray[np.float64] = field(init=False, repr=False)
     _base_is_identity: bool = field(init=False, repr=False)
     _tcp_is_identity: bool = field(init=False, repr=False)
+    _calibrated: bool = field(init=False, repr=False)
     _wrap_in_limits: bool = field(init=False, repr=False)
     _lower_tol: NDArray[np.float64] = field(init=False, repr=False)
     _upper_tol: NDArray[np.float64] = field(init=False, repr=False)
@@ -57,8 +64,10 @@ class UR5eKinematics:
             arr.setflags(write=False)
             object.__setattr__(self, name, arr)
         object.__setattr__(self, "_T_base_world", invert(self.T_world_base))
+        object.__setattr__(self, "_T_tcp_flange", invert(self.T_flange_tcp))
         object.__setattr__(self, "_base_is_identity", bool(np.array_equal(self.T_world_base, np.eye(4))))
         object.__setattr__(self, "_tcp_is_identity", bool(np.array_equal(self.T_flange_tcp, np.eye(4))))
+        object.__setattr__(self, "_calibrated", not self.calibration.is_nominal)
         # Wrapped solutions lie in [-π, π); when every range covers that, no limit check is needed.
         object.__setattr__(
             self,
@@ -70,8 +79,10 @@ class UR5eKinematics:
 
     def flange_pose(self, q_rad: ArrayLike) -> NDArray[np.float64]:
         """``T_world_flange`` (4, 4) at joint angles ``q_rad`` (6,)."""
-        q = np.asarray(q_rad, dtype=float).reshape(6).tolist()
-        T_base_flange = _ur5e.forward_kinematics(*q)
+        if self._calibrated:
+            T_base_flange = dh_frames(q_rad, self.calibration)[0, -1]
+        else:
+            T_base_flange = _ur5e.forward_kinematics(*np.asarray(q_rad, dtype=float).reshape(6).tolist())
         if self._base_is_identity:
             return T_base_flange
         return self.T_world_base @ T_base_flange
@@ -80,6 +91,8 @@ class UR5eKinematics:
         """``T_world_tcp`` (4, 4) at joint angles ``q_rad`` (6,)."""
         if self._tcp_is_identity:
             return self.flange_pose(q_rad)
+        if self._calibrated:
+            return self.flange_pose(q_rad) @ self.T_flange_tcp
         q = np.asarray(q_rad, dtype=float).reshape(6).tolist()
         # The library applies the tool in C++: cheaper than a NumPy product per call.
         T_base_tcp = _ur5e.forward_kinematics_with_tcp(*q, self.T_flange_tcp)
@@ -98,7 +111,10 @@ class UR5eKinematics:
         if not self._base_is_identity:
             T = self._T_base_world @ T
         T = np.ascontiguousarray(T)
-        if self._tcp_is_identity:
+        if self._calibrated:
+            T = np.ascontiguousarray(T if self._tcp_is_identity else T @ self._T_tcp_flange)
+            sols = _ur5e.inverse_kinematics(T)
+        elif self._tcp_is_identity:
             sols = _ur5e.inverse_kinematics(T)
         else:
             sols = _ur5e.inverse_kinematics_with_tcp(T, self.T_flange_tcp)
@@ -107,6 +123,8 @@ class UR5eKinematics:
         q = np.array(sols, dtype=float).reshape(-1, 6)
         if not np.isfinite(q).all():
             q = q[np.isfinite(q).all(axis=1)]
+        if self._calibrated:
+            q = refine_ik(T, q, self.calibration)
         q += math.pi
         np.remainder(q, 2 * math.pi, out=q)
         q -= math.pi

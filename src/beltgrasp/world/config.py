@@ -12,6 +12,7 @@ from typing import Literal
 
 from beltgrasp.cell import BeltConfig, BoxConfig, Cell
 from beltgrasp.robot.trajectory import JointLimits
+from beltgrasp.robot.ur5e_dh import NOMINAL, DHCalibration
 from beltgrasp.world.clock import ClockConfig
 from beltgrasp.world.depth_model import D435EdgeConfig
 
@@ -68,6 +69,11 @@ class ArmConfig:
         protective_stop_force_n: a contact force between the robot and an object above this stops
             the arm, as the UR5e's protective stop does at its safety force limit (150 N by default
             in its normal safety mode); 0 disables it (the twin then pushes through what it meets).
+        dh_calibration: the robot's own corrections to the nominal DH model (its controller's factory
+            calibration; ``beltgrasp calibrate ur-kinematics`` writes them from the controller's
+            ``calibration.conf``). Every stage plans with them, the real arm's envelope checks with
+            them, and the twin builds its arm's links to them (link lengths only: ``delta_a_m`` and
+            ``delta_d_m`` where Menagerie's model has the length).
     """
 
     home_q_rad: tuple[float, ...] = (
@@ -81,6 +87,7 @@ class ArmConfig:
     speed_fraction: float = 1.0
     accel_rad_s2: float = 8.0
     protective_stop_force_n: float = 150.0
+    dh_calibration: DHCalibration = NOMINAL
 
     def joint_limits(self) -> JointLimits:
         """The limits every planned motion keeps, in the twin and on the real arm alike."""

@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import mujoco
 import numpy as np
@@ -85,11 +85,12 @@ class SimWorld:
         self.clock = WorldClock(lambda: float(self.data.time), self._advance, self.config.clock)
         limits = self.config.arm.joint_limits()
         self.belt = SimBelt(self, self.config.belt.ramp_s)
-        self.arm = SimArm(self, limits, self.config.arm.protective_stop_force_n)
+        arm_kinematics = UR5eKinematics(calibration=self.config.arm.dh_calibration)
+        self.arm = SimArm(self, limits, arm_kinematics, self.config.arm.protective_stop_force_n)
         assert cell.gripper_handles is not None
         controller = GripperController(self.model, self.data, cell.gripper_handles, cell.gripper)
         self.gripper = SimGripper(self, controller, cell.gripper)
-        self.kinematics = UR5eKinematics(T_flange_tcp=cell.gripper.T_flange_tcp)
+        self.kinematics = replace(arm_kinematics, T_flange_tcp=cell.gripper.T_flange_tcp)
         self.arm.set_joint_positions(self.config.arm.home_q_rad)
         self.gripper.set_width(cell.gripper.stroke_m)
         self.camera = SimCamera(self)

@@ -12,6 +12,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from beltgrasp.errors import ArmStoppedError
+from beltgrasp.robot.kinematics import UR5eKinematics
 from beltgrasp.robot.trajectory import JointLimits, JointTrajectory, plan_point_to_point
 from beltgrasp.world.builder import ARM_PREFIX
 from beltgrasp.world.device_host import DeviceHost
@@ -34,9 +35,16 @@ RECOVERY_GRACE_S = 0.5
 class SimArm:
     """The UR5e, following joint trajectories in world time."""
 
-    def __init__(self, world: DeviceHost, limits: JointLimits, protective_stop_force_n: float = 0.0) -> None:
+    def __init__(
+        self,
+        world: DeviceHost,
+        limits: JointLimits,
+        kinematics: UR5eKinematics,
+        protective_stop_force_n: float = 0.0,
+    ) -> None:
         self._w = world
         self.limits = limits
+        self.kinematics = kinematics
         self.protective_stop_force_n = protective_stop_force_n
         self._fault: ArmStoppedError | None = None
         self._contacts: RobotContacts | None = None
@@ -51,7 +59,7 @@ class SimArm:
     @property
     def T_world_base(self) -> NDArray[np.float64]:
         """The base sits at the world origin."""
-        return np.eye(4)
+        return self.kinematics.T_world_base.copy()
 
     def joint_positions(self) -> NDArray[np.float64]:
         """Current joint angles (6,), radians."""
