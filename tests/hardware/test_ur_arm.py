@@ -203,3 +203,27 @@ def test_a_stop_from_another_thread_ends_the_move_with_a_clear_error(state):
     assert not arm.is_moving() and arm.joint_positions()[0] < traj.end[0] - 0.02
     arm.move(a_move(arm.joint_positions(), dq=(-0.05, 0, 0, 0, 0, 0)))  # it moves again afterwards
     arm.close()
+
+
+def test_the_joint_angles_at_a_past_moment_of_a_motion_are_those_the_arm_had(state):
+    # A frame exposed mid-motion is posed by the arm's angles at its exposure, not at its arrival.
+    arm = make_arm(state)
+    q0 = arm.joint_positions()
+    traj = a_move(q0)
+    start_s = arm._clock.now_s()
+    arm.move(traj, "motion:test")
+    period_s = 1.0 / HZ
+    top_speed = float(
+        np.max(np.abs(np.diff([traj.position(t) for t in np.linspace(0, traj.duration_s, 400)], axis=0)))
+    )
+    top_speed /= traj.duration_s / 399
+    for fraction in (0.25, 0.5, 0.75):
+        t = start_s + fraction * traj.duration_s
+        q = arm.joint_positions_at(t)
+        # The stand-in takes each set-point (one period ahead) at once; a loaded machine may miss a
+        # few periods, so allow four periods of the fastest joint's motion.
+        np.testing.assert_allclose(q, traj.position(t - start_s), atol=4 * period_s * top_speed)
+        assert abs(q[0] - traj.end[0]) > 0.02  # not where the arm is at the end, when the frame arrives
+    # A moment the readings do not cover (before the arm was connected) reads the arm anew.
+    np.testing.assert_allclose(arm.joint_positions_at(start_s - 60.0), traj.end, atol=1e-9)
+    arm.close()

@@ -188,9 +188,11 @@ class RealWorld:
         self._open: list[Callable[[], None]] = []
 
     def _camera_pose_at(self, stamp_s: float) -> NDArray[np.float64]:
-        # The arm's pose now: the hand holds still at the views, where frames are taken.
-        T_world_flange = self.kinematics.flange_pose(self._arm.joint_positions())
-        return T_world_flange @ self._camera.T_flange_camera
+        # The arm's pose at the frame's exposure, from the arm's readings around it (a dry run's arm
+        # stands still wherever it was last put).
+        arm = self._arm
+        q = arm.joint_positions_at(stamp_s) if isinstance(arm, URArm) else arm.joint_positions()
+        return self.kinematics.flange_pose(q) @ self._camera.T_flange_camera
 
     # -- lifecycle --------------------------------------------------------------------------------
     def connect(self) -> None:

@@ -32,6 +32,7 @@ from numpy.typing import NDArray
 from beltgrasp.cell import BeltConfig
 from beltgrasp.errors import ArmStoppedError, ConfigError, MissingDependencyError, ServiceUnavailableError
 from beltgrasp.geometry.pose_config import PoseConfig
+from beltgrasp.hardware.joint_history import JointHistory
 from beltgrasp.interfaces import Clock
 from beltgrasp.robot.kinematics import UR5eKinematics
 from beltgrasp.robot.safety import SafetyEnvelope, check_trajectory
@@ -176,6 +177,7 @@ class URArm:
         self._motion: _Motion | None = None
         self._keepalive: threading.Thread | None = None
         self._end_s = 0.0
+        self.history = JointHistory()  # every reading, to pose camera frames at their exposure
 
     # -- lifecycle --------------------------------------------------------------------------------
     def connect(self) -> None:
@@ -227,6 +229,7 @@ class URArm:
                 try:
                     if self._control is not None:
                         self._control.kickWatchdog()
+                        self._read_q()
                 except Exception as exc:
                     log.warning("UR: the watchdog keep-alive failed: %s", exc)
                     return
@@ -253,7 +256,18 @@ class URArm:
     def joint_positions(self) -> NDArray[np.float64]:
         """The controller's actual joint angles (6,), radians."""
         self._require()
-        return np.asarray(self._receive.getActualQ(), dtype=float).reshape(6)
+        return self._read_q()
+
+    def _read_q(self) -> NDArray[np.float64]:
+        q = np.asarray(self._receive.getActualQ(), dtype=float).reshape(6)
+        self.history.add(self._clock.now_s(), q)
+        return q
+
+    def joint_positions_at(self, t_s: float) -> NDArray[np.float64]:
+        """The joint angles at ``t_s`` on the cell's clock (a frame's exposure), from the readings
+        around it; the angles now where the readings cannot tell (the arm is then read anew)."""
+        q = self.history.at(t_s)
+        return self.joint_positions() if q is None else q
 
     @property
     def fault(self) -> ArmStoppedError | None:
@@ -318,6 +332,7 @@ class URArm:
                     if not self._control.servoJ(q.tolist(), 0.0, 0.0, dt, c.servo_lookahead_s, c.servo_gain):
                         raise URError("the UR controller did not take a servoJ set-point", reason="dropped")
                     self._control.kickWatchdog()
+                    self._read_q()
                     fault = self.fault
                     if fault is not None:
                         raise fault
