@@ -49,6 +49,42 @@ def test_one_box_is_one_object_and_every_point_is_labelled():
     assert set(labels.tolist()) == {1}
 
 
+def test_a_box_whose_outline_narrows_in_the_middle_stays_one_object():
+    """A partial view leaves a box's footprint wider at its ends than in its middle: the ridge of the
+    distance to the rim dips by 7 mm between two cores, more than ``neck_depth_m``. The pass is still
+    0.84 of the cores, where two objects meet far lower, so the two pieces are joined."""
+    points = np.vstack(
+        [
+            box(0.0, 0.20, 0.0, 0.072, 0.08),
+            box(0.0, 0.06, -0.007, 0.079, 0.08),
+            box(0.14, 0.20, -0.007, 0.079, 0.08),
+        ]
+    )
+    split, _ = labels_of(points, FootprintConfig(wide_neck_ratio=0.0))
+    assert len(set(split.tolist()) - {0}) == 2  # the watershed alone cuts it at the waist
+    labels, _ = labels_of(points)
+    assert set(labels.tolist()) == {1}
+
+
+def test_two_boxes_of_different_heights_meeting_wide_are_not_joined():
+    # The same outline, but its halves are boxes 10 and 8 cm tall: 2 cm apart, too little for a
+    # step cut (2.5 cm), too much for one object's top (1.5 cm). Only the height rule keeps them two.
+    points = np.vstack(
+        [
+            box(0.0, 0.10, 0.0, 0.072, 0.10),
+            box(0.0, 0.06, -0.007, 0.079, 0.10),
+            box(0.10, 0.20, 0.0, 0.072, 0.08),
+            box(0.14, 0.20, -0.007, 0.079, 0.08),
+        ]
+    )
+    labels, _ = labels_of(points)
+    assert len(set(labels.tolist()) - {0}) == 2
+    tall, low = set(labels[points[:, 0] < 0.05].tolist()), set(labels[points[:, 0] > 0.15].tolist())
+    assert len(tall) == 1 and len(low) == 1 and tall != low
+    one_height, _ = labels_of(points, FootprintConfig(join_height_m=0.03))
+    assert set(one_height.tolist()) == {1}
+
+
 def test_a_fruit_beside_a_tall_box_is_cut_at_the_step():
     """The fruit's footprint joins the box's along a line as wide as the fruit: no neck, only a step."""
     points = np.vstack([box(0.0, 0.12, 0.0, 0.20, 0.20), disc(0.12 + 0.02, 0.10, 0.028, 0.055)])

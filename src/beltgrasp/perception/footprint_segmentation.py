@@ -10,6 +10,9 @@ split there:
 1. **At necks.** A watershed on the distance to the footprint's rim, from its *h-maxima*: cores that
    stand at least ``neck_depth_m`` above the pass to any higher core (Soille, *Morphological Image
    Analysis*, 2003, ch. 6). One convex footprint has one core; two joined by a neck have two.
+   A split that cut one elongated footprint in two (its ridge dips more than ``neck_depth_m`` where
+   a partial view narrowed its outline) is undone: neighbouring pieces of one height whose pass is
+   at least ``wide_neck_ratio`` of the smaller core are joined, since two objects meet far lower.
 2. **At steps.** Within each piece, cells where the height jumps by more than ``step_m`` cut it apart
    (a fruit by a tall box, a can leaning on one). A part mostly enclosed by another one (the inside of
    a mug within its rim, a bottle's neck within its shoulder) goes back to it.
@@ -18,8 +21,9 @@ Each pixel then takes the label of its point's cell. What it cannot do: two boxe
 side with flush faces have one footprint with no neck and no step, and stay one instance; three cans
 of one height in a tight triangle leave a pocket between them smaller than a cell, so their footprint
 is one blob whose single core is its middle; an object lying on another is cut from it only where
-their heights differ. Over the 150 global views (D435 depth) the count is right in 59% of views: 17%
-are under-split and 25% over-split, mostly an elongated object's outline cut in two.
+their heights differ. Over the 150 global views (D435 depth) the count is right in 65% of views
+(59% before the join at wide necks): 21% are under-split (flush boxes, cups whose rims touch, a
+ball against a block) and 14% over-split.
 """
 
 from __future__ import annotations
@@ -50,6 +54,17 @@ class FootprintConfig:
         step_m: a height jump between neighbouring cells larger than this cuts a piece.
         enclosed_share: a part cut off at a step whose rim lies this much against one other part goes
             back to it.
+        wide_neck_ratio: two watershed pieces whose pass (the rim distance where they meet) is at
+            least this share of the smaller one's core are one object: the ridge of an elongated
+            footprint (a box, a bottle) dips more than ``neck_depth_m`` along its length, while two
+            objects meet at a pass far below either core. 0 keeps every piece.
+        join_height_m: ... and only pieces whose tops (90th percentile of height) differ by at most
+            this, or by ``join_height_share`` of the taller one, are joined (two halves of one box
+            have one height; a cup beside a box does not).
+        join_height_share: see ``join_height_m``.
+        join_min_core_m: ... and only pieces whose cores lie at least this far from the rim: the thin
+            arcs of a cup's rim (all the height map sees of a hollow object) meet at passes as wide as
+            themselves.
     """
 
     cell_m: float = 0.004
@@ -60,6 +75,10 @@ class FootprintConfig:
     step_m: float = 0.025
     enclosed_share: float = 0.6
     on_top_share: float = 0.3
+    wide_neck_ratio: float = 0.8
+    join_height_m: float = 0.015
+    join_height_share: float = 0.1
+    join_min_core_m: float = 0.02
 
     def __post_init__(self) -> None:
         for name in ("cell_m", "min_area_m2", "neck_depth_m", "min_core_m", "step_m"):
@@ -123,7 +142,47 @@ def split_footprint(height_map: HeightMap) -> NDArray[np.int32]:
     if n == 0:
         return np.zeros(occupied.shape, np.int32)
     pieces = _flood_from_markers(rim_distance_m, markers.astype(np.int32), occupied)
+    if c.wide_neck_ratio > 0.0:
+        pieces = _join_at_wide_necks(pieces, rim_distance_m, height_map.height_m, c)
     return _split_at_steps(pieces, height_map)
+
+
+def _join_at_wide_necks(
+    pieces: NDArray[np.int32],
+    rim_distance_m: NDArray[np.float32],
+    height_m: NDArray[np.float32],
+    c: FootprintConfig,
+) -> NDArray[np.int32]:
+    """Join neighbouring pieces of one height whose pass is at least ``c.wide_neck_ratio`` of the
+    smaller piece's core."""
+    n = int(pieces.max())
+    if n < 2:
+        return pieces
+    core = ndimage.maximum(rim_distance_m, pieces, index=np.arange(n + 1))
+    top = np.zeros(n + 1)
+    for i in range(1, n + 1):
+        seen = height_m[(pieces == i) & (height_m > 0)]
+        top[i] = float(np.percentile(seen, 90)) if seen.size else 0.0
+    passes: dict[tuple[int, int], float] = {}
+    for axis in (0, 1):
+        a = pieces if axis == 0 else pieces.T
+        r = rim_distance_m if axis == 0 else rim_distance_m.T
+        la, lb = a[:-1], a[1:]
+        meet = (la > 0) & (lb > 0) & (la != lb)
+        if not meet.any():
+            continue
+        low = np.minimum(r[:-1][meet], r[1:][meet])
+        for x, y, v in zip(la[meet].tolist(), lb[meet].tolist(), low.tolist(), strict=True):
+            key = (min(x, y), max(x, y))
+            passes[key] = max(passes.get(key, 0.0), v)
+    root = list(range(n + 1))
+    for (x, y), pass_m in sorted(passes.items(), key=lambda kv: -kv[1]):
+        same_height = abs(top[x] - top[y]) <= max(c.join_height_m, c.join_height_share * max(top[x], top[y]))
+        solid = min(core[x], core[y]) >= c.join_min_core_m
+        if solid and same_height and pass_m >= c.wide_neck_ratio * min(core[x], core[y]):
+            root[_root_of(root, x)] = _root_of(root, y)
+    relabel = np.array([_root_of(root, i) for i in range(n + 1)], dtype=np.int32)
+    return relabel[pieces]
 
 
 def _h_maxima(values: NDArray[np.float32], h: float) -> NDArray[np.bool_]:
