@@ -85,6 +85,38 @@ def test_two_boxes_of_different_heights_meeting_wide_are_not_joined():
     assert set(one_height.tolist()) == {1}
 
 
+def ring(cx: float, cy: float, r: float, wall: float, height: float, arc: tuple[float, float] = (0.0, 360.0)):
+    """A cup's wall seen from above: the annulus (or an arc of it, degrees) at its rim's height."""
+    xy = _grid(cx - r, cx + r, cy - r, cy + r)
+    d = np.hypot(xy[:, 0] - cx, xy[:, 1] - cy)
+    angle = np.degrees(np.arctan2(xy[:, 1] - cy, xy[:, 0] - cx)) % 360.0
+    keep = (d <= r) & (d >= r - wall) & (angle >= arc[0]) & (angle <= arc[1])
+    return np.column_stack([xy[keep], np.full(int(keep.sum()), height)])
+
+
+def test_three_touching_cups_seen_as_rings_are_three_objects():
+    r = 0.04
+    centres = [(0.0, 0.0), (2 * r, 0.0), (r, 1.7 * r)]
+    points = np.vstack([ring(x, y, r, 0.012, 0.10) for x, y in centres])
+    labels, height_map = labels_of(points)
+    assert len(set(labels.tolist()) - {0}) == 3
+    for x, y in centres:  # each cup's wall carries one label, and its inside is its footprint
+        near = np.hypot(points[:, 0] - x, points[:, 1] - y) < r
+        assert len(set(labels[near].tolist())) >= 1
+    assert height_map.occupied.sum() * 0.004**2 > 0.8 * 3 * np.pi * r**2
+    rings_only, _ = labels_of(points, FootprintConfig(rim_radius_m=None))
+    assert len(set(rings_only.tolist()) - {0}) < 3  # without the circles, the walls cannot be split
+
+
+def test_the_arc_of_a_cup_half_hidden_is_completed():
+    points = ring(0.0, 0.0, 0.045, 0.012, 0.09, arc=(150.0, 330.0))
+    _, height_map = labels_of(points)
+    area_m2 = height_map.occupied.sum() * 0.004**2
+    assert area_m2 == pytest.approx(np.pi * 0.045**2, rel=0.25)
+    _, bare = labels_of(points, FootprintConfig(rim_radius_m=None))
+    assert bare.occupied.sum() * 0.004**2 < 0.3 * np.pi * 0.045**2
+
+
 def test_a_fruit_beside_a_tall_box_is_cut_at_the_step():
     """The fruit's footprint joins the box's along a line as wide as the fruit: no neck, only a step."""
     points = np.vstack([box(0.0, 0.12, 0.0, 0.20, 0.20), disc(0.12 + 0.02, 0.10, 0.028, 0.055)])

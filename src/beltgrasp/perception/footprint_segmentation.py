@@ -17,13 +17,18 @@ split there:
    (a fruit by a tall box, a can leaning on one). A part mostly enclosed by another one (the inside of
    a mug within its rim, a bottle's neck within its shoulder) goes back to it.
 
+Before both, circles are completed: a hollow object's floor lies at the belt, below the foreground,
+so a cup leaves only a ring one wall thick (or the arc of it the view shows), with no core to split
+at. Circles found by RANSAC on the thin cells are filled at their rim's height. On the 150 global
+views this took the count right from 65% to 76% (median IoU 0.905 to 0.918, p10 0.25 to 0.56).
+
 Each pixel then takes the label of its point's cell. What it cannot do: two boxes of one height side by
 side with flush faces have one footprint with no neck and no step, and stay one instance; three cans
 of one height in a tight triangle leave a pocket between them smaller than a cell, so their footprint
 is one blob whose single core is its middle; an object lying on another is cut from it only where
-their heights differ. Over the 150 global views (D435 depth) the count is right in 65% of views
-(59% before the join at wide necks): 21% are under-split (flush boxes, cups whose rims touch, a
-ball against a block) and 14% over-split.
+their heights differ. Over the 150 global views (D435 depth) the count is right in 76% of views
+(59% before the join at wide necks and the completed circles): 16% are under-split (flush boxes, a
+ball against a block, a fruit in a cup's shadow) and 8% over-split.
 """
 
 from __future__ import annotations
@@ -65,6 +70,14 @@ class FootprintConfig:
         join_min_core_m: ... and only pieces whose cores lie at least this far from the rim: the thin
             arcs of a cup's rim (all the height map sees of a hollow object) meet at passes as wide as
             themselves.
+        rim_radius_m: (smallest, largest) radius of the circles completed from thin arcs (a cup's
+            wall, the visible crescent of a ball's or a fruit's outline); None completes none.
+        rim_open_m: cells an opening by a disc of this radius removes are the thin ones searched.
+        rim_min_cells: a circle needs at least this many thin cells on it (within one cell).
+        rim_min_arc_share: ... spread over at least this share of its circumference (of 36 sectors).
+        rim_max_circles: at most this many circles per frame.
+        rim_wall_m: the thin cells this near a circle found are its wall, and are not searched again.
+        rim_ransac_iterations: three-cell samples drawn per circle.
     """
 
     cell_m: float = 0.004
@@ -79,6 +92,13 @@ class FootprintConfig:
     join_height_m: float = 0.015
     join_height_share: float = 0.1
     join_min_core_m: float = 0.02
+    rim_radius_m: tuple[float, float] | None = (0.02, 0.07)
+    rim_open_m: float = 0.008
+    rim_min_cells: int = 25
+    rim_min_arc_share: float = 0.3
+    rim_max_circles: int = 8
+    rim_wall_m: float = 0.012
+    rim_ransac_iterations: int = 300
 
     def __post_init__(self) -> None:
         for name in ("cell_m", "min_area_m2", "neck_depth_m", "min_core_m", "step_m"):
@@ -122,6 +142,57 @@ class HeightMap:
         area = np.bincount(pieces.ravel(), minlength=n) * c.cell_m**2
         self.occupied: NDArray[np.bool_] = (pieces > 0) & (area[pieces] >= c.min_area_m2)
         self.height_m: NDArray[np.float32] = np.where(seen, height, 0.0).astype(np.float32)
+        if c.rim_radius_m is not None:
+            self._complete_rims(*c.rim_radius_m)
+
+    def _complete_rims(self, r_min_m: float, r_max_m: float) -> None:
+        """Fill the discs that thin circular arcs outline: a hollow object's footprint.
+
+        A cup's floor lies at the belt, below the foreground, so the height map sees only its wall:
+        a ring one wall thick, or the arc of it the view shows. With no core, the watershed cannot
+        split touching cups, and an arc alone is dropped. The arcs are found by RANSAC on the thin
+        cells (what an opening by a disc removes), and each circle found is filled at its rim's height.
+        """
+        c = self.config
+        occ = self.occupied.astype(np.uint8)
+        k = round(c.rim_open_m / c.cell_m)
+        disc = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * k + 1, 2 * k + 1))
+        thin = self.occupied & ~cv2.morphologyEx(occ, cv2.MORPH_OPEN, disc).astype(bool)
+        ij = np.argwhere(thin).astype(np.float64)
+        rng = np.random.default_rng(0)
+        r_min, r_max = r_min_m / c.cell_m, r_max_m / c.cell_m
+        for _ in range(c.rim_max_circles):
+            if len(ij) < c.rim_min_cells:
+                break
+            # The best circle covers most of its circumference (a circle through parts of three cups
+            # gathers as many cells as one cup's, spread over less of itself), then has most cells.
+            best: tuple[float, int, NDArray[np.float64], float, NDArray[np.bool_]] | None = None
+            for _ in range(c.rim_ransac_iterations):
+                p1, p2, p3 = ij[rng.choice(len(ij), 3, replace=False)]
+                circle = _circle_through(p1, p2, p3)
+                if circle is None or not r_min <= circle[1] <= r_max:
+                    continue
+                centre, radius = circle
+                near = np.abs(np.hypot(*(ij - centre).T) - radius) <= 1.0
+                n = int(near.sum())
+                if n < c.rim_min_cells:
+                    continue
+                angles = np.arctan2(ij[near, 1] - centre[1], ij[near, 0] - centre[0])
+                covered = len(np.unique(np.floor((angles + np.pi) / (2 * np.pi) * 36))) / 36.0
+                if best is None or (covered, n) > (best[0], best[1]):
+                    best = (covered, n, centre, radius, near)
+            if best is None or best[0] < c.rim_min_arc_share:
+                break
+            _, _, centre, radius, near = best
+            rim_height = float(np.median(self.height_m[ij[near, 0].astype(int), ij[near, 1].astype(int)]))
+            ii, jj = np.indices(self.occupied.shape)
+            inside = np.hypot(ii - centre[0], jj - centre[1]) <= radius
+            fill = inside & (self.height_m < 0.5 * rim_height)
+            self.height_m[fill] = rim_height
+            self.occupied |= inside
+            # The whole wall goes, not only the cells on the circle: its other cells would be found
+            # again as circles of about the same radius.
+            ij = ij[np.abs(np.hypot(*(ij - centre).T) - radius) > c.rim_wall_m / c.cell_m]
 
     def labels_of_points(self, cell_labels: NDArray[np.int32]) -> NDArray[np.int32]:
         """Each point's label: its cell's, or the nearest labelled cell's within two cells (0 if none)."""
@@ -130,6 +201,21 @@ class HeightMap:
         distance, (ni, nj) = ndimage.distance_transform_edt(cell_labels == 0, return_indices=True)
         nearest = np.where(distance <= 2.0, cell_labels[ni, nj], 0)
         return np.asarray(nearest[self.cells[:, 0], self.cells[:, 1]], dtype=np.int32)
+
+
+def _circle_through(
+    p1: NDArray[np.float64], p2: NDArray[np.float64], p3: NDArray[np.float64]
+) -> tuple[NDArray[np.float64], float] | None:
+    """The circle (centre, radius) through three points, or None when they are nearly collinear."""
+    (ax, ay), (bx, by), (cx, cy) = p1, p2, p3
+    d = 2.0 * (ax * (by - cy) + bx * (cy - ay) + cx * (ay - by))
+    if abs(d) < 1e-9:
+        return None
+    a2, b2, c2 = ax * ax + ay * ay, bx * bx + by * by, cx * cx + cy * cy
+    ux = (a2 * (by - cy) + b2 * (cy - ay) + c2 * (ay - by)) / d
+    uy = (a2 * (cx - bx) + b2 * (ax - cx) + c2 * (bx - ax)) / d
+    centre = np.array([ux, uy])
+    return centre, float(np.hypot(ax - ux, ay - uy))
 
 
 def split_footprint(height_map: HeightMap) -> NDArray[np.int32]:
