@@ -20,13 +20,13 @@ split there:
 Before both, circles are completed: a hollow object's floor lies at the belt, below the foreground,
 so a cup leaves only a ring one wall thick (or the arc of it the view shows), with no core to split
 at. Circles found by RANSAC on the thin cells are filled at their rim's height. On the 150 global
-views this took the count right from 65% to 76% (median IoU 0.905 to 0.918, p10 0.25 to 0.56).
+views this took the count right from 65% to 77% (median IoU 0.905 to 0.917, p10 0.25 to 0.57).
 
 Each pixel then takes the label of its point's cell. What it cannot do: two boxes of one height side by
 side with flush faces have one footprint with no neck and no step, and stay one instance; three cans
 of one height in a tight triangle leave a pocket between them smaller than a cell, so their footprint
 is one blob whose single core is its middle; an object lying on another is cut from it only where
-their heights differ. Over the 150 global views (D435 depth) the count is right in 76% of views
+their heights differ. Over the 150 global views (D435 depth) the count is right in 77% of views
 (59% before the join at wide necks and the completed circles): 16% are under-split (flush boxes, a
 ball against a block, a fruit in a cup's shadow) and 8% over-split.
 """
