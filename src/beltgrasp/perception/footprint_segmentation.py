@@ -27,8 +27,8 @@ side with flush faces have one footprint with no neck and no step, and stay one 
 of one height in a tight triangle leave a pocket between them smaller than a cell, so their footprint
 is one blob whose single core is its middle; an object lying on another is cut from it only where
 their heights differ. Over the 150 global views (D435 depth) the count is right in 77% of views
-(59% before the join at wide necks and the completed circles): 16% are under-split (flush boxes, a
-ball against a block, a fruit in a cup's shadow) and 8% over-split.
+(59% before the join at wide necks and the completed circles): 14% are under-split (flush boxes, a
+ball against a block, a fruit in a cup's shadow) and 9% over-split.
 """
 
 from __future__ import annotations
