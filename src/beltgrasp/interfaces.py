@@ -170,7 +170,8 @@ class Arm(Protocol):
     @property
     def kinematics(self) -> UR5eKinematics:
         """The arm's own kinematic model: its base pose, its factory DH calibration, its joint ranges.
-        Whatever tool it carries is the gripper's to set (``pipeline.stages.kinematics_for``)."""
+        Its tool may be the flange (the twin's) or a tool it was given (the real arm's, for its safety
+        envelope): ``pipeline.stages.kinematics_for`` always sets the gripper's."""
         ...
 
     def joint_positions(self) -> NDArray[np.float64]:

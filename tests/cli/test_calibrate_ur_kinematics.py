@@ -33,7 +33,8 @@ def test_the_calibration_lands_in_the_cell_toml_and_every_stage_reads_it(tmp_pat
     text = cell.read_text()
     assert "# our cell" in text and "speed_fraction = 0.5" in text  # the rest of the file is kept
     settings = load_settings(cell)
-    assert settings.arm.dh_calibration == DHCalibration.from_calibration_conf(conf)
+    assert settings.real.arm.dh_calibration == DHCalibration.from_calibration_conf(conf)
+    assert settings.arm.dh_calibration.is_nominal  # the twin's arm is not the real one
     assert settings.arm.speed_fraction == 0.5
     record = json.loads((tmp_path / "o" / "calibration.json").read_text())
     assert 0.3 < record["flange_shift_vs_nominal_mm"]["median"] < 3.0

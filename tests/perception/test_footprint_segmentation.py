@@ -100,9 +100,18 @@ def test_three_touching_cups_seen_as_rings_are_three_objects():
     points = np.vstack([ring(x, y, r, 0.012, 0.10) for x, y in centres])
     labels, height_map = labels_of(points)
     assert len(set(labels.tolist()) - {0}) == 3
-    for x, y in centres:  # each cup's wall carries one label, and its inside is its footprint
-        near = np.hypot(points[:, 0] - x, points[:, 1] - y) < r
-        assert len(set(labels[near].tolist())) >= 1
+    # Each cup's wall (away from where it touches the others) carries, for at least 80% of it, a
+    # label of its own (the watershed floods a little past the contacts along the walls).
+    own = []
+    for x, y in centres:
+        d = np.hypot(points[:, 0] - x, points[:, 1] - y)
+        rest = [(ox, oy) for ox, oy in centres if (ox, oy) != (x, y)]
+        others = np.min([np.hypot(points[:, 0] - ox, points[:, 1] - oy) for ox, oy in rest], axis=0)
+        wall = (d < r) & (others > r + 0.01)
+        values, counts = np.unique(labels[wall], return_counts=True)
+        assert counts.max() >= 0.8 * wall.sum()
+        own.append(int(values[counts.argmax()]))
+    assert len(set(own)) == 3
     assert height_map.occupied.sum() * 0.004**2 > 0.8 * 3 * np.pi * r**2
     rings_only, _ = labels_of(points, FootprintConfig(rim_radius_m=None))
     assert len(set(rings_only.tolist()) - {0}) < 3  # without the circles, the walls cannot be split

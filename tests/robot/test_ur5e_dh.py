@@ -90,6 +90,14 @@ def test_a_bad_calibration_file_says_what_is_wrong(tmp_path: Path) -> None:
     with pytest.raises(ConfigError, match="6 finite numbers"):
         DHCalibration.from_calibration_conf(tmp_path / "five.conf")
     # Another robot's file: a UR10e's link lengths differ from a UR5e's by decimetres.
-    far = DHCalibration(delta_a_m=(0.0, -0.187, -0.18, 0.0, 0.0, 0.0))
+    ur10e = (
+        (tmp_path / "five.conf")
+        .read_text()
+        .replace("delta_a = [ ", "delta_a = [ 0, -0.187, -0.18, 0, 0, 0 ]  #")
+    )
+    (tmp_path / "ur10e.conf").write_text(ur10e)
+    with pytest.raises(ConfigError, match=r"ur10e.conf: .*another robot model"):
+        DHCalibration.from_calibration_conf(tmp_path / "ur10e.conf")
+    # The same corrections typed into the TOML by hand are refused as well.
     with pytest.raises(ConfigError, match="another robot model"):
-        DHCalibration.from_calibration_conf(_conf(tmp_path, far))
+        DHCalibration(delta_a_m=(0.0, -0.187, -0.18, 0.0, 0.0, 0.0))

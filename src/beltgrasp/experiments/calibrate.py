@@ -165,7 +165,7 @@ def run_belt(
 
 
 def run_ur_kinematics(conf_path: Path, out_dir: Path, cell_toml: Path | None = None) -> dict[str, Any]:
-    """Read a UR controller's ``calibration.conf`` into ``[arm.dh_calibration]``; returns the record.
+    """Read a UR controller's ``calibration.conf`` into ``[real.arm.dh_calibration]``; returns the record.
 
     The record gives how far the corrections move the flange from the nominal model (over 500 random
     configurations), so a user sees what planning with the nominal model would have cost.
@@ -197,7 +197,7 @@ def run_ur_kinematics(conf_path: Path, out_dir: Path, cell_toml: Path | None = N
         out_dir,
         record,
         cell_toml,
-        {f"arm.dh_calibration.{k}": v for k, v in corrections.items()},
+        {f"real.arm.dh_calibration.{k}": v for k, v in corrections.items()},
         "ur-kinematics",
     )
     return record

@@ -72,7 +72,6 @@ def open_real_world(settings: Settings, dry_run: bool, ur_connector: Connector |
         settings.real,
         settings.arm.joint_limits(),
         settings.arm.home_q_rad,
-        calibration=settings.arm.dh_calibration,
         dry_run=dry_run,
         ur_connector=ur_connector,
     )

@@ -9,7 +9,7 @@ The layout is the same for ``scene``, ``run``, ``plan``, ``match``, ``speed`` an
     [cell.box]
     [camera]               # the twin's wrist camera and depth model
     [arm]                  # home pose, speed_fraction, accel_rad_s2 (every planned motion keeps them)
-    [arm.dh_calibration]   # the robot's factory DH corrections (beltgrasp calibrate ur-kinematics)
+    [arm.dh_calibration]   # the twin arm's link-length corrections (the real one's: [real.arm])
     [sim]                  # physics
     [clock]                # compute_time_scale, time_measure
     [pipeline]             # the task cycle; one sub-table per stage: [pipeline.static], [pipeline.speed], ...

@@ -32,7 +32,6 @@ from beltgrasp.robot.gripper import GripperSpec, gripper_preset
 from beltgrasp.robot.kinematics import UR5eKinematics
 from beltgrasp.robot.safety import check_trajectory
 from beltgrasp.robot.trajectory import JointLimits, JointTrajectory
-from beltgrasp.robot.ur5e_dh import NOMINAL, DHCalibration
 
 log = logging.getLogger(__name__)
 
@@ -67,8 +66,11 @@ class DryRunArm:
         self._check = check
         self.sent: list[tuple[str, JointTrajectory]] = []  # (stage, motion) that a real arm would run
         self.fault: ArmStoppedError | None = None
-        self.T_world_base = np.eye(4)
-        self.kinematics = UR5eKinematics()
+        self.kinematics = UR5eKinematics()  # the cell's, set by RealWorld
+
+    @property
+    def T_world_base(self) -> NDArray[np.float64]:
+        return self.kinematics.T_world_base.copy()
 
     def joint_positions(self) -> NDArray[np.float64]:
         return self._q.copy()
@@ -122,7 +124,8 @@ class DryRunGripper:
         return self._width
 
     def object_detected(self) -> bool:
-        return False  # nothing moved, so nothing was met
+        # Consistent with the width it reports: a close keeps the opening, as if an object held it.
+        return bool(self.commands) and self.commands[-1][0] == "close"
 
 
 class RealWorld:
@@ -133,7 +136,6 @@ class RealWorld:
         config: the devices.
         limits: the joint limits every plan keeps (``[arm]``'s).
         home_q_rad: where a dry run's arm starts (``[arm]``'s home; no arm is read in a dry run).
-        calibration: the arm's factory DH corrections (``[arm.dh_calibration]``).
         dry_run: connect only the camera; the arm and gripper send nothing.
         ur_connector: makes ur_rtde's interfaces (a test passes a stand-in's).
     """
@@ -144,7 +146,6 @@ class RealWorld:
         config: RealCellConfig,
         limits: JointLimits,
         home_q_rad: tuple[float, ...],
-        calibration: DHCalibration = NOMINAL,
         dry_run: bool = False,
         ur_connector: Connector | None = None,
     ) -> None:
@@ -156,7 +157,7 @@ class RealWorld:
         self.kinematics = UR5eKinematics(
             T_flange_tcp=spec.T_flange_tcp,
             T_world_base=config.arm.T_world_base.matrix(),
-            calibration=calibration,
+            calibration=config.arm.dh_calibration,
         )
         self._arm: Any
         self._gripper: Any
@@ -166,7 +167,6 @@ class RealWorld:
                 limits,
                 lambda t: check_trajectory(t, self.kinematics, cell.belt, config.arm.envelope),
             )
-            self._arm.T_world_base = self.kinematics.T_world_base.copy()
             self._arm.kinematics = self.kinematics
             self._gripper = DryRunGripper(spec)
         else:

@@ -37,6 +37,7 @@ from beltgrasp.interfaces import Clock
 from beltgrasp.robot.kinematics import UR5eKinematics
 from beltgrasp.robot.safety import SafetyEnvelope, check_trajectory
 from beltgrasp.robot.trajectory import JointLimits, JointTrajectory
+from beltgrasp.robot.ur5e_dh import NOMINAL, DHCalibration
 
 log = logging.getLogger(__name__)
 
@@ -78,6 +79,8 @@ class URConfig:
             calls the motion lost.
         T_world_base: the robot base in the world (belt) frame, from calibration.
         envelope: what every motion must keep, checked before it is sent.
+        dh_calibration: the arm's factory corrections to the nominal DH model, from its controller's
+            ``calibration.conf`` (``beltgrasp calibrate ur-kinematics``); every stage plans with them.
     """
 
     host: str = ""
@@ -90,6 +93,7 @@ class URConfig:
     motion_timeout_margin_s: float = 1.0
     T_world_base: PoseConfig = field(default_factory=PoseConfig)
     envelope: SafetyEnvelope = field(default_factory=SafetyEnvelope)
+    dh_calibration: DHCalibration = NOMINAL
 
     def __post_init__(self) -> None:
         if not isinstance(self.host, str) or any(c.isspace() for c in self.host):
@@ -229,10 +233,14 @@ class URArm:
                 try:
                     if self._control is not None:
                         self._control.kickWatchdog()
-                        self._read_q()
                 except Exception as exc:
                     log.warning("UR: the watchdog keep-alive failed: %s", exc)
                     return
+                try:
+                    if self._receive is not None:
+                        self._read_q()  # the history that poses frames; a failed read is not fatal
+                except Exception as exc:
+                    log.warning("UR: reading the joints for the pose history failed: %s", exc)
 
     def _require(self) -> None:
         if self._control is None:

@@ -209,7 +209,8 @@ def dynamic_grasping(
             record["skipped_before"] = list(skipped)
             record["try"] = try_no
             record["closed_width_m"] = round(world.gripper.width_m(), 5)
-            record["gripper_detected_object"] = world.gripper.object_detected()
+            if attempt.grasped:  # otherwise the gripper reports on its last opening
+                record["gripper_detected_object"] = world.gripper.object_detected()
             if loop is not None:
                 record["closed_loop"] = actions.log if isinstance(actions, ClosedLoopActions) else {}
                 record["miss_detected"] = attempt.grasped and is_miss(world, attempt, config)

@@ -65,6 +65,8 @@ class DHCalibration:
                     f"DH calibration {name} must be 6 finite numbers, one per joint; got {values}"
                 )
             object.__setattr__(self, name, values)
+        if not self.is_nominal:
+            self.check()
 
     @property
     def is_nominal(self) -> bool:
@@ -107,9 +109,10 @@ class DHCalibration:
                 values[field_name] = tuple(float(v) for v in text.replace(",", " ").split())
             except ValueError as exc:
                 raise InputDataError(f"{path}: [mounting] {key} is not a list of numbers: {exc}") from exc
-        calibration = cls(**values)
-        calibration.check(str(path))
-        return calibration
+        try:
+            return cls(**values)
+        except ConfigError as exc:
+            raise ConfigError(f"{path}: {exc}") from exc
 
     def check(self, source: str = "the DH calibration") -> None:
         """Refuse corrections that move the flange more than :data:`MAX_FLANGE_SHIFT_M` from the

@@ -69,11 +69,10 @@ class ArmConfig:
         protective_stop_force_n: a contact force between the robot and an object above this stops
             the arm, as the UR5e's protective stop does at its safety force limit (150 N by default
             in its normal safety mode); 0 disables it (the twin then pushes through what it meets).
-        dh_calibration: the robot's own corrections to the nominal DH model (its controller's factory
-            calibration; ``beltgrasp calibrate ur-kinematics`` writes them from the controller's
-            ``calibration.conf``). Every stage plans with them, the real arm's envelope checks with
-            them, and the twin builds its arm's links to them (link lengths only: ``delta_a_m`` and
-            ``delta_d_m`` where Menagerie's model has the length).
+        dh_calibration: corrections to the nominal DH model the twin builds its arm with, so that
+            the twin can be a robot whose geometry is not nominal (link lengths only: ``delta_a_m``
+            and ``delta_d_m`` where Menagerie's model has the length); every stage then plans with
+            them. The real arm's factory calibration is ``[real.arm] dh_calibration``.
     """
 
     home_q_rad: tuple[float, ...] = (
