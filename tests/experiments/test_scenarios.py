@@ -125,3 +125,12 @@ def test_real_scan_scenarios_are_dense_and_settled(scenario_id: str, ycb_root: P
     from beltgrasp.objects.ycb import YcbDatabase
 
     _check_dense_and_on_belt(scenario_id, database=YcbDatabase(ycb_root))
+
+
+@pytest.mark.ycb
+def test_a_real_scan_draw_that_leaves_no_room_is_drawn_again(ycb_root: Path) -> None:
+    # real-P3-C4-A2's first draw packs four scaled scans so wide that the fifth (a die) cannot be
+    # placed within the belt: the sweep's episode crashed on it. The next draw fits all five.
+    from beltgrasp.objects.ycb import YcbDatabase
+
+    _check_dense_and_on_belt("real-P3-C4-A2", database=YcbDatabase(ycb_root))

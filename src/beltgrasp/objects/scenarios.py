@@ -285,9 +285,17 @@ def load_scenario(
     x, y, width, z = belt.clutter_start_x_m, belt.center_y_m, belt.width_m, belt.top_z_m
     # Settling can roll a ball away or turn a cup on its handle; such draws are redrawn (with seeds that
     # follow from the id, so the result stays deterministic) until the settled clutter is still dense.
+    last_error = ""
     for attempt in range(MAX_ARRANGE_ATTEMPTS):
         rng = np.random.default_rng(_seed(text, "arrangement", str(attempt)))
-        poses = arrange(models, (x, y), width, rng, ArrangeConfig(), belt_top_z_m=z)
+        try:
+            poses = arrange(models, (x, y), width, rng, ArrangeConfig(), belt_top_z_m=z)
+        except InputDataError as exc:
+            # A draw that packs the first objects wide can leave no room for the last one (five
+            # scaled scans in 40 cm); another draw may fit them.
+            log.debug("%s: arrangement draw %d did not fit (%s); redrawing", text, attempt, exc)
+            last_error = str(exc)
+            continue
         objects = tuple(
             PlacedObject(m, T, f"obj{i}") for i, (m, T) in enumerate(zip(models, poses, strict=True))
         )
@@ -307,7 +315,10 @@ def load_scenario(
         if is_dense(settled):
             return settled
         log.debug("%s: arrangement draw %d is not dense after settling; redrawing", text, attempt)
-    raise InputDataError(f"scenario {text}: no dense arrangement after {MAX_ARRANGE_ATTEMPTS} draws")
+    raise InputDataError(
+        f"scenario {text}: no dense arrangement after {MAX_ARRANGE_ATTEMPTS} draws"
+        + (f" (the last that did not fit: {last_error})" if last_error else "")
+    )
 
 
 def is_dense(scenario: Scenario) -> bool:
