@@ -32,7 +32,6 @@ from beltgrasp.geometry.pose_config import PoseConfig
 from beltgrasp.geometry.se3 import rotation_angle
 from beltgrasp.interfaces import World
 from beltgrasp.pipeline.stages import kinematics_for
-from beltgrasp.robot.kinematics import UR5eKinematics
 from beltgrasp.robot.ur5e_dh import DHCalibration
 from beltgrasp.world.calibration_board import CalibrationBoard
 from beltgrasp.world.sim import SimWorld
@@ -171,11 +170,7 @@ def run_ur_kinematics(conf_path: Path, out_dir: Path, cell_toml: Path | None = N
     configurations), so a user sees what planning with the nominal model would have cost.
     """
     calibration = DHCalibration.from_calibration_conf(conf_path)
-    nominal, calibrated = UR5eKinematics(), UR5eKinematics(calibration=calibration)
-    q = np.random.default_rng(0).uniform(-math.pi, math.pi, (500, 6))
-    shift_m = np.array(
-        [np.linalg.norm(calibrated.flange_pose(qi)[:3, 3] - nominal.flange_pose(qi)[:3, 3]) for qi in q]
-    )
+    shift_m = calibration.flange_shift_m(np.random.default_rng(0).uniform(-math.pi, math.pi, (500, 6)))
     out_dir.mkdir(parents=True, exist_ok=True)
     corrections = {
         "delta_theta_rad": list(calibration.delta_theta_rad),

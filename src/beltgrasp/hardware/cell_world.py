@@ -59,14 +59,18 @@ class DryRunArm:
     """An arm that sends nothing: each motion is checked against the envelope, kept, and done at once."""
 
     def __init__(
-        self, q_rad: NDArray[np.float64], limits: JointLimits, check: Callable[[JointTrajectory], None]
+        self,
+        q_rad: NDArray[np.float64],
+        limits: JointLimits,
+        kinematics: UR5eKinematics,
+        check: Callable[[JointTrajectory], None],
     ) -> None:
         self._q = np.asarray(q_rad, dtype=float).copy()
         self.limits = limits
+        self.kinematics = kinematics
         self._check = check
         self.sent: list[tuple[str, JointTrajectory]] = []  # (stage, motion) that a real arm would run
         self.fault: ArmStoppedError | None = None
-        self.kinematics = UR5eKinematics()  # the cell's, set by RealWorld
 
     @property
     def T_world_base(self) -> NDArray[np.float64]:
@@ -74,6 +78,9 @@ class DryRunArm:
 
     def joint_positions(self) -> NDArray[np.float64]:
         return self._q.copy()
+
+    def joint_positions_at(self, t_s: float) -> NDArray[np.float64]:
+        return self._q.copy()  # it stands wherever it was last put
 
     def _take(self, trajectory: JointTrajectory, stage: str) -> None:
         if np.max(np.abs(trajectory.start - self._q)) > 1e-3:
@@ -165,9 +172,9 @@ class RealWorld:
             self._arm = DryRunArm(
                 np.asarray(home_q_rad, dtype=float),
                 limits,
+                self.kinematics,
                 lambda t: check_trajectory(t, self.kinematics, cell.belt, config.arm.envelope),
             )
-            self._arm.kinematics = self.kinematics
             self._gripper = DryRunGripper(spec)
         else:
             if not config.arm.host:
@@ -188,10 +195,8 @@ class RealWorld:
         self._open: list[Callable[[], None]] = []
 
     def _camera_pose_at(self, stamp_s: float) -> NDArray[np.float64]:
-        # The arm's pose at the frame's exposure, from the arm's readings around it (a dry run's arm
-        # stands still wherever it was last put).
-        arm = self._arm
-        q = arm.joint_positions_at(stamp_s) if isinstance(arm, URArm) else arm.joint_positions()
+        # The arm's pose at the frame's exposure, from the arm's readings around it.
+        q = self._arm.joint_positions_at(stamp_s)
         return self.kinematics.flange_pose(q) @ self._camera.T_flange_camera
 
     # -- lifecycle --------------------------------------------------------------------------------

@@ -161,6 +161,7 @@ class HeightMap:
         ij = np.argwhere(thin).astype(np.float64)
         rng = np.random.default_rng(0)
         r_min, r_max = r_min_m / c.cell_m, r_max_m / c.cell_m
+        ii, jj = np.indices(self.occupied.shape)
         for _ in range(c.rim_max_circles):
             if len(ij) < c.rim_min_cells:
                 break
@@ -185,7 +186,6 @@ class HeightMap:
                 break
             _, _, centre, radius, near = best
             rim_height = float(np.median(self.height_m[ij[near, 0].astype(int), ij[near, 1].astype(int)]))
-            ii, jj = np.indices(self.occupied.shape)
             inside = np.hypot(ii - centre[0], jj - centre[1]) <= radius
             fill = inside & (self.height_m < 0.5 * rim_height)
             self.height_m[fill] = rim_height

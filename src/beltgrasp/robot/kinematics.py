@@ -110,11 +110,10 @@ class UR5eKinematics:
         T = np.asarray(T_world_tcp, dtype=float)
         if not self._base_is_identity:
             T = self._T_base_world @ T
+        if self._calibrated and not self._tcp_is_identity:
+            T = T @ self._T_tcp_flange  # the Newton refinement below works on the flange pose
         T = np.ascontiguousarray(T)
-        if self._calibrated:
-            T = np.ascontiguousarray(T if self._tcp_is_identity else T @ self._T_tcp_flange)
-            sols = _ur5e.inverse_kinematics(T)
-        elif self._tcp_is_identity:
+        if self._calibrated or self._tcp_is_identity:
             sols = _ur5e.inverse_kinematics(T)
         else:
             sols = _ur5e.inverse_kinematics_with_tcp(T, self.T_flange_tcp)

@@ -124,12 +124,18 @@ class DHCalibration:
         q = np.array(
             [[0.0] * 6, [0.5, -1.2, 1.4, -1.8, -1.57, 0.3], [-2.0, -0.6, -1.9, 0.7, 1.2, -2.5]], dtype=float
         )
-        shift = np.linalg.norm(dh_frames(q, self)[:, -1, :3, 3] - dh_frames(q)[:, -1, :3, 3], axis=1).max()
+        shift = float(self.flange_shift_m(q).max())
         if shift > MAX_FLANGE_SHIFT_M:
             raise ConfigError(
                 f"{source} moves the UR5e's flange {100 * shift:.1f} cm from the nominal model (at most "
                 f"{100 * MAX_FLANGE_SHIFT_M:.0f} cm is a factory calibration): is it another robot model's?"
             )
+
+    def flange_shift_m(self, q_rad: ArrayLike) -> FloatArray:
+        """How far (m) the corrections move the flange from the nominal model at configurations (N, 6)."""
+        return np.asarray(
+            np.linalg.norm(dh_frames(q_rad, self)[:, -1, :3, 3] - dh_frames(q_rad)[:, -1, :3, 3], axis=1)
+        )
 
 
 NOMINAL = DHCalibration()
