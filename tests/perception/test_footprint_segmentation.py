@@ -4,9 +4,10 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from scipy import ndimage
 
 from beltgrasp.errors import ConfigError
-from beltgrasp.perception.footprint_segmentation import FootprintConfig, HeightMap, split_footprint
+from beltgrasp.perception.footprint_segmentation import FootprintConfig, HeightMap, _h_maxima, split_footprint
 
 STEP_M = 0.0015  # sample spacing of the synthetic surfaces, finer than a 4 mm cell
 
@@ -51,13 +52,13 @@ def test_one_box_is_one_object_and_every_point_is_labelled():
 
 def test_a_box_whose_outline_narrows_in_the_middle_stays_one_object():
     """A partial view leaves a box's footprint wider at its ends than in its middle: the ridge of the
-    distance to the rim dips by 7 mm between two cores, more than ``neck_depth_m``. The pass is still
-    0.84 of the cores, where two objects meet far lower, so the two pieces are joined."""
+    distance to the rim dips by 8 mm between two cores, more than ``neck_depth_m``. The pass is still
+    0.83 of the cores, where two objects meet far lower, so the two pieces are joined."""
     points = np.vstack(
         [
-            box(0.0, 0.20, 0.0, 0.072, 0.08),
-            box(0.0, 0.06, -0.007, 0.079, 0.08),
-            box(0.14, 0.20, -0.007, 0.079, 0.08),
+            box(0.0, 0.24, 0.0, 0.072, 0.08),
+            box(0.0, 0.08, -0.01, 0.082, 0.08),
+            box(0.16, 0.24, -0.01, 0.082, 0.08),
         ]
     )
     split, _ = labels_of(points, FootprintConfig(wide_neck_ratio=0.0))
@@ -68,18 +69,18 @@ def test_a_box_whose_outline_narrows_in_the_middle_stays_one_object():
 
 def test_two_boxes_of_different_heights_meeting_wide_are_not_joined():
     # The same outline, but its halves are boxes 10 and 8 cm tall: 2 cm apart, too little for a
-    # step cut (2.5 cm), too much for one object's top (1.5 cm). Only the height rule keeps them two.
+    # step cut (3 cm), too much for one object's top (1.5 cm). Only the height rule keeps them two.
     points = np.vstack(
         [
-            box(0.0, 0.10, 0.0, 0.072, 0.10),
-            box(0.0, 0.06, -0.007, 0.079, 0.10),
-            box(0.10, 0.20, 0.0, 0.072, 0.08),
-            box(0.14, 0.20, -0.007, 0.079, 0.08),
+            box(0.0, 0.12, 0.0, 0.072, 0.10),
+            box(0.0, 0.08, -0.01, 0.082, 0.10),
+            box(0.12, 0.24, 0.0, 0.072, 0.08),
+            box(0.16, 0.24, -0.01, 0.082, 0.08),
         ]
     )
     labels, _ = labels_of(points)
     assert len(set(labels.tolist()) - {0}) == 2
-    tall, low = set(labels[points[:, 0] < 0.05].tolist()), set(labels[points[:, 0] > 0.15].tolist())
+    tall, low = set(labels[points[:, 0] < 0.06].tolist()), set(labels[points[:, 0] > 0.18].tolist())
     assert len(tall) == 1 and len(low) == 1 and tall != low
     one_height, _ = labels_of(points, FootprintConfig(join_height_m=0.03))
     assert set(one_height.tolist()) == {1}
@@ -142,6 +143,47 @@ def test_a_mugs_inside_goes_back_to_its_rim():
     inside = disc(0.0, 0.0, 0.034, 0.02)
     labels, _ = labels_of(np.vstack([rim, inside]))
     assert set(labels.tolist()) == {1}
+
+
+def test_a_bottles_shoulder_either_side_of_its_neck_stays_one_object():
+    """A flat bottle seen from above: a 16 cm body, 6 cm across, whose 20 cm neck leaves strips of
+    shoulder 5 mm wide on either side. Cutting both cells of the jump took the strips, and the
+    shoulder fell apart in two lobes; only the jump's higher cell is cut."""
+    r_neck = 0.03 - 0.005
+    body = box(0.0, 0.10, 0.0, 0.06, 0.16)
+    body = body[np.hypot(body[:, 0] - 0.05, body[:, 1] - 0.03) > r_neck]
+    labels, _ = labels_of(np.vstack([body, disc(0.05, 0.03, r_neck, 0.20)]))
+    assert set(labels.tolist()) == {1}
+
+
+def test_a_small_block_against_a_tall_bottle_is_an_object_of_its_own():
+    """From above, a 2.2 cm block shows 4.8 cm^2 of top beside the bottle: below the 6 cm^2 a piece
+    needs, above the 4 cm^2 a part cut at a step needs."""
+    points = np.vstack([box(0.0, 0.08, 0.0, 0.06, 0.19), box(0.08, 0.102, 0.02, 0.042, 0.022)])
+    labels, _ = labels_of(points)
+    assert len(set(labels.tolist()) - {0}) == 2
+    on_block = points[:, 0] > 0.084
+    assert len(set(labels[on_block].tolist())) == 1
+    assert not set(labels[on_block].tolist()) & set(labels[points[:, 0] < 0.07].tolist())
+
+
+def test_two_tops_of_one_height_with_a_shallow_dip_between_are_one_core():
+    """The h-maxima are the plateaus of the reconstruction: two peaks of exactly one height, 3 mm
+    above the top between them, are one core, not two; two tops with a 4 cm valley between are two."""
+
+    def cores(points: np.ndarray) -> int:
+        height_m = HeightMap(points, 0.0, FootprintConfig()).height_m
+        return int(ndimage.label(_h_maxima(height_m, 0.015), structure=np.ones((3, 3)))[1])
+
+    top = box(0.0, 0.12, 0.0, 0.08, 0.065)
+    peaks = [box(0.02, 0.028, 0.036, 0.044, 0.068), box(0.092, 0.1, 0.036, 0.044, 0.068)]
+    assert cores(np.vstack([top, *peaks])) == 1
+    valley = [
+        box(0.0, 0.05, 0.0, 0.05, 0.06),
+        box(0.05, 0.07, 0.0, 0.05, 0.02),
+        box(0.07, 0.12, 0.0, 0.05, 0.06),
+    ]
+    assert cores(np.vstack(valley)) == 2
 
 
 def test_sparse_specks_are_not_objects():
