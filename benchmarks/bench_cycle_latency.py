@@ -12,8 +12,11 @@ and the belt running; the pipeline's own stage functions are then called as in `
   offline work is not counted;
 - ``static_planning`` (local observation pose + static plan; from the timeline).
 
-Their sum is the time from the frame to the first motion command. The world clock charges compute at
-``compute_time_scale`` 1.0 (wall time), so this is what the belt sees.
+Their sum is the time from the frame to the plan. The arm does not wait for it: with
+``move_while_matching`` (the default) it leaves for the local view once the clouds give the local
+observation pose, so the first motion command comes after segmentation, clouds and that pose
+(``first_motion``), and matching and static planning run while it moves. The world clock charges
+compute at ``compute_time_scale`` 1.0 (wall time), so this is what the belt sees.
 
 Baseline, in the same run and on the same global observation: the matching settings before the
 speed-up (``LEGACY_MATCH``: k = 8, 5 mm voxels, 10k RANSAC iterations, four upright ICP starts on every
@@ -68,6 +71,7 @@ from beltgrasp.pipeline import (
     static_planning,
 )
 from beltgrasp.pipeline.prepare import prepare_database
+from beltgrasp.pipeline.stages import observation_pose
 from beltgrasp.robot.gripper import gripper_preset
 from beltgrasp.world.clock import ClockConfig
 from beltgrasp.world.config import WorkcellConfig
@@ -171,6 +175,10 @@ def run_scenario(
         obs = global_detection(world, segmenter, first)
         det = {e.stage: e.duration_s for e in world.clock.timeline[n0:] if e.kind == "compute"}
         t_seg = det.get("segmentation", 0.0) + det.get("clouds", 0.0)
+        # With move_while_matching the arm leaves for the local view once this pose is known.
+        n0 = len(world.clock.timeline)
+        observation_pose(world, obs.clouds, first)
+        t_pose = sum(e.duration_s for e in world.clock.timeline[n0:] if e.kind == "compute")
         rec["n_objects"] = len(obs.clouds)
         truth_models = [p.model for p in world.placed_objects]
         truth_poses = list(poses_at_segmentation)
@@ -195,9 +203,11 @@ def run_scenario(
                 "planning_objects": t_objects,
                 "static_planning": t_static,
             }
+            total = sum(stages.values())
             rec[name] = {
                 "seconds": {k: round(v, 4) for k, v in stages.items()},
-                "total_s": round(sum(stages.values()), 4),
+                "total_s": round(total, 4),
+                "first_motion_s": round(t_seg + t_pose if cfg.move_while_matching else total, 4),
                 "n_matched": sum(1 for m in matches if m.ok),
                 "references": [m.reference for m in matches],
                 "scores": [round(m.score, 4) for m in matches],
@@ -225,8 +235,10 @@ def summarise(records: list[dict[str, Any]], names: list[str], args: argparse.Na
     """Medians, p90 and max per stage and in total, per variant, and the baseline ratio."""
     out: dict[str, Any] = {
         "benchmark": "cycle_latency",
-        "what": "global frame to first motion command: segmentation+clouds, matching, planning_objects, "
-        "static_planning (world-clock charges at compute_time_scale 1.0), offline pre-screen",
+        "what": "global frame to the plan (total: segmentation+clouds, matching, planning_objects, "
+        "static_planning) and to the first motion command (first_motion: segmentation+clouds and the "
+        "local view's pose when the arm moves while matching, else total); world-clock charges at "
+        "compute_time_scale 1.0, offline pre-screen",
         "n_scenarios": len(records),
         "time_measure": args.time_measure,
         "target_s": TARGET_S,
@@ -238,6 +250,7 @@ def summarise(records: list[dict[str, Any]], names: list[str], args: argparse.Na
         out[name] = {
             "stages": {s: _stats([r["seconds"][s] for r in recs]) for s in STAGES},
             "total": _stats([r["total_s"] for r in recs]),
+            "first_motion": _stats([r["first_motion_s"] for r in recs]),
             "transfer_valid_mean": round(float(np.mean([q for r in recs for q in r["transfer_valid"]])), 4)
             if recs
             else None,
@@ -246,7 +259,10 @@ def summarise(records: list[dict[str, Any]], names: list[str], args: argparse.Na
             ),
         }
     ours = out["ours"]
-    ours["meets_target"] = bool(ours["total"]["median"] <= TARGET_S)
+    # The first motion command leaves once the local view's pose is known (move_while_matching);
+    # the plan is ready at "total", while the arm moves. Both are held to the target.
+    ours["meets_target"] = bool(ours["first_motion"]["median"] <= TARGET_S)
+    ours["plan_ready_meets_target"] = bool(ours["total"]["median"] <= TARGET_S)
     if "baseline" in out:
         base = out["baseline"]
         out["ratio_baseline_vs_ours"] = {
@@ -303,7 +319,12 @@ def main(argv: list[str] | None = None) -> int:
         args.out.write_text(json.dumps(summarise(records, names, args), indent=2))
     summary = summarise(records, names, args)
     args.out.write_text(json.dumps(summary, indent=2))
-    log.info("ours: total median %.2f s (target %.1f s)", summary["ours"]["total"]["median"], TARGET_S)
+    log.info(
+        "ours: first motion median %.2f s, plan ready median %.2f s (target %.1f s)",
+        summary["ours"]["first_motion"]["median"],
+        summary["ours"]["total"]["median"],
+        TARGET_S,
+    )
     if "ratio_baseline_vs_ours" in summary:
         log.info("baseline/ours: %s", summary["ratio_baseline_vs_ours"])
     return 0

@@ -124,6 +124,10 @@ class Clock(Protocol):
         """Let world time pass until ``time_s`` (no-op if already past)."""
         ...
 
+    def record(self, stage: str, start_s: float, duration_s: float, kind: str) -> None:
+        """Add a timeline entry without charging time (a motion that ran while the program computed)."""
+        ...
+
     @property
     def timeline(self) -> list[TimelineEntry]:
         """Everything charged so far, in order."""

@@ -192,7 +192,15 @@ class ClosedLoopActions(WorldGraspActions):
         # approach, so the latest frames see it nearest to where the jaws will close (and the
         # earliest may not see it at all: it is still upstream, out of the camera's view).
         window_s = min(max(wait_s, 0.0), cl.observe_window_s)
-        w.clock.wait(max(wait_s, 0.0) - window_s, "wait_for_object")
+        if max(wait_s, 0.0) - window_s >= cl.belt_check_early_s and cl.belt_change_tolerance_m > 0.0:
+            # A wait long enough has one look at its start too, for the belt: when the belt runs
+            # faster than assumed, the clutter is here early, and by the window may have passed.
+            # Only the belt: the target itself may still be out of view, and is left to the window.
+            for frame in self._depth_frames(1.0 / cl.observe_fps_hz):
+                with w.clock.compute("closed_loop:belt_check"):
+                    self._check_belt(self._cut(frame, obj)[2])
+                break
+        w.clock.wait_until(t_end - window_s, "wait_for_object")
         for frames, frame in enumerate(self._depth_frames(window_s), start=1):
             with w.clock.compute("closed_loop:reregistration"):
                 view, rr = self._look(frame, obj, check_belt=frames == 1 and cl.belt_change_tolerance_m > 0.0)
@@ -291,6 +299,22 @@ class ClosedLoopActions(WorldGraspActions):
             return self._approach[1]
         return super().approach_path(T_world_grasp, approach_s)
 
+    def _cut(
+        self, frame: Any, obj: TrackedObject, margin_m: float | None = None
+    ) -> tuple[FloatArray, Any, Any]:
+        """The target's predicted pose at the frame, its box, and the frame's points cut around it."""
+        w = self.world
+        cl = self.cfg.closed_loop
+        tcp = tcp_at_capture(frame, w.camera.T_flange_camera, w.gripper.spec)
+        T = self.loop.predicted_pose(self.name, frame.stamp_s)
+        b = predicted_box(T, obj.model.mesh.bounds, obj.scale)
+        cfg = cl.view if margin_m is None else dataclasses.replace(cl.view, margin_m=margin_m)
+        return (
+            T,
+            b,
+            cut_out_target(frame, tcp, w.gripper.spec, w.gripper.width_m(), b, w.cell.belt.top_z_m, cfg),
+        )
+
     def _look(self, frame: Any, obj: TrackedObject, check_belt: bool = False) -> tuple[Any, Any]:
         """One frame: cut the target out around its predicted pose, re-register, update the track.
 
@@ -304,17 +328,9 @@ class ClosedLoopActions(WorldGraspActions):
         w = self.world
         cl = self.cfg.closed_loop
         track = self.loop.tracks.get(self.name)
-        tcp = tcp_at_capture(frame, w.camera.T_flange_camera, w.gripper.spec)
 
         def cut(margin_m: float | None = None) -> tuple[FloatArray, Any, Any]:
-            T = self.loop.predicted_pose(self.name, frame.stamp_s)
-            b = predicted_box(T, obj.model.mesh.bounds, obj.scale)
-            cfg = cl.view if margin_m is None else dataclasses.replace(cl.view, margin_m=margin_m)
-            return (
-                T,
-                b,
-                cut_out_target(frame, tcp, w.gripper.spec, w.gripper.width_m(), b, w.cell.belt.top_z_m, cfg),
-            )
+            return self._cut(frame, obj, margin_m)
 
         T_pred, box, view = cut()
         if check_belt:

@@ -115,6 +115,9 @@ class ClosedLoopConfig:
             the belt ran at another speed than assumed: the speed is re-estimated from the shift and
             every track moves with it, so the target and later ones are planned on it (0: never).
         belt_check: that fit.
+        belt_check_early_s: a wait at a pregrasp longer than the observation window by at least
+            this has one more look, at its start, with a belt check (a belt that runs faster brings
+            the clutter early, and past the view by the window).
         belt_change_min_fraction: ... and the speed it implies is at least this share off the old
             one: the neighbours' tracks carry their global-view registration error (a median 6 mm,
             p90 2 cm), so in the twin's undisturbed episodes the fit finds up to 2.3 cm at times, but
@@ -157,6 +160,7 @@ class ClosedLoopConfig:
     miss_min_width_m: float = 0.004
     max_retries: int = 1
     belt_change_tolerance_m: float = 0.03
+    belt_check_early_s: float = 0.5
     belt_check: ClutterShiftConfig = field(default_factory=ClutterShiftConfig)
     belt_change_min_fraction: float = 0.1
     belt_change_min_elapsed_s: float = 1.0
@@ -194,6 +198,12 @@ class PipelineConfig:
     """Every stage's settings; a TOML file overrides any field (tables by stage).
 
     The cell's layout is not here: every stage reads it from ``world.cell`` (one source).
+
+    Attributes:
+        move_while_matching: the arm leaves for the local view as soon as the global view's clouds
+            give the clutter's extent, and similarity matching and static planning run while it
+            moves (the paper plans while the robot moves). False: the stages run one after the other,
+            and the arm waits for them at the global view.
     """
 
     global_eye_m: tuple[float, float, float] = (-0.55, 0.22, 0.62)
@@ -209,6 +219,7 @@ class PipelineConfig:
     speed_estimator: str = "least_squares"
     max_stream_s: float = 40.0
     local_retries: int = 2
+    move_while_matching: bool = True
     dynamic: DynamicPlannerConfig = field(default_factory=DynamicPlannerConfig)
     execution: ExecutionConfig = field(default_factory=ExecutionConfig)
     closed_loop: ClosedLoopConfig = field(default_factory=ClosedLoopConfig)

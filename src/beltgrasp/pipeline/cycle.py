@@ -37,13 +37,16 @@ from beltgrasp.pipeline.config import PipelineConfig
 from beltgrasp.pipeline.stages import (
     GlobalObservation,
     TaskCycleError,
+    await_arrival,
     global_detection,
     kinematics_for,
     lead_point_x,
     local_detection,
     object_name,
+    observation_pose,
     planning_objects,
     similarity_matching,
+    start_to_local_view,
     static_planning,
 )
 from beltgrasp.pipeline.tracked_clutter import Reregistered, TrackedClutter
@@ -350,14 +353,23 @@ def plan_cycle(
     result = result if result is not None else CycleResult()
     try:
         result.observation = global_detection(world, segmenter, cfg)
+        local = arrival = None
+        if cfg.move_while_matching:
+            # The local view needs only the clutter's extent: the arm is on its way while the
+            # objects are matched and planned.
+            local = observation_pose(world, result.observation.clouds, cfg)
+            started_s = world.clock.now_s()
+            arrival = (started_s, start_to_local_view(world, local))
         result.matches = similarity_matching(world, result.observation, database, cfg)
         objects = planning_objects(result.observation, result.matches, database, world, cfg)
         if not objects:
             raise TaskCycleError("no object was matched to a database model")
         index = {object_name(c, i): i for i, c in enumerate(result.observation.clouds)}
         result.detection_of = {o.name: index[o.name] for o in objects}
-        result.plan, result.local = static_planning(world, objects, cfg)
+        result.plan, result.local = static_planning(world, objects, cfg, local)
         result.static_local = result.local
+        if arrival is not None:
+            await_arrival(world, *arrival, "motion:to_local_view")
     except (BeltgraspError, InputDataError) as exc:
         log.warning("task cycle stopped: %s", exc)
         result.error = f"{type(exc).__name__}: {exc}"

@@ -156,21 +156,58 @@ def planning_objects(
     return out
 
 
-def static_planning(
-    world: World, objects: list[PlanningObject], config: PipelineConfig
-) -> tuple[StaticPlan, LocalObservation]:
-    """Step 3: grasps and sequence at ``p_0``, and the adaptive local observation pose."""
-    kin = kinematics_for(world)
-    with world.clock.compute("static_planning"):
-        local = local_observation_pose(
-            [o.points_world for o in objects],
-            kin,
+def observation_pose(world: World, clouds: list[ObjectCloud], config: PipelineConfig) -> LocalObservation:
+    """Step 3's first half: the adaptive local observation pose, from the clutter's observed points
+    (all it needs; the matches are not)."""
+    with world.clock.compute("static_planning:observation_pose"):
+        return local_observation_pose(
+            [c.points_world for c in clouds],
+            kinematics_for(world),
             world.camera.T_flange_camera,
             world.arm.joint_positions(),
             config.observation,
             config.static,
             cell=world.cell,
         )
+
+
+def start_to_local_view(world: World, local: LocalObservation) -> float:
+    """Start the arm towards the local observation pose (not waiting); returns its arrival time."""
+    traj = plan_point_to_point(world.arm.joint_positions(), local.q_rad, world.arm.limits)
+    return world.arm.start(traj)
+
+
+def await_arrival(world: World, started_s: float, arrival_s: float, stage: str) -> None:
+    """Idle until a motion started at ``started_s`` has arrived, and record it as a motion.
+
+    The motion ran while the program computed: the timeline holds both, overlapping."""
+    world.clock.wait_until(arrival_s, f"wait:{stage}")
+    deadline_s = arrival_s + 2.0
+    while world.arm.is_moving() and world.clock.now_s() < deadline_s:  # the real arm settles
+        world.clock.wait(0.01, f"wait:{stage}")
+    world.clock.record(stage, started_s, arrival_s - started_s, "motion")
+
+
+def static_planning(
+    world: World,
+    objects: list[PlanningObject],
+    config: PipelineConfig,
+    local: LocalObservation | None = None,
+) -> tuple[StaticPlan, LocalObservation]:
+    """Step 3: grasps and sequence at ``p_0``, and the adaptive local observation pose (computed
+    here from the matched objects' points unless given)."""
+    kin = kinematics_for(world)
+    with world.clock.compute("static_planning"):
+        if local is None:
+            local = local_observation_pose(
+                [o.points_world for o in objects],
+                kin,
+                world.camera.T_flange_camera,
+                world.arm.joint_positions(),
+                config.observation,
+                config.static,
+                cell=world.cell,
+            )
         plan = plan_static(
             objects,
             kin,
@@ -207,8 +244,9 @@ def local_detection(
     if config.speed_estimator == "eq2":  # eq. 2 needs the entry; only our fit can start without it
         speed_cfg = dataclasses.replace(speed_cfg, fit_without_entry=False)
     for retry in range(config.local_retries + 1):
-        traj = plan_point_to_point(world.arm.joint_positions(), local.q_rad, world.arm.limits)
-        world.arm.move(traj, "motion:to_local_view")
+        if np.max(np.abs(world.arm.joint_positions() - local.q_rad)) > 1e-3:  # not there already
+            traj = plan_point_to_point(world.arm.joint_positions(), local.q_rad, world.arm.limits)
+            world.arm.move(traj, "motion:to_local_view")
         stream = _depth_stream(world, config.max_stream_s, config.speed.fps_hz)
         tracker = ClutterTracker(config.speed.tracker, belt_z_world_m=belt_z)
         try:
