@@ -231,6 +231,42 @@ def recover_from_stop(world: World, config: PipelineConfig) -> None:
     world.gripper.open()
 
 
+def _retreat_in_joint_space(world: World, config: PipelineConfig, q: NDArray[np.float64], why: str) -> None:
+    """The last way out, where no straight line leaves (a stretched arm over the box, its reach ending
+    a few centimetres up): a joint move, slow, to a pose up to ``retreat_m`` higher and drawn in
+    towards the base, the nearest IK solution of the first that has one.
+
+    Raises:
+        TaskCycleError: none of those poses is reachable near ``q``.
+    """
+    kin = kinematics_for(world)
+    ex = config.execution
+    T = kin.tcp_pose(q)
+    towards_base = np.asarray(kin.T_world_base[:2, 3], dtype=float) - T[:2, 3]
+    towards_base /= max(float(np.linalg.norm(towards_base)), 1e-9)
+    for rise in (ex.retreat_m, 0.5 * ex.retreat_m):
+        for draw_in in (0.0, 0.05, 0.10):
+            T_c = T.copy()
+            T_c[2, 3] += rise
+            T_c[:2, 3] += draw_in * towards_base
+            q_c = kin.ik_nearest(T_c, q)
+            if q_c is None or float(np.max(np.abs(q_c - q))) > _MAX_RETREAT_JOINT_RAD:
+                continue
+            log.warning(
+                "no straight way back from the collision (%s); a joint move %.0f mm up and %.0f mm in",
+                why,
+                1e3 * rise,
+                1e3 * draw_in,
+            )
+            world.arm.move(plan_point_to_point(q, q_c, world.arm.limits.scaled(0.5)), "motion:retreat")
+            return
+    raise TaskCycleError(f"the arm cannot back away from the collision: {why}")
+
+
+# A retreat that would turn a joint further than this is a swing, not a retreat.
+_MAX_RETREAT_JOINT_RAD = 0.8
+
+
 def _back_up(world: World, config: PipelineConfig) -> None:
     """Move the TCP straight up by the retreat height (drawn in towards the base where the arm's
     reach ends, see :func:`.rise_path`); where the arm cannot start straight up (an IK branch ends a
@@ -249,13 +285,13 @@ def _back_up(world: World, config: PipelineConfig) -> None:
     T_out = T.copy()
     T_out[:3, 3] -= ex.retreat_m * T[:3, 2]
     if T_out[2, 3] < T[2, 3] - 1e-3:
-        raise TaskCycleError(f"the arm cannot back away from the collision: {up_exc}") from up_exc
+        _retreat_in_joint_space(world, config, q, f"{up_exc}")
+        return
     try:
         world.arm.move(linear_path(kin, q, T_out, duration_s), "motion:retreat")
     except UnreachableError as exc:
-        raise TaskCycleError(
-            f"the arm cannot back away from the collision: {up_exc}; nor back along the approach: {exc}"
-        ) from exc
+        _retreat_in_joint_space(world, config, q, f"{up_exc}; nor back along the approach: {exc}")
+        return
     log.info("backed out along the approach (straight up was out of reach: %s)", up_exc)
     try:
         world.arm.move(
