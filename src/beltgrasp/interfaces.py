@@ -182,8 +182,9 @@ class Arm(Protocol):
         """Current joint angles (6,), radians."""
         ...
 
-    def start(self, trajectory: JointTrajectory) -> float:
-        """Begin executing ``trajectory`` (non-blocking); returns the world time it will end."""
+    def start(self, trajectory: JointTrajectory, stage: str = "motion") -> float:
+        """Begin executing ``trajectory`` (non-blocking); returns the world time it will end.
+        ``stage`` names the motion where an arm keeps a record (the dry run's)."""
         ...
 
     def is_moving(self) -> bool:

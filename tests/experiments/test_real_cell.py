@@ -37,7 +37,11 @@ def test_a_dry_run_plans_on_the_recording_and_sends_nothing(tmp_path, recording)
     assert record["n_detected"] == 3  # the three objects of P2-C3-A3, segmented from RGB-D alone
     assert sum(1 for m in record["matches"] if m.get("reference")) == 3
     assert record["plan"] is not None and record["plan"]["sequence"]
-    assert [m["stage"] for m in record["motions_not_sent"]] == ["motion:to_global_view"]
+    # The arm leaves for the local view while it matches: that motion too is checked, not sent.
+    assert [m["stage"] for m in record["motions_not_sent"]] == [
+        "motion:to_global_view",
+        "motion:to_local_view",
+    ]
     assert {p.name for p in out.iterdir()} >= {"cycle.json", "global_view.png", "plan.png"}
     for picture in ("global_view.png", "plan.png"):
         assert (out / picture).stat().st_size > 10_000

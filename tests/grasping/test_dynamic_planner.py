@@ -51,6 +51,9 @@ class ScriptedClock:
     def wait_until(self, time_s: float, stage: str = "wait") -> None:
         self.wait(time_s - self.t, stage)
 
+    def record(self, stage: str, start_s: float, duration_s: float, kind: str) -> None:
+        self.entries.append(TimelineEntry(stage, start_s, duration_s, kind))
+
     @property
     def timeline(self) -> list[TimelineEntry]:
         return list(self.entries)

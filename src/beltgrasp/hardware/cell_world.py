@@ -90,8 +90,8 @@ class DryRunArm:
         self._q = trajectory.end.copy()
         log.info("dry run: %s not sent (%.2f s)", stage, trajectory.duration_s)
 
-    def start(self, trajectory: JointTrajectory) -> float:
-        self._take(trajectory, "motion")
+    def start(self, trajectory: JointTrajectory, stage: str = "motion") -> float:
+        self._take(trajectory, stage)
         return 0.0
 
     def move(self, trajectory: JointTrajectory, stage: str = "motion") -> None:

@@ -293,7 +293,7 @@ class URArm:
             details={"safety_mode": mode, "t_s": self._clock.now_s()},
         )
 
-    def start(self, trajectory: JointTrajectory) -> float:
+    def start(self, trajectory: JointTrajectory, stage: str = "motion") -> float:
         """Check ``trajectory`` against the envelope and begin streaming it; returns its end time.
 
         Raises:

@@ -174,7 +174,7 @@ def observation_pose(world: World, clouds: list[ObjectCloud], config: PipelineCo
 def start_to_local_view(world: World, local: LocalObservation) -> float:
     """Start the arm towards the local observation pose (not waiting); returns its arrival time."""
     traj = plan_point_to_point(world.arm.joint_positions(), local.q_rad, world.arm.limits)
-    return world.arm.start(traj)
+    return world.arm.start(traj, "motion:to_local_view")
 
 
 def await_arrival(world: World, started_s: float, arrival_s: float, stage: str) -> None:
@@ -185,6 +185,8 @@ def await_arrival(world: World, started_s: float, arrival_s: float, stage: str) 
     deadline_s = arrival_s + 2.0
     while world.arm.is_moving() and world.clock.now_s() < deadline_s:  # the real arm settles
         world.clock.wait(0.01, f"wait:{stage}")
+    if world.arm.is_moving():
+        log.warning("%s: the arm still moves 2 s after it should have arrived", stage)
     world.clock.record(stage, started_s, arrival_s - started_s, "motion")
 
 

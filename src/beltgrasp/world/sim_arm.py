@@ -74,7 +74,7 @@ class SimArm:
         self._w.data.qvel[self._dadr] = 0.0
         mujoco.mj_forward(self._w.model, self._w.data)
 
-    def start(self, trajectory: JointTrajectory) -> float:
+    def start(self, trajectory: JointTrajectory, stage: str = "motion") -> float:
         """Begin ``trajectory`` now; returns its end time. It must start at the current configuration.
 
         Raises:
