@@ -117,10 +117,10 @@ def test_the_task_cycles_motions_in_the_twin_keep_the_default_envelope():
         arm = scene.world.arm
         start = arm.start
 
-        def checked_start(trajectory: JointTrajectory) -> float:
+        def checked_start(trajectory: JointTrajectory, stage: str = "motion") -> float:
             timeline = scene.world.clock.timeline
             sent.append((timeline[-1].stage if timeline else "start", trajectory))  # what came before it
-            return start(trajectory)
+            return start(trajectory, stage)
 
         arm.start = checked_start  # type: ignore[method-assign]
         kin = UR5eKinematics(
