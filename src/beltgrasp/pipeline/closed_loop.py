@@ -329,20 +329,17 @@ class ClosedLoopActions(WorldGraspActions):
         cl = self.cfg.closed_loop
         track = self.loop.tracks.get(self.name)
 
-        def cut(margin_m: float | None = None) -> tuple[FloatArray, Any, Any]:
-            return self._cut(frame, obj, margin_m)
-
-        T_pred, box, view = cut()
+        T_pred, box, view = self._cut(frame, obj)
         if check_belt:
             with w.clock.compute("closed_loop:belt_check"):
                 moved = self._check_belt(view)
             if moved:
-                T_pred, box, view = cut()
+                T_pred, box, view = self._cut(frame, obj)
         rr = reregister(obj.model, obj.scale, T_pred, view, cl.reregistration) if view.usable else None
         how = "predicted"
         reacquired: dict[str, Any] = {}
         if rr is None or not rr.ok:
-            _, _, view_w = cut(cl.reacquire_margin_m)
+            _, _, view_w = self._cut(frame, obj, cl.reacquire_margin_m)
             if view_w.usable:
                 T_start = T_pred.copy()
                 T_start[:2, 3] += view_w.target_points_world[:, :2].mean(axis=0) - box.T_parent_box[:2, 3]

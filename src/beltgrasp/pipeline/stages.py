@@ -17,7 +17,7 @@ from numpy.typing import NDArray
 
 from beltgrasp.errors import BeltgraspError
 from beltgrasp.grasping.cache import load_or_plan
-from beltgrasp.grasping.observation import LocalObservation, local_observation_pose
+from beltgrasp.grasping.observation import LocalObservation, ObservationConfig, local_observation_pose
 from beltgrasp.grasping.static_planner import plan_static
 from beltgrasp.grasping.static_types import PlanningObject, StaticPlan
 from beltgrasp.grasping.transfer import transfer_match_grasps
@@ -160,15 +160,27 @@ def observation_pose(world: World, clouds: list[ObjectCloud], config: PipelineCo
     """Step 3's first half: the adaptive local observation pose, from the clutter's observed points
     (all it needs; the matches are not)."""
     with world.clock.compute("static_planning:observation_pose"):
-        return local_observation_pose(
-            [c.points_world for c in clouds],
-            kinematics_for(world),
-            world.camera.T_flange_camera,
-            world.arm.joint_positions(),
-            config.observation,
-            config.static,
-            cell=world.cell,
-        )
+        return _local_pose(world, [c.points_world for c in clouds], config)
+
+
+def _local_pose(
+    world: World,
+    points_world: list[NDArray[np.float64]],
+    config: PipelineConfig,
+    observation: ObservationConfig | None = None,
+    search_to_x_m: float | None = None,
+) -> LocalObservation:
+    """The local observation pose over ``points_world`` for this arm and camera (IK near its joints)."""
+    return local_observation_pose(
+        points_world,
+        kinematics_for(world),
+        world.camera.T_flange_camera,
+        world.arm.joint_positions(),
+        observation or config.observation,
+        config.static,
+        cell=world.cell,
+        search_to_x_m=search_to_x_m,
+    )
 
 
 def start_to_local_view(world: World, local: LocalObservation) -> float:
@@ -201,15 +213,7 @@ def static_planning(
     kin = kinematics_for(world)
     with world.clock.compute("static_planning"):
         if local is None:
-            local = local_observation_pose(
-                [o.points_world for o in objects],
-                kin,
-                world.camera.T_flange_camera,
-                world.arm.joint_positions(),
-                config.observation,
-                config.static,
-                cell=world.cell,
-            )
+            local = _local_pose(world, [o.points_world for o in objects], config)
         plan = plan_static(
             objects,
             kin,
@@ -263,16 +267,7 @@ def local_detection(
             log.warning("the clutter was already in the local view; moving the view %.2f m downstream", shift)
             obs_cfg = dataclasses.replace(config.observation, preferred_x_m=x_new)
             with world.clock.compute("static_planning:observation_pose"):
-                local = local_observation_pose(
-                    [c.points_world for c in clouds],
-                    kinematics_for(world),
-                    world.camera.T_flange_camera,
-                    world.arm.joint_positions(),
-                    obs_cfg,
-                    config.static,
-                    cell=world.cell,
-                    search_to_x_m=x_new + 0.3,
-                )
+                local = _local_pose(world, [c.points_world for c in clouds], config, obs_cfg, x_new + 0.3)
     raise AssertionError("unreachable")
 
 
