@@ -317,7 +317,36 @@ def geometric_reasons(
         sub = np.zeros(n, dtype=bool)
         sub[alive[hit_n]] = True
         fail(sub, "neighbour_collision")
+    alive = np.flatnonzero((reason < 0) & (T[:, 2, 2] > -0.3))
+    if cfg.hand_clear_of_target_path and len(alive) and len(scene.target_points):
+        sub = np.zeros(n, dtype=bool)
+        sub[alive[_hand_in_target_path(scene.target_points, T[alive], open_w[alive], hand, d, cfg)]] = True
+        fail(sub, "hand_in_target_path")
     return reason
+
+
+def _hand_in_target_path(
+    target_points: FloatArray,
+    T: FloatArray,
+    open_w: FloatArray,
+    hand: HandBoxes,
+    pregrasp_m: float,
+    cfg: StaticPlannerConfig,
+) -> BoolArray:
+    """Which grasps (n,) have the hand, open at the pregrasp, in the way of the target arriving: its
+    points carried back against the motion by one step up to the blue area's length (the step at 0
+    is the approach itself, which the sweep to the grasp already checks)."""
+    steps = np.arange(cfg.target_path_step_m, cfg.areas.target_backward_m + 1e-9, cfg.target_path_step_m)
+    if steps.size == 0:
+        return np.zeros(len(T), dtype=bool)
+    u = np.asarray(cfg.areas.motion_dir, dtype=float)
+    u = u / np.linalg.norm(u)
+    path = (target_points[None, :, :] - steps[:, None, None] * u).reshape(-1, 3)
+    T_pre = T.copy()
+    T_pre[:, :3, 3] -= pregrasp_m * T[:, :3, 2]
+    c, h = swept_boxes(hand, open_w, 0.0, 0.0)
+    hit, _ = _hand_hits(path, T_pre, c, h)
+    return hit
 
 
 def check_prepared(

@@ -29,6 +29,7 @@ REJECTION_REASONS = (
     "fingers_hit_target",
     "target_not_in_closing_region",
     "neighbour_collision",
+    "hand_in_target_path",
     "ik_unreachable",
     "robot_collision",
     "pregrasp_unreachable",
@@ -57,6 +58,16 @@ class StaticPlannerConfig:
         pre_close_clearance_m: extra opening on each side of the contact width before closing.
         min_closing_points: observed target points that must lie between the pads.
         collision_margin_m: inflation of the gripper boxes against the neighbours' points.
+        hand_clear_of_target_path: a grasp not from above (approach z > -0.3) is rejected
+            (``hand_in_target_path``) when the hand, open at its pregrasp, holds a point of the
+            target carried back against the motion by up to ``areas.target_backward_m``: the
+            target arriving on the belt would run into the waiting hand. The paper's blue area
+            tests the pregrasp's TCP point only; the palm sits a finger's length behind it. From
+            above the hand waits higher instead (the closed loop's back-off). Measured before:
+            a bottle on its side approached along the motion had feasible grasps at 27 of 40
+            future states, and every move to them was blocked by the palm on the bottle
+            (P2-C1-A1 at 5.5 cm/s), which took the whole belt.
+        target_path_step_m: the spacing of the target's positions along that path.
         belt_margin_m: every gripper box must stay this far above the belt.
         settle_into_object: a grasp approaching from above whose TCP sits above the target's observed
             mid-height is moved down along its approach to it, so the pads cover the object's
@@ -89,6 +100,8 @@ class StaticPlannerConfig:
     pre_close_clearance_m: float = 0.01
     min_closing_points: int = 3
     collision_margin_m: float = 0.005
+    hand_clear_of_target_path: bool = True
+    target_path_step_m: float = 0.02
     belt_margin_m: float = 0.003
     lift_off_belt: bool = True
     settle_into_object: bool = True
@@ -110,6 +123,8 @@ class StaticPlannerConfig:
             raise ValueError("theta_max_deg must lie in (0, 90)")
         if self.pregrasp_distance_m < 0.0 or self.pre_close_clearance_m < 0.0:
             raise ValueError("pregrasp_distance_m and pre_close_clearance_m must be non-negative")
+        if self.target_path_step_m <= 0.0:
+            raise ValueError("target_path_step_m must be positive")
         if self.chunk < 1 or self.max_grasps < 1 or self.contact_min_points < 3:
             raise ValueError("chunk and max_grasps must be >= 1, contact_min_points >= 3")
         if len(self.q_ref_rad) != 6:
