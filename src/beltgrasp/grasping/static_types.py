@@ -66,7 +66,8 @@ class StaticPlannerConfig:
             above the hand waits higher instead (the closed loop's back-off). Measured before:
             a bottle on its side approached along the motion had feasible grasps at 27 of 40
             future states, and every move to them was blocked by the palm on the bottle
-            (P2-C1-A1 at 5.5 cm/s), which took the whole belt.
+            (P2-C1-A1 at 5.5 cm/s), which took the whole belt; with the check, the box after it
+            is the first target and is placed.
         target_path_step_m: the spacing of the target's positions along that path.
         belt_margin_m: every gripper box must stay this far above the belt.
         settle_into_object: a grasp approaching from above whose TCP sits above the target's observed

@@ -91,9 +91,9 @@ class ClosedLoopActions(WorldGraspActions):
         the fully opened fingers' footprint at the pregrasp (:meth:`_lane_m`); the belt carries the
         others past beside the hand, not under it. The back-off is the shortest, in 1 cm steps, whose
         pregrasp clears its own lane (a tilted approach backs off sideways, out of the target's
-        lane). Measured with the whole clutter's top instead: the 45-degree grasps of a 16 cm box
-        waited 20 cm back, where no pregrasp was within reach of their IK branch, and the box was
-        never a target (P2-C4-A6, both speeds).
+        lane). Measured on P2-C4-A6 at 11 cm/s: with the whole clutter's top, every grasp of its
+        16 cm box waited 20 cm back (the cap); by its lane, 9-13 cm. (That box stays out of reach
+        there all the same: its pregrasps have no IK solution on their grasps' branch.)
         """
         cl = self.cfg.closed_loop
         d = self.cfg.static.pregrasp_distance_m
