@@ -72,7 +72,6 @@ class ClosedLoopActions(WorldGraspActions):
         }
         self._approach: tuple[FloatArray, JointTrajectory] | None = None
         self._route: tuple[FloatArray, PregraspRoute] | None = None
-        self._open_corners: FloatArray | None = None
 
     checks_motions = True
     """Every move to a pregrasp is checked against the clutter's predicted places."""
@@ -87,46 +86,21 @@ class ClosedLoopActions(WorldGraspActions):
         from above, so that the fingertips clear the top of the clutter passing under the waiting hand
         (a tall object grasped at mid-height would otherwise run into the fingers).
 
-        Only the objects in the waiting hand's lane count: those reaching across the belt (y) into
-        the fully opened fingers' footprint at the pregrasp (:meth:`_lane_m`); the belt carries the
-        others past beside the hand, not under it. The back-off is the shortest, in 1 cm steps, whose
-        pregrasp clears its own lane (a tilted approach backs off sideways, out of the target's
-        lane). Measured on P2-C4-A6 at 11 cm/s: with the whole clutter's top, every grasp of its
-        16 cm box waited 20 cm back (the cap); by its lane, 9-13 cm. (That box stays out of reach
-        there all the same: its pregrasps have no IK solution on their grasps' branch.)
+        Tried and not kept (3bc9bbb): the top of the objects in the hand's lane only (those reaching
+        across the belt into the open fingers' footprint at the pregrasp), which lowered the waits
+        of P2-C4-A6's box from 20 cm to 9-13 cm back. In a partial sweep the targets then ran into
+        the fingers of a hand left at a rejected pregrasp (P1-C3-A4 and -A9 at 5.5 cm/s, protective
+        stops on the bottles), which stays there between states unless ``route.step_up_m`` is set.
         """
-        cl = self.cfg.closed_loop
         d = self.cfg.static.pregrasp_distance_m
         a_z = float(T_world_grasp[2, 2])
-        if a_z > -0.3 or d >= cl.max_backoff_m:
+        if a_z > -0.3:
             return d
         spec = self.world.gripper.spec
         lowest_at_grasp = float(T_world_grasp[2, 3]) + a_z * spec.fingertip_z_m
-        y_lo, y_hi, tops = self.loop.lanes_m(self.world.clock.now_s())
-        approach_y = float(T_world_grasp[1, 2])
-        lane_lo, lane_hi = self._lane_m(T_world_grasp)
-        steps = np.append(np.arange(d, cl.max_backoff_m, 0.01), cl.max_backoff_m)
-        for back in steps:
-            # Backing off by ``back`` moves the fingers by -back·approach: up, and across by its y.
-            lo, hi = lane_lo - back * approach_y, lane_hi - back * approach_y
-            in_lane = (y_hi >= lo) & (y_lo <= hi)
-            top = float(tops[in_lane].max()) if in_lane.any() else self.world.cell.belt.top_z_m
-            if lowest_at_grasp - a_z * back >= top + cl.hover_clearance_m:
-                return float(back)
-        return float(cl.max_backoff_m)
-
-    def _lane_m(self, T_world_tcp: FloatArray) -> tuple[float, float]:
-        """The band across the belt (world y, lowest and highest) that the fully opened fingers cover
-        at this pose's orientation, grown by the hover clearance. The fingers, not the palm or the
-        camera housing: the back-off is what brings the fingertips over the lane's top, and the
-        rest of the hand is a finger's length further up (the motion check covers all of it)."""
-        if self._open_corners is None:
-            spec = self.world.gripper.spec
-            c = hand_corners_tcp(hand_at_width(spec, spec.stroke_m, ()))
-            self._open_corners = c[c[:, 2] >= spec.fingertip_z_m - spec.finger_length_m - 1e-9]
-        y = float(T_world_tcp[1, 3]) + self._open_corners @ T_world_tcp[1, :3]
-        margin = self.cfg.closed_loop.hover_clearance_m
-        return float(y.min()) - margin, float(y.max()) + margin
+        top = self.loop.clutter_top_z_m(self.world.clock.now_s())
+        need = (top + self.cfg.closed_loop.hover_clearance_m - lowest_at_grasp) / -a_z
+        return float(min(max(d, need), self.cfg.closed_loop.max_backoff_m))
 
     def pregrasp_of(self, T_world_grasp: FloatArray) -> FloatArray:
         """The pose to wait at: backed off along the approach (:meth:`backoff_m`) and upstream by the

@@ -240,16 +240,6 @@ class TrackedClutter:
         ]
         return max(tops) if tops else self.world.cell.belt.top_z_m
 
-    def lanes_m(self, t_s: float) -> tuple[FloatArray, FloatArray, FloatArray]:
-        """Where the objects still on the belt lie across it at ``t_s``: each one's lowest and highest
-        y and its top z (three arrays (k,), world)."""
-        spans = [
-            (float(p[:, 1].min()), float(p[:, 1].max()), float(p[:, 2].max()))
-            for p in (self.object_points_at(n, t_s) for n in self.objects if n not in self.placed)
-        ]
-        a = np.array(spans, dtype=float).reshape(-1, 3)
-        return a[:, 0], a[:, 1], a[:, 2]
-
     def object_points_at(self, name: str, t_s: float) -> FloatArray:
         """Object ``name``'s points (n, 3) at its predicted place at ``t_s``, world."""
         return self.objects[name].points_world_global + self.displacement_at(name, t_s)
