@@ -10,6 +10,11 @@ project's first machine picks 061_foam_brick, an AMD EPYC without AVX-512 picks 
 beside ``NAME.json``, written with ``BELTGRASP_UPDATE_GOLDEN=variant`` on that machine; the check
 passes when the output matches any recorded variant, so a code change still fails on every machine.
 Rewriting with ``=1`` deletes the variants (they must be recorded again where they came from).
+
+The AVX2 variants can be recorded on an AVX-512 machine: the difference comes from OpenBLAS's kernels,
+which ``OPENBLAS_CORETYPE=Haswell`` selects (measured at a30190c: with it, P1-C1-A1 and P2-C3-A3 came
+out byte for byte as their ``@x86_64-AuthenticAMD-avx2`` files). Run the check with it before
+deleting a variant; at 3bc9bbb all five cases pass both ways, so P2-C3-A3 needs none.
 """
 
 from __future__ import annotations
