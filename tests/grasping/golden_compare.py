@@ -13,8 +13,8 @@ Rewriting with ``=1`` deletes the variants (they must be recorded again where th
 
 The AVX2 variants can be recorded on an AVX-512 machine: the difference comes from OpenBLAS's kernels,
 which ``OPENBLAS_CORETYPE=Haswell`` selects (measured at a30190c: with it, P1-C1-A1 and P2-C3-A3 came
-out byte for byte as their ``@x86_64-AuthenticAMD-avx2`` files). Run the check with it before
-deleting a variant; at 3bc9bbb all five cases pass both ways, so P2-C3-A3 needs none.
+out byte for byte as their ``@x86_64-AuthenticAMD-avx2`` files). So a variant can be rewritten here:
+run with ``=1`` under it and save the file as the variant, then rewrite the main file without it.
 """
 
 from __future__ import annotations

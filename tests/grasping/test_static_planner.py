@@ -145,7 +145,7 @@ def test_pregrasp_in_collision_area_rejected() -> None:
     assert plan.sequence[0].rejected["pregrasp_in_collision_area"] == 1
 
 
-def test_hand_in_the_targets_path_rejected() -> None:
+def test_hand_in_the_targets_path_rejected_when_checked() -> None:
     # A side grasp across the box's diagonal. Approached from upstream, the pregrasp's TCP point lies
     # beside the blue area (the paper's test passes), but one open finger is in the box's lane,
     # upstream of it: the box arriving on the belt would run into the waiting hand.
@@ -154,20 +154,16 @@ def test_hand_in_the_targets_path_rejected() -> None:
     s = math.sqrt(0.5)
     width = math.hypot(size[0], size[1])
     upstream = grasp(c, (s, s, 0.0), (-s, s, 0.0), width)
-    e = plan_static([obj("a", (X0, 0.5), grasps=upstream, size=size)], KIN, config=HAND_BUILT, cell=CELL)
+    checked = dataclasses.replace(HAND_BUILT, hand_clear_of_target_path=True)
+    e = plan_static([obj("a", (X0, 0.5), grasps=upstream, size=size)], KIN, config=checked, cell=CELL)
     assert e.sequence[0].rejected["pregrasp_in_collision_area"] == 0
     assert e.sequence[0].rejected["hand_in_target_path"] == 1
-    # The paper's test alone keeps it.
-    paper = dataclasses.replace(HAND_BUILT, hand_clear_of_target_path=False)
-    assert (
-        plan_static([obj("a", (X0, 0.5), grasps=upstream, size=size)], KIN, config=paper, cell=CELL)
-        .sequence[0]
-        .G_p
-        == 1
-    )
+    # The paper's test alone (the default) keeps it.
+    kept = plan_static([obj("a", (X0, 0.5), grasps=upstream, size=size)], KIN, config=HAND_BUILT, cell=CELL)
+    assert kept.sequence[0].G_p == 1
     # The mirror image, approached from downstream: the box moves away from the waiting hand.
     downstream = grasp(c, (-s, s, 0.0), (-s, -s, 0.0), width)
-    e = plan_static([obj("a", (X0, 0.5), grasps=downstream, size=size)], KIN, config=HAND_BUILT, cell=CELL)
+    e = plan_static([obj("a", (X0, 0.5), grasps=downstream, size=size)], KIN, config=checked, cell=CELL)
     assert e.sequence[0].G_p == 1, e.sequence[0].rejected
 
 

@@ -67,7 +67,12 @@ class StaticPlannerConfig:
             a bottle on its side approached along the motion had feasible grasps at 27 of 40
             future states, and every move to them was blocked by the palm on the bottle
             (P2-C1-A1 at 5.5 cm/s), which took the whole belt; with the check, the box after it
-            is the first target and is placed.
+            is the first target and is placed. Off by default: on the full 150 x 2 sweep with it
+            (76695ac, CPU-timed) 291 grasps succeeded against 296 without it (addcc4b); pooled
+            SR 83.6% / ER 75.3% at 5.5 cm/s and 85.0% / 80.0% at 11, against 86.3% / 73.0% and
+            87.7% / 81.3%, with 28 collisions against 23. More targets were performed at 5.5
+            cm/s, but the grasps left to them (tilted, from above) collided more often (P1-C3's
+            bottles at 11 cm/s).
         target_path_step_m: the spacing of the target's positions along that path.
         belt_margin_m: every gripper box must stay this far above the belt.
         settle_into_object: a grasp approaching from above whose TCP sits above the target's observed
@@ -101,7 +106,7 @@ class StaticPlannerConfig:
     pre_close_clearance_m: float = 0.01
     min_closing_points: int = 3
     collision_margin_m: float = 0.005
-    hand_clear_of_target_path: bool = True
+    hand_clear_of_target_path: bool = False
     target_path_step_m: float = 0.02
     belt_margin_m: float = 0.003
     lift_off_belt: bool = True
