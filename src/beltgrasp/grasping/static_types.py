@@ -71,8 +71,7 @@ class StaticPlannerConfig:
             (76695ac, CPU-timed) 291 grasps succeeded against 296 without it (addcc4b); pooled
             SR 83.6% / ER 75.3% at 5.5 cm/s and 85.0% / 80.0% at 11, against 86.3% / 73.0% and
             87.7% / 81.3%, with 28 collisions against 23. More targets were performed at 5.5
-            cm/s, but the grasps left to them (tilted, from above) collided more often (P1-C3's
-            bottles at 11 cm/s).
+            cm/s, and more grasps collided (most of the difference: P1-C3's bottles at 11 cm/s).
         target_path_step_m: the spacing of the target's positions along that path.
         belt_margin_m: every gripper box must stay this far above the belt.
         settle_into_object: a grasp approaching from above whose TCP sits above the target's observed
