@@ -34,6 +34,7 @@ from beltgrasp.geometry.areas import AABB, PlanningAreas, planning_areas
 from beltgrasp.grasping.grasps import GraspSet
 from beltgrasp.grasping.reachability import solve_ik
 from beltgrasp.grasping.static_types import (
+    FROM_ABOVE_APPROACH_Z,
     REJECTION_REASONS,
     GraspCheck,
     PlannedObject,
@@ -317,7 +318,7 @@ def geometric_reasons(
         sub = np.zeros(n, dtype=bool)
         sub[alive[hit_n]] = True
         fail(sub, "neighbour_collision")
-    alive = np.flatnonzero((reason < 0) & (T[:, 2, 2] > -0.3))
+    alive = np.flatnonzero((reason < 0) & (T[:, 2, 2] > FROM_ABOVE_APPROACH_Z))
     if cfg.hand_clear_of_target_path and len(alive) and len(scene.target_points):
         sub = np.zeros(n, dtype=bool)
         sub[alive[_hand_in_target_path(scene.target_points, T[alive], open_w[alive], hand, d, cfg)]] = True

@@ -39,6 +39,11 @@ REJECTION_REASONS = (
 
 HOME_Q_RAD = (-math.pi / 2, -math.pi / 2, math.pi / 2, -math.pi / 2, -math.pi / 2, 0.0)
 
+FROM_ABOVE_APPROACH_Z = -0.3
+"""A grasp whose approach axis has a world z below this comes from above: the closed loop's hand
+waits over the clutter for it (``ClosedLoopActions.backoff_m``), and ``hand_clear_of_target_path``
+leaves it alone."""
+
 
 @dataclass(frozen=True)
 class StaticPlannerConfig:
@@ -58,7 +63,7 @@ class StaticPlannerConfig:
         pre_close_clearance_m: extra opening on each side of the contact width before closing.
         min_closing_points: observed target points that must lie between the pads.
         collision_margin_m: inflation of the gripper boxes against the neighbours' points.
-        hand_clear_of_target_path: a grasp not from above (approach z > -0.3) is rejected
+        hand_clear_of_target_path: a grasp not from above (:data:`FROM_ABOVE_APPROACH_Z`) is rejected
             (``hand_in_target_path``) when the hand, open at its pregrasp, holds a point of the
             target carried back against the motion by up to ``areas.target_backward_m``: the
             target arriving on the belt would run into the waiting hand. The paper's blue area

@@ -34,6 +34,7 @@ from beltgrasp.geometry.se3 import invert
 from beltgrasp.grasping.arm_geometry import hand_at_width, hand_corners_tcp
 from beltgrasp.grasping.dynamic_planner import GraspDecision
 from beltgrasp.grasping.motion_check import motion_is_clear
+from beltgrasp.grasping.static_types import FROM_ABOVE_APPROACH_Z
 from beltgrasp.grasping.verification import verify_grasp
 from beltgrasp.matching.reregistration import reregister
 from beltgrasp.perception.clutter_shift import fit_clutter_shift
@@ -94,7 +95,7 @@ class ClosedLoopActions(WorldGraspActions):
         """
         d = self.cfg.static.pregrasp_distance_m
         a_z = float(T_world_grasp[2, 2])
-        if a_z > -0.3:
+        if a_z > FROM_ABOVE_APPROACH_Z:
             return d
         spec = self.world.gripper.spec
         lowest_at_grasp = float(T_world_grasp[2, 3]) + a_z * spec.fingertip_z_m
