@@ -158,6 +158,17 @@ class Camera(Protocol):
 
 
 @runtime_checkable
+class FrameKeepingCamera(Protocol):
+    """A camera that can buffer frames while the program computes (optional: a camera without it
+    streams only from when it is read)."""
+
+    def keep_frames(self, fps: float, from_s: float, for_s: float, max_frames: int = 600) -> None:
+        """Keep frames at ``fps`` from world time ``from_s`` for ``for_s``; the next ``stream()``
+        delivers them first, at their own stamps (depth is enough: they may lack colour)."""
+        ...
+
+
+@runtime_checkable
 class Arm(Protocol):
     """A six-joint arm under joint-trajectory control."""
 

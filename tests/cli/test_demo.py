@@ -32,3 +32,19 @@ def test_the_scene_only_demo_writes_the_workcell_views(tmp_path: Path) -> None:
     assert main(["demo", "--scene-only", "--out", str(tmp_path)]) == 0
     for name in ("scene.json", "overview.png", "global_rgb.png"):
         assert (tmp_path / name).stat().st_size > 0
+
+
+def test_run_times_compute_by_cpu_when_asked_and_a_flag_beats_the_config(tmp_path: Path) -> None:
+    from beltgrasp.cli import build_parser
+    from beltgrasp.cli.common import settings_from
+
+    path = tmp_path / "clock.toml"
+    path.write_text('[clock]\ntime_measure = "process"\n')
+    parse = build_parser().parse_args
+    assert settings_from(parse(["run"])).clock.time_measure == "wall"
+    assert settings_from(parse(["run", "--time-measure", "process"])).clock.time_measure == "process"
+    assert settings_from(parse(["run", "--config", str(path)])).clock.time_measure == "process"
+    assert (
+        settings_from(parse(["run", "--config", str(path), "--time-measure", "wall"])).clock.time_measure
+        == "wall"
+    )

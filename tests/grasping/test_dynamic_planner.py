@@ -158,6 +158,28 @@ def test_time_condition_missed_goes_on_to_later_states() -> None:
     assert robot.grasped_at_s == pytest.approx(3.0)
 
 
+@pytest.mark.parametrize("skip", [True, False])
+def test_states_whose_time_is_gone_before_planning_are_passed_over(skip: bool) -> None:
+    """``t_2`` came while the program still planned: Algorithm 1 starts 1.7 s after it, so n = 3
+    (t_2 + 1 s) is gone, and n = 4 cannot hold even with no planning or motion (1.7 + 0.5 >= 2)."""
+    clock = ScriptedClock(t0_s=11.7, planning_s=0.1)
+    robot = ScriptedRobot(clock, [0.3])
+    motion = ClutterMotion(t_2_s=10.0, p_2_x_m=0.0, speed_m_s=0.33, lead_p0_x_m=0.0)
+    cfg = DynamicPlannerConfig(skip_missed_states=skip)
+    a = grasp_moving_object("o1", motion, lambda o, q: _grasps(2), robot, clock, cfg)
+    assert a.grasped
+    if skip:
+        # Planned and moved for n = 5 alone: t_c = 1.7 + 0.1 + 0.3 = 2.1, wait 3 - 2.6 = 0.4 s.
+        assert [s.n for s in a.tries] == [5] and a.missed_states == 2
+        assert a.t_m_s == pytest.approx(0.3) and a.wait_s == pytest.approx(0.4)
+        assert robot.grasped_at_s == pytest.approx(13.0) and robot.gave_way == 0
+    else:
+        # Each hopeless state still costs a planning and a move (0.4 s): n = 5 is missed too
+        # (t_c 2.9 + 0.5 >= 3), and the grasp comes a state later, at t_2 + 4 s.
+        assert [s.n for s in a.tries] == [3, 4, 5, 6] and a.missed_states == 0
+        assert robot.grasped_at_s == pytest.approx(14.0) and robot.gave_way == 3
+
+
 def test_later_object_starts_from_delayed_t2_with_propagated_position() -> None:
     motion = ClutterMotion(t_2_s=5.0, p_2_x_m=-0.3, speed_m_s=0.11, lead_p0_x_m=0.0)
     later = motion.delayed(12.0)

@@ -18,11 +18,11 @@ from beltgrasp.pipeline import PipelineConfig, local_detection, plan_cycle
 pytestmark = pytest.mark.usefixtures("one_open3d_thread")
 
 
-def _scene(compute_time_scale: float) -> Iterator[EpisodeScene]:
+def _scene(compute_time_scale: float, speed_cm_s: float = 5.5) -> Iterator[EpisodeScene]:
     settings = Settings().with_overrides(
         {"clock": {"compute_time_scale": compute_time_scale}, "episode": {"record_video": False}}
     )
-    with episode_world("P1-C1-A1", 5.5, open_database("builtin"), settings) as s:
+    with episode_world("P1-C1-A1", speed_cm_s, open_database("builtin"), settings) as s:
         yield s
 
 
@@ -36,6 +36,12 @@ def timed() -> Iterator[EpisodeScene]:
 def frozen() -> Iterator[EpisodeScene]:
     """Compute is free: a stage that fails does so while the arm is still on its way."""
     yield from _scene(0.0)
+
+
+@pytest.fixture
+def frozen_at_11() -> Iterator[EpisodeScene]:
+    """Compute is free, the belt runs at 11 cm/s."""
+    yield from _scene(0.0, 11.0)
 
 
 def _one(entries: list[TimelineEntry], stage: str) -> TimelineEntry:
@@ -83,3 +89,27 @@ def test_a_stage_that_fails_while_the_arm_moves_stops_it(frozen: EpisodeScene) -
     q = world.arm.joint_positions()
     world.clock.wait(0.5)
     assert np.allclose(world.arm.joint_positions(), q, atol=1e-3)  # it holds where it stopped
+
+
+@pytest.mark.parametrize("keep", [True, False])
+def test_the_local_views_frames_are_kept_while_the_program_still_computes(
+    frozen_at_11: EpisodeScene, keep: bool
+) -> None:
+    """The arm stands at the local view from ~1.4 s; the program is busy until 7 s (one advance, as
+    a long compute charge is), and the clutter at 11 cm/s enters the view at ~5 s and reaches its
+    centreline at ~6.3 s. Kept frames let local detection see both; without them the stream starts
+    at 7 s, the clutter is past the centreline, and the view moves downstream."""
+    world = frozen_at_11.world
+    config = replace(PipelineConfig(), keep_frames_while_planning=keep)
+    result = plan_cycle(world, frozen_at_11.segmenter, frozen_at_11.database, config)
+    assert result.error is None and result.local is not None and result.observation is not None
+    arrived_s = world.clock.now_s()
+    busy_until_s = 7.0
+    assert arrived_s < 3.0
+    world.clock.wait_until(busy_until_s, "standing in for a slow plan")
+    _, ours, _ = local_detection(world, result.local, config, result.observation.clouds)
+    if keep:
+        assert ours.entry_seen and arrived_s < ours.t_1_s < ours.t_2_s < busy_until_s
+    else:
+        assert ours.t_1_s >= busy_until_s - 1e-9
+    assert ours.speed_cm_s == pytest.approx(11.0, rel=0.02)

@@ -15,6 +15,7 @@ from beltgrasp.objects.model import ObjectModel, PlacedObject
 from beltgrasp.pipeline.stages import kinematics_for
 from beltgrasp.robot.cartesian import linear_path
 from beltgrasp.robot.kinematics import UR5eKinematics
+from beltgrasp.robot.trajectory import plan_point_to_point
 from beltgrasp.robot.ur5e_dh import DHCalibration
 from beltgrasp.world.config import ArmConfig, WorkcellConfig
 from beltgrasp.world.sim import SimWorld
@@ -182,6 +183,39 @@ def test_camera_stream_timestamps_and_dropped_frames() -> None:
             while w.clock.measure() < deadline:
                 pass
         assert np.all(np.diff(stamps) >= 3 / 30.0 - 1e-6)
+
+
+def test_kept_frames_show_the_world_at_their_own_stamps_and_come_before_the_live_stream() -> None:
+    """A camera thread's buffer: the world advances in one go (a compute charge) while the arm
+    moves, and the frames kept meanwhile show the camera where the trajectory had it at each stamp."""
+    with SimWorld(WorkcellConfig(), []) as w:
+        kin = kinematics_for(w)
+        q0 = w.arm.joint_positions()
+        q1 = q0 + np.array([0.4, -0.2, 0.3, 0.0, 0.2, 0.0])
+        traj = plan_point_to_point(q0, q1, w.arm.limits)
+        t0 = w.clock.now_s()
+        w.arm.start(traj)
+        w.camera.keep_frames(30.0, t0 + 0.1, for_s=traj.duration_s)
+        w.clock.wait(traj.duration_s + 0.5)  # one advance, as a compute charge is
+        frames = []
+        for f in w.camera.stream(0.2, 30.0):
+            frames.append(f)
+        kept = [f for f in frames if f.stamp_s <= t0 + traj.duration_s + 1e-6]
+        n_expected = math.floor((traj.duration_s - 0.1) * 30.0) + 1
+        assert abs(len(kept) - n_expected) <= 1
+        stamps = np.array([f.stamp_s for f in frames])
+        assert stamps[0] == pytest.approx(t0 + 0.1, abs=w.model.opt.timestep + 1e-9)
+        assert np.all(np.diff(stamps) > 0.0)  # kept, then live, in time order
+        np.testing.assert_allclose(np.diff(stamps[: len(kept)]), 1 / 30.0, atol=w.model.opt.timestep + 1e-9)
+        T_flange_camera = w.camera.T_flange_camera
+        for f in kept[:: max(len(kept) // 6, 1)]:
+            T_expected = kin.flange_pose(traj.position(f.stamp_s - t0)) @ T_flange_camera
+            assert np.linalg.norm(f.T_world_camera[:3, 3] - T_expected[:3, 3]) < 0.002
+        # The live frames follow on the same grid once the buffer is drained, and nothing is kept after.
+        assert frames[len(kept)].stamp_s - kept[-1].stamp_s == pytest.approx(1 / 30.0, abs=0.6 / 30.0)
+        assert next(f.stamp_s for f in w.camera.stream(0.1, 30.0)) >= frames[-1].stamp_s
+        with pytest.raises(ValueError, match="fps > 0"):
+            w.camera.keep_frames(0.0, t0, 1.0)
 
 
 def test_unknown_config_key_is_an_error_naming_it() -> None:

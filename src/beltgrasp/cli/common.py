@@ -18,6 +18,8 @@ def settings_from(args: argparse.Namespace) -> Settings:
     overrides: dict[str, Any] = {}
     if getattr(args, "compute_time_scale", None) is not None:
         overrides["clock"] = {"compute_time_scale": args.compute_time_scale}
+    if getattr(args, "time_measure", None):
+        overrides.setdefault("clock", {})["time_measure"] = args.time_measure
     if getattr(args, "prescreen", None):
         overrides.setdefault("pipeline", {})["prescreen"] = {"kind": args.prescreen}
     if getattr(args, "execution", None):

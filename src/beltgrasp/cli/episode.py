@@ -313,8 +313,11 @@ def _cmd_demo(args: argparse.Namespace) -> int:
     ``run`` is never missing here (one was: ``--world``, and the demo stopped with an AttributeError).
     """
     assert _RUN_PARSER is not None, "register() builds the run parser"
+    # Compute timed by CPU: on a loaded machine the wall clock let the clutter travel on while the
+    # process waited for a core, and the demo's outcome depended on the load (1 of 2 placed under
+    # two sweeps at 8455f7e, 2 of 2 by CPU time on the same machine).
     run_args = _RUN_PARSER.parse_args(
-        ["--scenario", "P1-C2-A1", "--speed-cm-s", "5.5", "--out", str(args.out)]
+        ["--scenario", "P1-C2-A1", "--speed-cm-s", "5.5", "--time-measure", "process", "--out", str(args.out)]
     )
     for name, value in vars(run_args).items():
         if name != "func":
@@ -418,6 +421,13 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
         type=non_negative_float,
         default=None,
         help="world seconds charged per compute second (1 default; 0 freezes the world: exact replay)",
+    )
+    sp.add_argument(
+        "--time-measure",
+        choices=("wall", "process"),
+        default=None,
+        help="how compute is timed: wall, or the process's CPU time (load does not change the outcome); "
+        "default: the config's [clock] time_measure (wall)",
     )
     sp.add_argument("--no-video", action="store_true", help="skip the episode video")
     sp.add_argument(

@@ -54,6 +54,13 @@ class DynamicPlannerConfig:
             fresh ones (each state checks only ``max_blocked_per_state``, mostly the same nearest
             ones). Off by default, with the routes of ``pipeline.closed_loop.route`` (their
             docstring gives the A/B).
+        skip_missed_states: a state whose time condition cannot hold any more, however fast the
+            planning and the move (``t_c + t_a >= (n − 2)·Δt`` before planning), is passed over
+            without planning or moving for it. It happens when ``t_2`` came while the program still
+            matched and planned (the local view's frames kept meanwhile, a fast belt): at 33 cm/s
+            the first state was 0.4 s in the past when Algorithm 1 began, and its try cost a
+            planning and a move to a pregrasp for nothing. False tries every state, as the paper's
+            loop reads.
     """
 
     dt_s: float = 1.0
@@ -63,6 +70,7 @@ class DynamicPlannerConfig:
     max_switch_rad: float = 0.5
     max_blocked_per_state: int = 5
     requeue_blocked: bool = False
+    skip_missed_states: bool = True
 
     def __post_init__(self) -> None:
         if self.dt_s <= 0.0 or self.approach_s < 0.0 or self.first_n < 3:
@@ -235,6 +243,8 @@ class DynamicAttempt:
         wait_s: time waited at the pregrasp before the approach.
         t_p_s: total planning time.
         t_m_s: total motion time to pregrasps.
+        missed_states: future states passed over because their time had already gone
+            (``DynamicPlannerConfig.skip_missed_states``).
         grasp_index: index of the chosen grasp in the object's static grasps.
         T_world_grasp: the executed grasp pose (4, 4).
         reason: why it did not grasp, when it did not.
@@ -251,6 +261,7 @@ class DynamicAttempt:
     wait_s: float = 0.0
     t_p_s: float = 0.0
     t_m_s: float = 0.0
+    missed_states: int = 0
     grasp_index: int | None = None
     T_world_grasp: NDArray[np.float64] | None = None
     width_m: float | None = None
@@ -353,6 +364,9 @@ def _algorithm_1(
     # state's nearest grasps are mostly the same ones, and each state checks only a few.
     blocked_before: set[int] = set()
     for n, t_n in future_states(motion.t_2_s, cfg):
+        if cfg.skip_missed_states and clock.now_s() - motion.t_2_s + cfg.approach_s >= (n - 2) * cfg.dt_s:
+            attempt.missed_states += 1
+            continue
         offset = motion.offset_at(t_n)
         start = clock.now_s()
         blocked = 0

@@ -220,6 +220,7 @@ class PipelineConfig:
     max_stream_s: float = 40.0
     local_retries: int = 2
     move_while_matching: bool = True
+    keep_frames_while_planning: bool = True
     dynamic: DynamicPlannerConfig = field(default_factory=DynamicPlannerConfig)
     execution: ExecutionConfig = field(default_factory=ExecutionConfig)
     closed_loop: ClosedLoopConfig = field(default_factory=ClosedLoopConfig)

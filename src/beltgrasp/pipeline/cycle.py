@@ -39,6 +39,7 @@ from beltgrasp.pipeline.stages import (
     TaskCycleError,
     await_arrival,
     global_detection,
+    keep_local_frames,
     kinematics_for,
     lead_point_x,
     local_detection,
@@ -98,6 +99,7 @@ def attempt_record(attempt: DynamicAttempt) -> dict[str, Any]:
         "t_p": round(attempt.t_p_s, 4),
         "t_m": round(attempt.t_m_s, 4),
         "wait": round(attempt.wait_s, 4),
+        "missed_states": attempt.missed_states,
         "width_m": attempt.width_m,
         "tries": [
             {
@@ -360,6 +362,8 @@ def plan_cycle(
             local = observation_pose(world, result.observation.clouds, cfg)
             started_s = world.clock.now_s()
             arrival = (started_s, start_to_local_view(world, local))
+            if cfg.keep_frames_while_planning:
+                keep_local_frames(world, arrival[1], cfg)
         result.matches = similarity_matching(world, result.observation, database, cfg)
         objects = planning_objects(result.observation, result.matches, database, world, cfg)
         if not objects:

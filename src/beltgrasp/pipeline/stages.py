@@ -21,7 +21,7 @@ from beltgrasp.grasping.observation import LocalObservation, ObservationConfig, 
 from beltgrasp.grasping.static_planner import plan_static
 from beltgrasp.grasping.static_types import PlanningObject, StaticPlan
 from beltgrasp.grasping.transfer import transfer_match_grasps
-from beltgrasp.interfaces import RGBDFrame, World
+from beltgrasp.interfaces import FrameKeepingCamera, RGBDFrame, World
 from beltgrasp.matching.matcher import (
     MatchResult,
     match_objects,
@@ -187,6 +187,16 @@ def start_to_local_view(world: World, local: LocalObservation) -> float:
     """Start the arm towards the local observation pose (not waiting); returns its arrival time."""
     traj = plan_point_to_point(world.arm.joint_positions(), local.q_rad, world.arm.limits)
     return world.arm.start(traj, "motion:to_local_view")
+
+
+def keep_local_frames(world: World, from_s: float, config: PipelineConfig) -> bool:
+    """Have the camera buffer the local view's frames from ``from_s`` (the arm's arrival), while the
+    program still matches and plans; False if this camera cannot (its stream then starts when read)."""
+    camera = world.camera
+    if not isinstance(camera, FrameKeepingCamera):
+        return False
+    camera.keep_frames(config.speed.fps_hz, from_s, config.max_stream_s)
+    return True
 
 
 def await_arrival(world: World, started_s: float, arrival_s: float, stage: str) -> None:

@@ -9,6 +9,7 @@ for imports made only for type checking.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import Protocol
 
 import mujoco
@@ -66,6 +67,10 @@ class DeviceHost(Protocol):
 
     def _advance(self, seconds: float) -> None:
         """Step the physics for ``seconds`` of world time."""
+        ...
+
+    def add_step_hook(self, hook: Callable[[], None]) -> None:
+        """Call ``hook()`` after every physics step."""
         ...
 
     def make_renderer(self, height_px: int, width_px: int) -> mujoco.Renderer:

@@ -7,8 +7,12 @@ steps them.
 
 from __future__ import annotations
 
+import dataclasses
+import logging
 import math
+from collections import deque
 from collections.abc import Iterator
+from dataclasses import dataclass, field
 
 import mujoco
 import numpy as np
@@ -24,6 +28,20 @@ from beltgrasp.world.device_host import DeviceHost
 from beltgrasp.world.rendering import render_rgbd_ids
 from beltgrasp.world.sim_frame import SimFrame
 
+log = logging.getLogger(__name__)
+
+
+@dataclass
+class _KeptFrames:
+    """The frames a camera thread would have buffered: depth only, at ``period_s`` from ``next_s``."""
+
+    period_s: float
+    next_s: float
+    until_s: float
+    max_frames: int
+    frames: deque[SimFrame] = field(default_factory=deque)
+    overflowed: int = 0
+
 
 class SimCamera:
     """The wrist RGBD camera: MuJoCo's offscreen renderer plus a D435-like depth noise model."""
@@ -38,6 +56,8 @@ class SimCamera:
         self._rng = np.random.default_rng(c.seed)
         self._renderer: mujoco.Renderer | None = None
         self._cam_id = world.model.camera(WRIST_CAMERA).id
+        self._kept: _KeptFrames | None = None
+        self._keep_hooked = False
 
     @property
     def intrinsics(self) -> PinholeIntrinsics:
@@ -95,20 +115,72 @@ class SimCamera:
             noisy = apply_d435_edges(noisy, self._intrinsics.fx_px, self._rng, c.d435_edges)
         return noisy
 
+    def keep_frames(self, fps: float, from_s: float, for_s: float, max_frames: int = 600) -> None:
+        """Keep depth frames at ``fps`` from world time ``from_s`` until ``from_s + for_s``, for the
+        next :meth:`stream` to deliver first, at their own stamps.
+
+        A camera thread's buffer: the program is still computing (matching, planning) while the arm
+        already looks at the belt, and the frames of that time are not lost. In the twin the world
+        advances a compute charge in one go, so the frames are rendered from a physics step hook,
+        each at the time its step's kinematics show. The oldest go past ``max_frames``.
+        """
+        if fps <= 0.0 or for_s <= 0.0 or max_frames < 1:
+            raise ValueError(
+                f"keep_frames needs fps > 0, for_s > 0 and max_frames >= 1, got {fps}, {for_s}, {max_frames}"
+            )
+        self._kept = _KeptFrames(1.0 / fps, from_s, from_s + for_s, max_frames)
+        if not self._keep_hooked:
+            self._w.add_step_hook(self._keep_frame)
+            self._keep_hooked = True
+
+    def _keep_frame(self) -> None:
+        kept = self._kept
+        if kept is None:
+            return
+        # After mj_step the kinematics (cam_xpos, geom poses) are those at the step's start.
+        shown_s = float(self._w.data.time) - float(self._w.model.opt.timestep)
+        if shown_s + 1e-9 < kept.next_s or kept.next_s > kept.until_s + 1e-9:
+            return
+        frame = dataclasses.replace(self.capture(with_ids=False, with_rgb=False), stamp_s=shown_s)
+        if len(kept.frames) == kept.max_frames:
+            kept.frames.popleft()
+            kept.overflowed += 1
+        kept.frames.append(frame)
+        while kept.next_s <= shown_s + 1e-9:
+            kept.next_s += kept.period_s
+
     def stream(
         self, duration_s: float, fps: float, with_ids: bool = True, with_rgb: bool = True
     ) -> Iterator[RGBDFrame]:
         """Frames at ``fps`` for ``duration_s`` of world time.
 
-        Between frames the world advances to the next frame time. If the consumer's processing of a
-        frame (timed on the world clock's measure, in charged seconds) takes longer than a
-        frame period, the frames that a real stream would have delivered meanwhile are dropped.
+        Frames kept since :meth:`keep_frames` come first (depth only, whatever ``with_rgb`` asks):
+        the consumer's time on each is charged to the world, while the camera keeps buffering, until
+        it has caught up. Then the live stream: between frames the world advances to the next frame
+        time. If the consumer's processing of a live frame (timed on the world clock's measure, in
+        charged seconds) takes longer than a frame period, the frames that a real stream would have
+        delivered meanwhile are dropped.
         """
         if fps <= 0.0:
             raise ValueError(f"fps must be positive, got {fps}")
         period = 1.0 / fps
         clock = self._w.clock
-        t_start = self._w.data.time
+        end_s = self._w.data.time + duration_s
+        last_stamp_s: float | None = None
+        try:
+            kept = self._kept
+            if kept is not None and kept.overflowed:
+                log.warning("the camera's buffer overflowed: its %d oldest frames are lost", kept.overflowed)
+            while kept is not None and kept.frames:
+                frame = kept.frames.popleft()
+                last_stamp_s = frame.stamp_s
+                t_yield = clock.measure()
+                yield frame
+                clock.advance(clock.measure() - t_yield, "sense:kept_frames", "compute")
+        finally:
+            self._kept = None
+        t_start = self._w.data.time if last_stamp_s is None else last_stamp_s + period
+        duration_s = end_s - t_start
         k = 0
         while k * period <= duration_s + 1e-9:
             clock.advance(t_start + k * period - self._w.data.time, "sense:stream", "sense")
