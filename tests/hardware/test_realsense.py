@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import threading
+import time
 from pathlib import Path
 
 import numpy as np
@@ -73,6 +75,47 @@ def test_a_stream_of_a_recording_charges_the_timeline(tmp_path, twin_frames):
         for frame in camera.stream(10.0, 30.0):  # longer than the recording: it ends with a clear error
             frames.append(frame)
     assert len(frames) == len(twin_frames)
+    camera.close()
+
+
+def test_frames_kept_while_the_program_computes_come_first_in_the_next_stream(tmp_path, twin_frames):
+    """The reader thread of keep_frames takes the recording's frames while the caller is busy; the
+    stream then delivers every one of them once, in order, and none is read again live."""
+    path = tmp_path / "view.db3"
+    write_recording(path, twin_frames)
+    clock = WallClock()
+    camera = RealSenseCamera(RealSenseConfig(recording=str(path)), clock, pose_at=_no_pose)
+    camera.connect()
+    camera.keep_frames(30.0, from_s=clock.now_s(), for_s=10.0)
+    time.sleep(1.0)  # busy elsewhere: the recording (0.2 s) plays out into the buffer meanwhile
+    frames = []
+    with pytest.raises(ServiceUnavailableError, match="no more frames"):
+        for frame in camera.stream(10.0, 30.0):
+            frames.append(frame)
+    assert len(frames) == len(twin_frames)
+    for sent, back in zip(twin_frames, frames, strict=True):
+        np.testing.assert_array_equal(back.rgb, sent.rgb)
+    assert np.all(np.diff([f.stamp_s for f in frames]) > 0.0)
+    # They were read while the caller slept, not when it asked: the live stream charged none.
+    assert not any(e.stage == "sense:stream" for e in clock.timeline)
+    camera.close()
+
+
+def test_a_consumer_that_stops_early_stops_the_reader(tmp_path, twin_frames):
+    path = tmp_path / "view.db3"
+    write_recording(path, twin_frames)
+    clock = WallClock()
+    camera = RealSenseCamera(RealSenseConfig(recording=str(path)), clock, pose_at=_no_pose)
+    camera.connect()
+    camera.keep_frames(30.0, from_s=clock.now_s(), for_s=10.0)
+    stream = camera.stream(10.0, 30.0)
+    first = next(stream)
+    stream.close()
+    assert not any(t.name == "beltgrasp-realsense-keep" for t in threading.enumerate())
+    later = camera.capture()  # the device is the caller's again
+    assert later.device_stamp_s > first.device_stamp_s  # type: ignore[operator]
+    with pytest.raises(ValueError, match="fps > 0"):
+        camera.keep_frames(0.0, clock.now_s(), 1.0)
     camera.close()
 
 

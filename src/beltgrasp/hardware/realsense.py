@@ -13,6 +13,10 @@ then wins, so a recording replays the views it was made at.
 A recording is any file ``rs.config.enable_device_from_file`` plays (.db3 from librealsense 2.57 on,
 or .bag). It is read frame by frame, so no frame is skipped on a loaded machine, and paced to the cell's
 clock, so a frame never arrives before its exposure, as with the camera itself.
+
+:meth:`RealSenseCamera.keep_frames` reads the stream on a thread of its own while the program
+computes (the local view's frames during matching and planning), and the next stream delivers them
+first. Only that thread reads the device until the stream or a capture takes over.
 """
 
 from __future__ import annotations
@@ -21,6 +25,8 @@ import datetime
 import json
 import logging
 import math
+import threading
+from collections import deque
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -138,6 +144,7 @@ class RealSenseCamera:
         self._last_device_ms = -math.inf
         self._poses: dict[int, NDArray[np.float64]] = {}
         self._T_flange_camera = config.T_flange_camera.matrix()
+        self._keeper: _Keeper | None = None
 
     # -- lifecycle --------------------------------------------------------------------------------
     def connect(self) -> None:
@@ -201,6 +208,7 @@ class RealSenseCamera:
 
     def close(self) -> None:
         """Stop the streams."""
+        self._stop_keeping()
         if self._pipeline is not None:
             try:
                 self._pipeline.stop()
@@ -231,16 +239,83 @@ class RealSenseCamera:
         Raises:
             ServiceUnavailableError: no frame came within ``frame_timeout_s`` (or the recording ended).
         """
+        if self._stop_keeping() is not None:
+            log.warning("a capture ends the keeping of frames: the frames kept are dropped")
         start = self._clock.now_s()
         frame = self._next_frame()
         self._record("sense:capture", start)
         return frame
 
+    def keep_frames(self, fps: float, from_s: float, for_s: float, max_frames: int = 600) -> None:
+        """Read frames at up to ``fps`` on a thread from now, keep those exposed from ``from_s`` for
+        ``for_s`` (the oldest go past ``max_frames``); the next :meth:`stream` delivers them first.
+
+        Raises:
+            ServiceUnavailableError: the camera is not connected.
+        """
+        if fps <= 0.0 or for_s <= 0.0 or max_frames < 1:
+            raise ValueError(
+                f"keep_frames needs fps > 0, for_s > 0 and max_frames >= 1, got {fps}, {for_s}, {max_frames}"
+            )
+        if self._pipeline is None:
+            raise ServiceUnavailableError("the camera is not connected: call connect() first")
+        self._stop_keeping()
+        keeper = _Keeper(1.0 / fps, from_s, from_s + for_s, deque(maxlen=max_frames))
+        keeper.thread = threading.Thread(
+            target=self._keep, args=(keeper,), name="beltgrasp-realsense-keep", daemon=True
+        )
+        self._keeper = keeper
+        keeper.thread.start()
+
+    def _keep(self, keeper: _Keeper) -> None:
+        try:
+            while not keeper.stop.is_set() and self._clock.now_s() < keeper.until_s:
+                frame = self._next_frame()
+                assert frame.device_stamp_s is not None
+                if frame.stamp_s < keeper.from_s or (
+                    frame.device_stamp_s - keeper.last_device_s < keeper.period_s - 0.25 / self.config.fps
+                ):
+                    continue
+                keeper.last_device_s = frame.device_stamp_s
+                keeper.frames.append(frame)
+        except ServiceUnavailableError as exc:  # the stream that follows meets it again, and says so
+            log.warning("the camera stopped delivering while frames were kept: %s", exc)
+
+    def _stop_keeping(self) -> _Keeper | None:
+        """Stop the keeping thread (it finishes the frame it waits for); returns what it kept."""
+        keeper, self._keeper = self._keeper, None
+        if keeper is not None and keeper.thread is not None:
+            keeper.stop.set()
+            keeper.thread.join(self.config.frame_timeout_s + 1.0)
+            if keeper.thread.is_alive():
+                raise ServiceUnavailableError(
+                    f"the camera's reader thread did not stop within {self.config.frame_timeout_s + 1.0} s"
+                )
+        return keeper
+
     def stream(self, duration_s: float, fps: float) -> Iterator[RGBDFrame]:
-        """Frames for ``duration_s`` at up to ``fps`` (fewer if the device's rate is lower)."""
+        """Frames for ``duration_s`` at up to ``fps`` (fewer if the device's rate is lower); the
+        frames kept since :meth:`keep_frames` first."""
         end_s = self._clock.now_s() + duration_s
         period = 1.0 / fps
         last = -math.inf
+        keeper = self._keeper
+        if keeper is not None:
+            log.info("the stream starts on the frames kept since %.3f s", keeper.from_s)
+            # The reader thread goes on while the kept frames are taken, as the twin's buffer fills
+            # while they are processed; once they are all taken it is stopped, and what it read
+            # meanwhile comes next.
+            try:
+                for stopped in (False, True):
+                    if stopped:
+                        self._stop_keeping()
+                    while keeper.frames:
+                        frame = keeper.frames.popleft()
+                        assert frame.device_stamp_s is not None
+                        last = frame.device_stamp_s
+                        yield frame
+            finally:  # the consumer may stop early (at t_2): the reader stops with it
+                self._stop_keeping()
         while self._clock.now_s() < end_s:
             start = self._clock.now_s()
             frame = self._next_frame()
@@ -324,6 +399,19 @@ class RealSenseCamera:
             stamp_s=stamp,
             device_stamp_s=device_ms / 1000.0,
         )
+
+
+@dataclass
+class _Keeper:
+    """The reader thread of :meth:`RealSenseCamera.keep_frames` and what it kept."""
+
+    period_s: float
+    from_s: float
+    until_s: float
+    frames: deque[RGBDFrame]
+    last_device_s: float = -math.inf
+    stop: threading.Event = field(default_factory=threading.Event)
+    thread: threading.Thread | None = None
 
 
 def _has_offset(depth: Any, color: Any) -> bool:
