@@ -128,6 +128,7 @@ def test_gripper_holds_can_while_arm_lifts_20cm(radius_m: float) -> None:
         w.arm.move_to(q_pre)
         w.arm.move(linear_path(w.kinematics, w.arm.joint_positions(), T_grasp, 0.5))
         width = w.gripper.close()
+        assert 0 not in w.robot_contacts.carried()  # in the jaws, but still on the belt
         assert width == pytest.approx(2 * radius_m, abs=0.006)
         assert w.gripper.is_grasping()
         assert w.gripper.object_detected()  # the fingers stopped short of the request
@@ -137,6 +138,7 @@ def test_gripper_holds_can_while_arm_lifts_20cm(radius_m: float) -> None:
         lift = make_transform(TOP_DOWN, [0.0, 0.5, 0.25])
         w.arm.move(linear_path(w.kinematics, w.arm.joint_positions(), lift, 1.0))
         w.clock.wait(2.0)
+        assert w.robot_contacts.carried() == {0}  # borne by the robot alone
         assert w.object_pose(0)[2, 3] - z0 == pytest.approx(0.20, abs=0.005)
         slip = np.linalg.norm((w.object_pose(0)[:3, 3] - w.tcp_pose()[:3, 3]) - offset0)
         assert slip < 0.005

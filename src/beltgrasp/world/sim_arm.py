@@ -132,7 +132,10 @@ class SimArm:
 
         The pads' contacts do not count while the jaws squeeze, nor any contact with an object they
         hold: that force is the grip and the held load, internal to the hand, not an external push
-        the arm's force sensing would feel.
+        the arm's force sensing would feel. Nor do the contacts of an object the robot bears alone
+        (:meth:`~beltgrasp.world.truth.RobotContacts.carried`): a held box turned in the jaws and
+        pressed against the wrist stopped the arm at 151 N in the README's demo (box1 of P1-C2-A1,
+        in the carry, d961365), a force no joint of a real arm feels.
         """
         if self._contacts is None or self._fault is not None or self.protective_stop_force_n <= 0.0:
             return
@@ -140,6 +143,7 @@ class SimArm:
             return
         squeezing = self._w.gripper.is_squeezing()
         held = set(self._w.held_instances()) if squeezing else set()
+        held |= self._contacts.carried()
         contacts = [c for c in self._contacts.current(not squeezing) if c[0] not in held]
         worst = max(contacts, key=lambda c: c[2], default=None)
         if worst is None or worst[2] <= self.protective_stop_force_n:

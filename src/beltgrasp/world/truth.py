@@ -123,6 +123,35 @@ class RobotContacts:
             out.append((int(self._instance[other]), part, float(abs(self._force[0]))))
         return out
 
+    def carried(self) -> set[int]:
+        """Object instances borne by the robot alone: touching it, and in contact with nothing else
+        (no other object, not the belt, box or floor), counting any contact MuJoCo holds active,
+        within the margin too.
+
+        Forces between the robot and such an object are internal to the robot and its load: what
+        the arm's joints feel of it is its weight and inertia, as of a payload, not the contact
+        forces (a held box pressed against the wrist by the jaws pushes on the wrist as hard as on
+        the pads).
+        """
+        d = self._data
+        ncon = d.ncon
+        if ncon == 0:
+            return set()
+        geoms = d.contact.geom[:ncon]
+        inst = self._instance[geoms]  # (ncon, 2)
+        robot = self._robot[geoms]
+        on_robot: set[int] = set()
+        elsewhere: set[int] = set()
+        for (i0, i1), (r0, r1) in zip(inst.tolist(), robot.tolist(), strict=True):
+            for me, other_inst, other_robot in ((i0, i1, r1), (i1, i0, r0)):
+                if me < 0:
+                    continue
+                if other_robot:
+                    on_robot.add(me)
+                elif other_inst != me:
+                    elsewhere.add(me)  # another object, or static scenery (instance -1)
+        return on_robot - elsewhere
+
 
 class SteppedWorld(Protocol):
     """What a watch needs of the twin: its state, its robot contacts and a hook after each step."""
