@@ -78,15 +78,21 @@ def test_a_stream_of_a_recording_charges_the_timeline(tmp_path, twin_frames):
     camera.close()
 
 
-def test_frames_kept_while_the_program_computes_come_first_in_the_next_stream(tmp_path, twin_frames):
-    """The reader thread of keep_frames takes the recording's frames while the caller is busy; the
-    stream then delivers every one of them once, in order, and none is read again live."""
+def _keeping(tmp_path: Path, frames: list[RGBDFrame]) -> tuple[RealSenseCamera, WallClock]:
+    """A camera playing a recording of ``frames``, keeping its frames from now on."""
     path = tmp_path / "view.db3"
-    write_recording(path, twin_frames)
+    write_recording(path, frames)
     clock = WallClock()
     camera = RealSenseCamera(RealSenseConfig(recording=str(path)), clock, pose_at=_no_pose)
     camera.connect()
     camera.keep_frames(30.0, from_s=clock.now_s(), for_s=10.0)
+    return camera, clock
+
+
+def test_frames_kept_while_the_program_computes_come_first_in_the_next_stream(tmp_path, twin_frames):
+    """The reader thread of keep_frames takes the recording's frames while the caller is busy; the
+    stream then delivers every one of them once, in order, and none is read again live."""
+    camera, clock = _keeping(tmp_path, twin_frames)
     time.sleep(1.0)  # busy elsewhere: the recording (0.2 s) plays out into the buffer meanwhile
     frames = []
     with pytest.raises(ServiceUnavailableError, match="no more frames"):
@@ -102,12 +108,7 @@ def test_frames_kept_while_the_program_computes_come_first_in_the_next_stream(tm
 
 
 def test_a_consumer_that_stops_early_stops_the_reader(tmp_path, twin_frames):
-    path = tmp_path / "view.db3"
-    write_recording(path, twin_frames)
-    clock = WallClock()
-    camera = RealSenseCamera(RealSenseConfig(recording=str(path)), clock, pose_at=_no_pose)
-    camera.connect()
-    camera.keep_frames(30.0, from_s=clock.now_s(), for_s=10.0)
+    camera, clock = _keeping(tmp_path, twin_frames)
     stream = camera.stream(10.0, 30.0)
     first = next(stream)
     stream.close()
