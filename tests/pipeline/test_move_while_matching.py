@@ -19,9 +19,10 @@ pytestmark = pytest.mark.usefixtures("one_open3d_thread")
 
 
 def _scene(compute_time_scale: float, speed_cm_s: float = 5.5) -> Iterator[EpisodeScene]:
-    settings = Settings().with_overrides(
-        {"clock": {"compute_time_scale": compute_time_scale}, "episode": {"record_video": False}}
-    )
+    # Compute timed by CPU: by wall clock on a loaded machine matching took 25 s of world time, and
+    # the clutter had passed the local view before the stream began.
+    clock = {"compute_time_scale": compute_time_scale, "time_measure": "process"}
+    settings = Settings().with_overrides({"clock": clock, "episode": {"record_video": False}})
     with episode_world("P1-C1-A1", speed_cm_s, open_database("builtin"), settings) as s:
         yield s
 
