@@ -183,6 +183,7 @@ PER_OBJECT_STAGES = {
     "static_planning",
     "static_planning:observation_pose",
     "sense:frames_dropped",  # local detection's frames processed slower than the stream
+    "sense:kept_frames",  # local detection's work on the frames kept while the program planned
     "closed_loop:tracks",
 }
 
