@@ -209,6 +209,11 @@ def test_kept_frames_show_the_world_at_their_own_stamps_and_come_before_the_live
         assert stamps[0] == pytest.approx(t0 + 0.1, abs=w.model.opt.timestep + 1e-9)
         assert np.all(np.diff(stamps) > 0.0)  # kept, then live, in time order
         np.testing.assert_allclose(np.diff(stamps[: len(kept)]), 1 / 30.0, atol=w.model.opt.timestep + 1e-9)
+        # The timeline shows the camera streaming while the world advanced, from the first kept frame.
+        streamed = [
+            e for e in w.clock.timeline if e.stage == "sense:stream" and e.start_s < t0 + traj.duration_s
+        ]
+        assert streamed and streamed[0].start_s == pytest.approx(stamps[0])
         T_flange_camera = w.camera.T_flange_camera
         for f in kept[:: max(len(kept) // 6, 1)]:
             T_expected = kin.flange_pose(traj.position(f.stamp_s - t0)) @ T_flange_camera

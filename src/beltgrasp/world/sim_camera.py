@@ -171,6 +171,11 @@ class SimCamera:
             kept = self._kept
             if kept is not None and kept.overflowed:
                 log.warning("the camera's buffer overflowed: its %d oldest frames are lost", kept.overflowed)
+            if kept is not None and kept.frames:
+                # The camera streamed while the program computed: the timeline shows it beside the
+                # compute it overlapped (as a motion that ran meanwhile), charging nothing.
+                first_s = kept.frames[0].stamp_s
+                clock.record("sense:stream", first_s, self._w.data.time - first_s, "sense")
             while kept is not None and kept.frames:
                 frame = kept.frames.popleft()
                 last_stamp_s = frame.stamp_s
