@@ -143,9 +143,11 @@ class SimArm:
             return
         squeezing = self._w.gripper.is_squeezing()
         held = set(self._w.held_instances()) if squeezing else set()
-        held |= self._contacts.carried()
         contacts = [c for c in self._contacts.current(not squeezing) if c[0] not in held]
-        worst = max(contacts, key=lambda c: c[2], default=None)
+        if max((c[2] for c in contacts), default=0.0) <= self.protective_stop_force_n:
+            return  # the common case: nothing near the limit, no need to ask what the robot carries
+        carried = self._contacts.carried()
+        worst = max((c for c in contacts if c[0] not in carried), key=lambda c: c[2], default=None)
         if worst is None or worst[2] <= self.protective_stop_force_n:
             return
         instance, part, force = worst
