@@ -168,6 +168,18 @@ class FrameKeepingCamera(Protocol):
         ...
 
 
+def check_keep_frames(fps: float, for_s: float, max_frames: int) -> None:
+    """The arguments of :meth:`FrameKeepingCamera.keep_frames`, checked alike by every camera.
+
+    Raises:
+        ValueError: ``fps`` or ``for_s`` is not positive, or ``max_frames`` is below 1.
+    """
+    if fps <= 0.0 or for_s <= 0.0 or max_frames < 1:
+        raise ValueError(
+            f"keep_frames needs fps > 0, for_s > 0 and max_frames >= 1, got {fps}, {for_s}, {max_frames}"
+        )
+
+
 @runtime_checkable
 class Arm(Protocol):
     """A six-joint arm under joint-trajectory control."""

@@ -38,7 +38,7 @@ from numpy.typing import NDArray
 from beltgrasp.errors import ConfigError, InputDataError, MissingDependencyError, ServiceUnavailableError
 from beltgrasp.geometry.camera import PinholeIntrinsics
 from beltgrasp.geometry.pose_config import PoseConfig
-from beltgrasp.interfaces import Clock, RGBDFrame
+from beltgrasp.interfaces import Clock, RGBDFrame, check_keep_frames
 
 log = logging.getLogger(__name__)
 
@@ -253,10 +253,7 @@ class RealSenseCamera:
         Raises:
             ServiceUnavailableError: the camera is not connected.
         """
-        if fps <= 0.0 or for_s <= 0.0 or max_frames < 1:
-            raise ValueError(
-                f"keep_frames needs fps > 0, for_s > 0 and max_frames >= 1, got {fps}, {for_s}, {max_frames}"
-            )
+        check_keep_frames(fps, for_s, max_frames)
         if self._pipeline is None:
             raise ServiceUnavailableError("the camera is not connected: call connect() first")
         self._stop_keeping()
@@ -272,8 +269,8 @@ class RealSenseCamera:
             while not keeper.stop.is_set() and self._clock.now_s() < keeper.until_s:
                 frame = self._next_frame()
                 assert frame.device_stamp_s is not None
-                if frame.stamp_s < keeper.from_s or (
-                    frame.device_stamp_s - keeper.last_device_s < keeper.period_s - 0.25 / self.config.fps
+                if frame.stamp_s < keeper.from_s or self._too_soon(
+                    frame, keeper.last_device_s, keeper.period_s
                 ):
                     continue
                 keeper.last_device_s = frame.device_stamp_s
@@ -320,11 +317,17 @@ class RealSenseCamera:
             start = self._clock.now_s()
             frame = self._next_frame()
             assert frame.device_stamp_s is not None
-            if frame.device_stamp_s - last < period - 0.25 / self.config.fps:
-                continue  # faster than asked: skip to keep the period
+            if self._too_soon(frame, last, period):
+                continue
             last = frame.device_stamp_s
             self._record("sense:stream", start)
             yield frame
+
+    def _too_soon(self, frame: RGBDFrame, last_device_s: float, period_s: float) -> bool:
+        """Whether ``frame`` came sooner than ``period_s`` after the one taken at ``last_device_s``:
+        the device streams faster than asked, and frames are skipped to keep the period."""
+        assert frame.device_stamp_s is not None
+        return frame.device_stamp_s - last_device_s < period_s - 0.25 / self.config.fps
 
     def _record(self, stage: str, start_s: float) -> None:
         record = getattr(self._clock, "record", None)

@@ -21,7 +21,7 @@ from numpy.typing import NDArray
 from beltgrasp.geometry.camera import PinholeIntrinsics
 from beltgrasp.geometry.pose_config import PoseConfig
 from beltgrasp.geometry.se3 import make_transform
-from beltgrasp.interfaces import RGBDFrame
+from beltgrasp.interfaces import RGBDFrame, check_keep_frames
 from beltgrasp.world.builder import WRIST_CAMERA
 from beltgrasp.world.depth_model import apply_d435_edges
 from beltgrasp.world.device_host import DeviceHost
@@ -124,10 +124,7 @@ class SimCamera:
         advances a compute charge in one go, so the frames are rendered from a physics step hook,
         each at the time its step's kinematics show. The oldest go past ``max_frames``.
         """
-        if fps <= 0.0 or for_s <= 0.0 or max_frames < 1:
-            raise ValueError(
-                f"keep_frames needs fps > 0, for_s > 0 and max_frames >= 1, got {fps}, {for_s}, {max_frames}"
-            )
+        check_keep_frames(fps, for_s, max_frames)
         self._kept = _KeptFrames(1.0 / fps, from_s, from_s + for_s, max_frames)
         if not self._keep_hooked:
             self._w.add_step_hook(self._keep_frame)
