@@ -17,6 +17,7 @@ from beltgrasp.pipeline import PipelineConfig, WorldGraspActions, kinematics_for
 from beltgrasp.pipeline.actions import drop_point
 from beltgrasp.world.config import WorkcellConfig
 from beltgrasp.world.sim import SimWorld
+from carry_scene import demo_box_in_the_jaws
 
 
 # Yaw 0.8 rad failed before the fix (the drop orientation forced a looping wrist turn). Slots 1-4
@@ -54,3 +55,25 @@ def test_a_tall_can_held_low_is_carried_into_the_box(yaw_rad: float, slot: int) 
         assert np.hypot(p[0] - drop_x, p[1] - drop_y) < 0.06
         assert p[2] < box.floor_z_m + box.inner_size_m[2]  # inside, below the rim
         assert times["lifted_s"] < times["carried_s"] <= times["released_s"]
+
+
+def test_a_box_grasped_with_the_shoulder_turned_back_is_carried_without_the_arm_touching_it() -> None:
+    """The README demo's second grasp, replayed (:mod:`tests.carry_scene`). Before the carry checked
+    the load, the nearest drop configuration folded the forearm onto the box (93 N here; in the
+    episode it was knocked out of the jaws, or the arm stopped, in each of 6 runs)."""
+    config = PipelineConfig()
+    with demo_box_in_the_jaws(config) as world:
+        arm_force_n = [0.0]
+
+        def watch() -> None:
+            for _, part, force in world.robot_contacts.current():
+                if part == "arm":
+                    arm_force_n[0] = max(arm_force_n[0], force)
+
+        world.add_step_hook(watch)
+        carry: dict[str, float] = {}
+        lift_and_place(world, config, carry=carry)
+        world.clock.wait(1.0, "settle")
+        assert arm_force_n[0] == 0.0
+        assert carry["candidate"] > 0 and carry["clearance_m"] >= config.execution.load_clearance_m
+        assert world.config.box.contains(world.object_pose(0)[:3, 3])

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import contextlib
 from collections.abc import Iterator
+from dataclasses import replace
 from typing import Any
 
 import numpy as np
@@ -28,6 +29,7 @@ from beltgrasp.pipeline import (
     recover_from_stop,
 )
 from beltgrasp.world.sim import SimWorld
+from carry_scene import demo_box_in_the_jaws
 
 CONFIG = PipelineConfig()
 CAN_XY = (-0.40, 0.55)
@@ -186,3 +188,21 @@ def test_an_attempt_without_a_grasp_is_not_performed() -> None:
     assert verdict["outcome"] == "no_feasible_grasp_before_belt_end"
     assert not verdict["performed"] and not verdict["closed_on_target"]
     assert classify({"grasped": False, "reason": "unreachable: pregrasp"}, None)["outcome"] == "unreachable"
+
+
+@pytest.mark.parametrize("load_clearance_m", [-1.0, CONFIG.execution.load_clearance_m])
+def test_the_arm_pressing_on_its_load_in_the_carry_is_recorded(load_clearance_m: float) -> None:
+    """The demo's box, carried with the load check off (any drop configuration will do: the nearest
+    folds the forearm onto the box) and on."""
+    config = replace(CONFIG, execution=replace(CONFIG.execution, load_clearance_m=load_clearance_m))
+    with demo_box_in_the_jaws(config) as world:
+        judge = EpisodeJudge(world)
+        record: dict[str, Any] = {"object": "box1", "grasped": True}
+        judge.closed(record)
+        record["phase_times"] = lift_and_place(world, config)
+        judge.placed(record)
+        on_the_load = [c for c in record["contacts_in_transit"] if c["instance"] == 0 and "arm" in c["parts"]]
+        if load_clearance_m < 0.0:
+            assert on_the_load and on_the_load[0]["peak_force_n"] > 20.0
+        else:
+            assert on_the_load == []

@@ -47,6 +47,7 @@ class EpisodeJudge:
         self.world = world
         self.watch = ContactWatch(world)
         self.watch.start()
+        self.transit = ContactWatch(world)  # from the close to the release
         self.held: int | None = None
         self.lost_at_s: float | None = None
         self._every = max(1, check_every_steps)
@@ -68,6 +69,8 @@ class EpisodeJudge:
         record["contacts_before_close"] = [c.to_json() for c in self.watch.records.values()]
         self.held = held[0] if held and record.get("grasped") else None
         self.lost_at_s = None
+        if self.held is not None:
+            self.transit.start()
 
     def lifted(self, record: dict[str, Any]) -> None:
         """The lift ended (nothing to record beyond the phase time the pipeline keeps)."""
@@ -78,6 +81,12 @@ class EpisodeJudge:
             self.world.object_pose(self.held)[:3, 3]
         )
         record["lost_at_s"] = self.lost_at_s
+        self.transit.stop()
+        # What the arm or hand touched while carrying, the pads' grip left out: the held object
+        # pressed against a link (a carry folding onto its load), or a neighbour swept on the way.
+        record["contacts_in_transit"] = [
+            c.to_json() for c in self.transit.records.values() if set(c.parts) - {"pad"}
+        ]
 
     def next_attempt(self) -> None:
         """Start watching for the next attempt's contacts."""

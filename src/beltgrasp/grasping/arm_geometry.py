@@ -47,6 +47,14 @@ def arm_capsules(q_rad: ArrayLike, kinematics: UR5eKinematics) -> dict[str, tupl
     return _capsules(F)
 
 
+def arm_capsules_and_flange(
+    q_rad: ArrayLike, kinematics: UR5eKinematics
+) -> tuple[dict[str, tuple[FloatArray, FloatArray]], FloatArray]:
+    """The arm's capsule axes (as :func:`arm_capsules`) and the flange poses (S, 4, 4), world."""
+    F = _world_frames(q_rad, kinematics)
+    return _capsules(F), np.asarray(F[:, 5])
+
+
 def _world_frames(q_rad: ArrayLike, kinematics: UR5eKinematics) -> FloatArray:
     F = link_frames(q_rad)  # (S, 6, 4, 4) in the base frame
     return np.asarray(np.matmul(kinematics.T_world_base, F))

@@ -13,7 +13,9 @@ from beltgrasp.cell import BoxConfig
 from beltgrasp.errors import ArmStoppedError
 from beltgrasp.geometry.se3 import make_transform
 from beltgrasp.grasping.dynamic_planner import GraspDecision
+from beltgrasp.grasping.load_clearance import box_load_points_tcp
 from beltgrasp.interfaces import World
+from beltgrasp.pipeline.carry import choose_drop_move, levelled
 from beltgrasp.pipeline.config import PipelineConfig
 from beltgrasp.pipeline.stages import TaskCycleError, kinematics_for
 from beltgrasp.robot.cartesian import UnreachableError, linear_path, rise_path
@@ -134,12 +136,18 @@ def lift_and_place(
     on_lifted: Callable[[], None] | None = None,
     times: dict[str, float] | None = None,
     slot: int = 0,
+    load_points_tcp: NDArray[np.float64] | None = None,
+    carry: dict[str, float] | None = None,
 ) -> dict[str, float]:
     """Lift straight up, carry to the box, open; returns the phase end times (world clock).
 
     ``times`` (optional) is filled as the phases end, so a caller keeps them when a phase fails
     (a protective stop on the way to the box). ``slot`` picks where in the box the object is let
-    go (:func:`drop_point`): the objects placed before may stand above the rim.
+    go (:func:`drop_point`): the objects placed before may stand above the rim. ``load_points_tcp``
+    (K, 3) is the held object in the TCP frame, which the carry keeps the arm's links clear of
+    (:mod:`.carry`); None stands a box as wide as the jaws' opening, down to the belt, in for it.
+    ``carry`` (optional) is filled with the chosen move's ``clearance_m`` (free space between the
+    links and the load) and ``candidate`` (0: the drop configuration nearest the swung pose).
     """
     kin = kinematics_for(world)
     ex = config.execution
@@ -176,14 +184,26 @@ def lift_and_place(
     # Then straight to the point above the box with the hand's orientation kept: a fixed drop
     # orientation made the nearest IK solution a looping move whose wrist turn flung the object
     # out of the jaws (measured: a 9 cm can, the jaws forced open to 0.17 m).
+    # Its IK solution is the one nearest the swung pose whose move keeps the links off the load;
+    # failing that, the hand levelled, then the fixed drop orientation.
     T_keep = kin.tcp_pose(world.arm.joint_positions())
     T_keep[:3, 3] = T_drop[:3, 3]
-    q_drop = kin.ik_nearest(T_keep, world.arm.joint_positions())
-    if q_drop is None:
-        q_drop = kin.ik_nearest(T_drop, world.arm.joint_positions())
-    if q_drop is None:
+    if load_points_tcp is None:
+        load_points_tcp = box_load_points_tcp(world.gripper.width_m(), T[2, 3] - belt.top_z_m)
+    drop = choose_drop_move(
+        kin,
+        world.arm.joint_positions(),
+        [T_keep, levelled(T_keep), T_drop],
+        load_points_tcp,
+        limits,
+        config.static.link_radius_m,
+        ex.load_clearance_m,
+    )
+    if drop is None:
         raise TaskCycleError("the drop pose above the box is out of reach")
-    world.arm.move(plan_point_to_point(world.arm.joint_positions(), q_drop, limits), "motion:carry")
+    if carry is not None:
+        carry.update(clearance_m=round(drop.clearance_m, 4), candidate=drop.rank)
+    world.arm.move(drop.trajectory, "motion:carry")
     times["carried_s"] = world.clock.now_s()
     world.gripper.open()
     times["released_s"] = world.clock.now_s()

@@ -32,6 +32,7 @@ from beltgrasp.objects.database import ObjectDatabase
 from beltgrasp.perception.segmentation import Segmenter
 from beltgrasp.perception.speed_types import SpeedEstimate
 from beltgrasp.pipeline.actions import WorldGraspActions, lift_and_place, recover_from_stop
+from beltgrasp.pipeline.carry import load_points_of
 from beltgrasp.pipeline.closed_loop import ClosedLoopActions
 from beltgrasp.pipeline.config import PipelineConfig
 from beltgrasp.pipeline.stages import (
@@ -247,8 +248,17 @@ def dynamic_grasping(
         if attempt.grasped:
             lifted = None if on_grasped is None else functools.partial(on_grasped, k, record, "lifted")
             record["phase_times"] = {}
+            record["carry"] = {}
             try:
-                lift_and_place(world, config, lifted, record["phase_times"], slot=len(records))
+                lift_and_place(
+                    world,
+                    config,
+                    lifted,
+                    record["phase_times"],
+                    slot=len(records),
+                    load_points_tcp=load_points_of(entry, attempt.grasp_index),
+                    carry=record["carry"],
+                )
             except ArmStoppedError as exc:
                 # Something was hit on the way to the box: stop, back off, let go; the judge
                 # classifies what became of the object.

@@ -135,15 +135,15 @@ class UR5eKinematics:
         ok = ((q >= self._lower_tol) & (q <= self._upper_tol)).all(axis=1)
         return q[ok]
 
-    def ik_nearest(self, T_world_tcp: ArrayLike, q_ref_rad: ArrayLike) -> NDArray[np.float64] | None:
-        """The IK solution (6,) closest to ``q_ref_rad`` in joint space, or None when unreachable.
+    def ik_all_near(self, T_world_tcp: ArrayLike, q_ref_rad: ArrayLike) -> NDArray[np.float64]:
+        """Every IK solution (k, 6), each joint shifted by a multiple of 2π toward ``q_ref_rad`` where
+        its range allows, nearest (max joint change) first; k = 0 when unreachable.
 
-        Each joint is shifted by a multiple of 2π toward the reference where its range allows, so the
-        arm never unwinds a full turn to reach an equivalent angle.
+        The shift keeps the arm from unwinding a full turn to reach an equivalent angle.
         """
         sols = self.ik_all(T_world_tcp)
         if sols.shape[0] == 0:
-            return None
+            return sols
         ref = np.asarray(q_ref_rad, dtype=float).reshape(6)
         # shifted = sols + 2π·round((ref - sols) / 2π), in place: this runs once per planning query.
         shifted = ref - sols
@@ -154,5 +154,10 @@ class UR5eKinematics:
         inside = (shifted >= self.lower_rad) & (shifted <= self.upper_rad)
         if not inside.all():
             shifted = np.where(inside, shifted, sols)
-        best = int(np.abs(shifted - ref).max(axis=1).argmin())
-        return shifted[best]
+        return shifted[np.argsort(np.abs(shifted - ref).max(axis=1), kind="stable")]
+
+    def ik_nearest(self, T_world_tcp: ArrayLike, q_ref_rad: ArrayLike) -> NDArray[np.float64] | None:
+        """The IK solution (6,) closest to ``q_ref_rad`` in joint space (see :meth:`ik_all_near`), or
+        None when unreachable."""
+        near = self.ik_all_near(T_world_tcp, q_ref_rad)
+        return near[0] if near.shape[0] else None
