@@ -17,18 +17,14 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from beltgrasp.grasping.feasibility import hand_boxes, swept_boxes
-from beltgrasp.grasping.reachability import link_frames
+from beltgrasp.grasping.reachability import ARM_LINKS as ARM_LINKS  # re-exported: the links are named here
+from beltgrasp.grasping.reachability import link_capsules, link_frames
 from beltgrasp.robot.gripper import Box, GripperSpec
 from beltgrasp.robot.kinematics import UR5eKinematics
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
 
-ARM_LINKS = ("upper_arm", "elbow", "forearm", "wrist1", "wrist2", "wrist3")
-"""The arm's capsules, shoulder to flange."""
-
-UR5E_SHOULDER_OFFSET_M = 0.138
-"""The upper arm's offset from the DH line along the shoulder-lift axis (UR5e datasheet, Menagerie)."""
 
 _CORNERS = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)], dtype=float)
 
@@ -44,7 +40,7 @@ def arm_capsules(q_rad: ArrayLike, kinematics: UR5eKinematics) -> dict[str, tupl
         The segment of each of :data:`ARM_LINKS`.
     """
     F = _world_frames(q_rad, kinematics)
-    return _capsules(F)
+    return link_capsules(F)
 
 
 def arm_capsules_and_flange(
@@ -52,25 +48,12 @@ def arm_capsules_and_flange(
 ) -> tuple[dict[str, tuple[FloatArray, FloatArray]], FloatArray]:
     """The arm's capsule axes (as :func:`arm_capsules`) and the flange poses (S, 4, 4), world."""
     F = _world_frames(q_rad, kinematics)
-    return _capsules(F), np.asarray(F[:, 5])
+    return link_capsules(F), np.asarray(F[:, 5])
 
 
 def _world_frames(q_rad: ArrayLike, kinematics: UR5eKinematics) -> FloatArray:
     F = link_frames(q_rad)  # (S, 6, 4, 4) in the base frame
     return np.asarray(np.matmul(kinematics.T_world_base, F))
-
-
-def _capsules(F: FloatArray) -> dict[str, tuple[FloatArray, FloatArray]]:
-    o = F[:, :, :3, 3]
-    off = UR5E_SHOULDER_OFFSET_M * F[:, 0, :3, 2]  # along the shoulder-lift axis
-    return {
-        "upper_arm": (o[:, 0] + off, o[:, 1] + off),
-        "elbow": (o[:, 1], o[:, 1] + off),
-        "forearm": (o[:, 1], o[:, 2]),
-        "wrist1": (o[:, 2], o[:, 3]),
-        "wrist2": (o[:, 3], o[:, 4]),
-        "wrist3": (o[:, 4], o[:, 5]),
-    }
 
 
 @dataclass(frozen=True, eq=False)
@@ -120,7 +103,7 @@ def robot_geometry(
     """The :data:`Geometry` of the robot at configurations q (S, 6) with the hand ``hand``."""
     F = _world_frames(q, kinematics)
     T_tcp = F[:, 5] @ hand.T_flange_tcp
-    return _capsules(F), T_tcp, _hand_corners(T_tcp, hand)
+    return link_capsules(F), T_tcp, _hand_corners(T_tcp, hand)
 
 
 Geometry = tuple[dict[str, tuple[FloatArray, FloatArray]], FloatArray, FloatArray]

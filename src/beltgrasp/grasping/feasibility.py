@@ -377,12 +377,20 @@ def check_prepared(
     reason = geometric_reasons(grasps, scene, hand, gripper, cfg)
     q = np.full((len(grasps), 6), np.nan)
     todo = np.flatnonzero(reason < 0)
+    clutter = np.vstack([scene.target_points, scene.neighbour_points]) if cfg.links_clear_of_clutter else None
     if len(todo):
         if ik_cache is not None and index is not None:
             missing = [i for i in todo if int(index[i]) not in ik_cache]
             if missing:
                 mi = np.asarray(missing)
-                qm, reach, free = solve_ik(grasps.T_frame_grasp[mi], kinematics, q_ref, cfg, belt=scene.belt)
+                qm, reach, free = solve_ik(
+                    grasps.T_frame_grasp[mi],
+                    kinematics,
+                    q_ref,
+                    cfg,
+                    belt=scene.belt,
+                    clutter_points_world=clutter,
+                )
                 codes = _ik_codes(reach, free)
                 _pregrasp_reach(grasps.T_frame_grasp[mi], qm, codes, kinematics, cfg)
                 for j, i in enumerate(mi):
@@ -392,7 +400,14 @@ def check_prepared(
                 q[i] = qi
                 reason[i] = code
         else:
-            qm, reach, free = solve_ik(grasps.T_frame_grasp[todo], kinematics, q_ref, cfg, belt=scene.belt)
+            qm, reach, free = solve_ik(
+                grasps.T_frame_grasp[todo],
+                kinematics,
+                q_ref,
+                cfg,
+                belt=scene.belt,
+                clutter_points_world=clutter,
+            )
             q[todo] = qm
             codes = _ik_codes(reach, free)
             _pregrasp_reach(grasps.T_frame_grasp[todo], qm, codes, kinematics, cfg)

@@ -1,9 +1,10 @@
 """Reachability of grasp poses (static planning, step 3): IK on the UR5e and a coarse arm-belt check.
 
 Every kept grasp must be IK-solvable: all UR5e branches are solved; branches whose elbow, forearm or
-wrist would dip into the belt are dropped (a coarse self check on link points from FK; links
-against the objects and link against link are not checked); the branch closest to ``q_ref`` (the
-local observation configuration) is kept. The last of the checks of
+wrist would dip into the belt are dropped (a coarse self check on link points from FK), and so are
+branches whose links (but the last wrist, inside the hand's boxes) would touch the clutter, when its
+points are given; link against link is not checked. The branch closest to ``q_ref`` (the local
+observation configuration) is kept. The last of the checks of
 :mod:`beltgrasp.grasping.feasibility`, and the test of the local observation pose
 (:mod:`beltgrasp.grasping.observation`).
 """
@@ -33,6 +34,28 @@ def link_frames(q_rad: ArrayLike) -> FloatArray:
     return dh_frames(q_rad)
 
 
+ARM_LINKS = ("upper_arm", "elbow", "forearm", "wrist1", "wrist2", "wrist3")
+"""The arm's capsules, shoulder to flange."""
+
+UR5E_SHOULDER_OFFSET_M = 0.138
+"""The upper arm's offset from the DH line along the shoulder-lift axis (UR5e datasheet, Menagerie)."""
+
+
+def link_capsules(F: FloatArray) -> dict[str, tuple[FloatArray, FloatArray]]:
+    """The axis (end points (S, 3), (S, 3)) of each of :data:`ARM_LINKS`, from the DH frames
+    (S, 6, 4, 4) of :func:`link_frames` (in whatever frame those are given)."""
+    o = F[:, :, :3, 3]
+    off = UR5E_SHOULDER_OFFSET_M * F[:, 0, :3, 2]  # along the shoulder-lift axis
+    return {
+        "upper_arm": (o[:, 0] + off, o[:, 1] + off),
+        "elbow": (o[:, 1], o[:, 1] + off),
+        "forearm": (o[:, 1], o[:, 2]),
+        "wrist1": (o[:, 2], o[:, 3]),
+        "wrist2": (o[:, 3], o[:, 4]),
+        "wrist3": (o[:, 4], o[:, 5]),
+    }
+
+
 def link_points(q_rad: ArrayLike) -> FloatArray:
     """Points on the UR5e's links (N, 11, 3) in the base frame for configurations (N, 6).
 
@@ -59,6 +82,50 @@ def _arm_hits_belt(
     return np.asarray((over_belt & low).any(axis=1))
 
 
+CLUTTER_LINKS = ("upper_arm", "elbow", "forearm", "wrist1", "wrist2")
+"""The links checked against the clutter at a grasp: all but the last wrist, whose axis ends at the
+flange, inside the hand's boxes (the hand is checked against the clutter by its own boxes)."""
+
+
+def _arm_hits_clutter(
+    q: FloatArray, kinematics: UR5eKinematics, cfg: StaticPlannerConfig, points_world: FloatArray
+) -> BoolArray:
+    """Mask (N,) of configurations one of whose :data:`CLUTTER_LINKS` comes within the link radius
+    (and the collision margin) of a clutter point.
+
+    On the usual branches every link stands well above the clutter and is culled by height; on a
+    branch with the shoulder turned back over the base, the upper arm and elbow sweep low beside the
+    hand (measured on the README's demo: 7 cm from the grasped box, and a neighbouring box hit at
+    127 N before the jaws closed).
+    """
+    hits = np.zeros(len(q), dtype=bool)
+    if len(q) == 0 or len(points_world) == 0:
+        return hits
+    r = cfg.link_radius_m + cfg.collision_margin_m
+    top = float(points_world[:, 2].max())
+    lo, hi = points_world.min(axis=0) - r, points_world.max(axis=0) + r
+    F = np.matmul(np.asarray(kinematics.T_world_base), link_frames(q))
+    capsules = link_capsules(F)
+    for name in CLUTTER_LINKS:
+        a, b = capsules[name]
+        # Only links that reach down into the clutter's box can touch it.
+        near = (np.minimum(a, b) <= hi).all(axis=1) & (np.maximum(a, b) >= lo).all(axis=1)
+        near &= np.minimum(a[:, 2], b[:, 2]) <= top + r
+        for i in np.flatnonzero(near & ~hits):
+            seg_lo, seg_hi = np.minimum(a[i], b[i]) - r, np.maximum(a[i], b[i]) + r
+            p = points_world[((points_world >= seg_lo) & (points_world <= seg_hi)).all(axis=1)]
+            if len(p) and _segment_distance_min(p, a[i], b[i]) < r:
+                hits[i] = True
+    return hits
+
+
+def _segment_distance_min(p: FloatArray, a: FloatArray, b: FloatArray) -> float:
+    """Least distance from points p (K, 3) to the segment a-b."""
+    ab = b - a
+    u = np.clip((p - a) @ ab / max(float(ab @ ab), 1e-18), 0.0, 1.0)
+    return float(np.sqrt(((p - a - u[:, None] * ab) ** 2).sum(axis=1)).min())
+
+
 def solve_ik(
     T_world_tcp: FloatArray,
     kinematics: UR5eKinematics,
@@ -66,8 +133,10 @@ def solve_ik(
     config: StaticPlannerConfig | None = None,
     *,
     belt: BeltConfig,
+    clutter_points_world: FloatArray | None = None,
 ) -> tuple[FloatArray, BoolArray, BoolArray]:
-    """IK of many TCP poses: all branches, the arm's belt check, the branch nearest ``q_ref_rad``.
+    """IK of many TCP poses: all branches, the arm's belt check (and clutter check), the branch
+    nearest ``q_ref_rad``.
 
     Args:
         T_world_tcp: poses (n, 4, 4).
@@ -75,6 +144,8 @@ def solve_ik(
         q_ref_rad: reference configuration (6,).
         config: planner settings (the link radius).
         belt: the cell's belt (the arm's links must stay clear of it).
+        clutter_points_world: points (K, 3) of the clutter the links (but the last wrist) must
+            stay clear of, or None for no such check.
 
     Returns:
         q (n, 6) (NaN where none), reachable (n,) (some branch exists), free (n,) (some branch clears
@@ -99,6 +170,9 @@ def solve_ik(
     who = np.concatenate(owner)
     ok = ~_arm_hits_belt(sols, kinematics, cfg, belt)
     sols, who = sols[ok], who[ok]
+    if clutter_points_world is not None and len(sols):
+        ok = ~_arm_hits_clutter(sols, kinematics, cfg, np.asarray(clutter_points_world, dtype=float))
+        sols, who = sols[ok], who[ok]
     if len(sols) == 0:
         return q_out, reachable, free
     shifted = sols + 2 * math.pi * np.rint((ref - sols) / (2 * math.pi))

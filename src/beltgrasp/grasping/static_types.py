@@ -89,6 +89,11 @@ class StaticPlannerConfig:
             ``pad_edge_margin_m`` from the pads' ends (low objects: a tuna can, a golf ball).
         pad_edge_margin_m: closest a contact may come to a pad's end after such a lift.
         link_radius_m: radius of the forearm and wrist links in the arm's belt check.
+        links_clear_of_clutter: the IK branch of a grasp must also keep the arm's links (but the
+            last wrist, inside the hand) a link radius and the collision margin off the target's and
+            neighbours' points (:func:`~beltgrasp.grasping.reachability.solve_ik`); without it, a
+            branch with the shoulder turned back over the base swept the upper arm into the
+            neighbours (the README's demo, a neighbour hit at 127 N before the close).
         contact_radius_m: observed points within this of a contact estimate its normal.
         contact_min_points: fewer observed points than this near a contact: the contact is unseen.
         collision_voxel_m: voxel size the clouds are thinned to for the collision tests (0: none).
@@ -117,6 +122,7 @@ class StaticPlannerConfig:
     settle_into_object: bool = True
     pad_edge_margin_m: float = 0.005
     link_radius_m: float = 0.045
+    links_clear_of_clutter: bool = True
     contact_radius_m: float = 0.01
     contact_min_points: int = 5
     collision_voxel_m: float = 0.008
