@@ -8,9 +8,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from beltgrasp.geometry.se3 import invert, make_transform
+from beltgrasp.geometry.se3 import invert, make_transform, rot_x
 from beltgrasp.interfaces import RGBDFrame
+from beltgrasp.objects import open_database
 from beltgrasp.objects.model import ObjectModel, PlacedObject
+from beltgrasp.objects.scenarios import load_scenario
 from beltgrasp.objects.user_meshes import load_user_mesh
 from beltgrasp.world.config import WorkcellConfig
 from beltgrasp.world.sim import SimWorld
@@ -134,3 +136,40 @@ def test_builder_scales_the_textured_source_file(tmp_path: Path, cup: ObjectMode
     add_object(spec, PlacedObject(scaled, np.eye(4), "o"), "o", 8)
     assert list(spec.mesh("o/visual_mesh").scale) == pytest.approx([1.2, 0.9, 1.0])
     assert spec.mesh("o/visual_mesh").file == cup.source
+
+
+@pytest.mark.parametrize(
+    ("model_id", "drop_height_m"), [("062_dice", 0.27), ("026_sponge", 0.27), ("040_large_marker", 0.40)]
+)
+def test_what_the_jaws_let_go_over_the_box_comes_to_rest_on_its_floor(
+    model_id: str, drop_height_m: float
+) -> None:
+    """The jaws open 30 cm above the box's floor. Through the 1 cm board the floor was before, the
+    soft contact let a falling die, sponge or marker sink and drop to the ground below (0.75 m)."""
+    model = open_database("builtin").get(model_id)
+    cfg = WorkcellConfig()
+    box = cfg.box
+    placed = [
+        PlacedObject(model, make_transform(rot_x(0.3), [box.center_x_m, box.center_y_m, drop_height_m]), "x")
+    ]
+    with SimWorld(cfg, placed) as world:
+        world.clock.wait(1.5, "fall")
+        p = world.object_pose(0)[:3, 3]
+    assert p[2] == pytest.approx(box.floor_z_m, abs=0.005)
+    assert box.contains(p)
+
+
+def test_a_scanned_foam_brick_let_go_over_the_box_comes_to_rest_on_its_floor(ycb_root: Path) -> None:
+    """The real-scan Table 1's foam brick (real-P2-C5, block2), 4 cm across its scaled width: it sank
+    into the 1 cm board and stuck there, its origin 12 mm below the floor, judged ``not_in_box`` in
+    8 of the sweep's 15 such losses."""
+    model = load_scenario("real-P2-C5-A4", None, database=open_database(str(ycb_root))).placed()[2].model
+    assert "foam_brick" in model.model_id
+    cfg = WorkcellConfig()
+    box = cfg.box
+    placed = [PlacedObject(model, make_transform(translation=[box.center_x_m, box.center_y_m, 0.27]), "x")]
+    with SimWorld(cfg, placed) as world:
+        world.clock.wait(1.5, "fall")
+        p = world.object_pose(0)[:3, 3]
+    assert p[2] == pytest.approx(box.floor_z_m, abs=0.005)
+    assert box.contains(p)

@@ -41,6 +41,8 @@ EPISODE_CAMERA = "grasp_zone"
 BELT_GEOM = "belt"
 FLOOR_Z_M = -0.75
 """Height of the floor below the belt (objects leaving the belt's end land there)."""
+BOX_FLOOR_SLAB_M = 0.06
+"""Depth of the box's floor slab below its top (a soft contact must not push a falling object through)."""
 
 
 @dataclass
@@ -130,9 +132,12 @@ def _add_scenery(spec: mujoco.MjSpec, cfg: WorkcellConfig) -> None:
     w = box.wall_m
     cx, cy, fz = box.center_x_m, box.center_y_m, box.floor_z_m
     box_rgba = [0.62, 0.45, 0.27, 1.0]
-    _box_geom(
-        wb, "box_floor", [cx, cy, fz - w / 2.0], [sx / 2 + w, sy / 2 + w, w / 2.0], box_rgba, contacts.STATIC
-    )
+    # The floor is a slab BOX_FLOOR_SLAB_M deep (its top is the box's floor), not a board as thin as the
+    # walls: what the jaws let go 30 cm above falls at 2.3 m/s, and through a 1 cm board the soft
+    # contact let a 4 cm foam brick sink until the board's underside held it (a 1.5 cm die went through).
+    fd = max(w, BOX_FLOOR_SLAB_M)
+    floor_half = [sx / 2 + w, sy / 2 + w, fd / 2.0]
+    _box_geom(wb, "box_floor", [cx, cy, fz - fd / 2.0], floor_half, box_rgba, contacts.STATIC)
     for name, c, h in (
         ("box_wall_xp", [cx + sx / 2 + w / 2, cy, fz + sz / 2], [w / 2, sy / 2 + w, sz / 2]),
         ("box_wall_xn", [cx - sx / 2 - w / 2, cy, fz + sz / 2], [w / 2, sy / 2 + w, sz / 2]),
@@ -140,7 +145,7 @@ def _add_scenery(spec: mujoco.MjSpec, cfg: WorkcellConfig) -> None:
         ("box_wall_yn", [cx, cy - sy / 2 - w / 2, fz + sz / 2], [sx / 2, w / 2, sz / 2]),
     ):
         _box_geom(wb, name, c, h, box_rgba, contacts.STATIC)
-    stand_h = (fz - w - FLOOR_Z_M) / 2.0
+    stand_h = (fz - fd - FLOOR_Z_M) / 2.0
     _box_geom(
         wb, "box_stand", [cx, cy, FLOOR_Z_M + stand_h], [0.05, 0.05, stand_h], frame_rgba, contacts.VISUAL
     )
