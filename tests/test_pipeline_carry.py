@@ -71,7 +71,7 @@ def test_a_box_grasped_with_the_shoulder_turned_back_is_carried_without_the_arm_
                     arm_force_n[0] = max(arm_force_n[0], force)
 
         world.add_step_hook(watch)
-        carry: dict[str, float] = {}
+        carry: dict[str, float | int | bool] = {}
         lift_and_place(world, config, carry=carry)
         world.clock.wait(1.0, "settle")
         assert arm_force_n[0] == 0.0

@@ -192,8 +192,8 @@ def test_an_attempt_without_a_grasp_is_not_performed() -> None:
 
 @pytest.mark.parametrize("load_clearance_m", [-1.0, CONFIG.execution.load_clearance_m])
 def test_the_arm_pressing_on_its_load_in_the_carry_is_recorded(load_clearance_m: float) -> None:
-    """The demo's box, carried with the load check off (any drop configuration will do: the nearest
-    folds the forearm onto the box) and on."""
+    """The demo's box, carried with a clearance of -1 m asked (any move that keeps the hand up will
+    do, and the nearest, which folds the forearm onto the box, does) and with the default."""
     config = replace(CONFIG, execution=replace(CONFIG.execution, load_clearance_m=load_clearance_m))
     with demo_box_in_the_jaws(config) as world:
         judge = EpisodeJudge(world)

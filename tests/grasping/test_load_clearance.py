@@ -24,14 +24,15 @@ def _in_tcp(points_world: np.ndarray, q: np.ndarray) -> np.ndarray:
 
 @pytest.mark.parametrize("s", [0, 1])
 def test_a_load_point_on_the_forearms_axis_is_at_zero_and_one_beside_it_at_its_offset(s: int) -> None:
+    # 2 cm beside the forearm's middle: no other link's axis is nearer.
     a, b = (p[0] for p in arm_capsules(Q[s : s + 1], KIN)["forearm"])
     middle = (a + b) / 2.0
     side = np.cross(b - a, [0.0, 0.0, 1.0])
     side /= np.linalg.norm(side)
     on_axis = _in_tcp(middle[None], Q[s])
-    beside = _in_tcp((middle + 0.07 * side)[None], Q[s])
+    beside = _in_tcp((middle + 0.02 * side)[None], Q[s])
     assert load_clearance_m(Q[s], KIN, on_axis)[0] == pytest.approx(0.0, abs=1e-9)
-    assert load_clearance_m(Q[s], KIN, beside)[0] <= 0.07 + 1e-9
+    assert load_clearance_m(Q[s], KIN, beside)[0] == pytest.approx(0.02, abs=1e-9)
 
 
 def test_the_clearance_is_the_least_distance_over_every_link_and_point() -> None:

@@ -28,7 +28,7 @@ def test_without_clutter_the_nearest_branch_is_the_one_with_the_shoulder_turned_
 
 def test_a_neighbour_where_the_elbow_passes_rules_that_branch_out() -> None:
     a, b = (p[0] for p in arm_capsules(Q_REF[None], KIN)["elbow"])
-    # A box's worth of points 5 cm beside the elbow's axis (inside its 4.5 cm radius and the margin).
+    # A 2 cm cube of points centred 4.5 cm beside the elbow's axis (within its radius and the margin).
     side = np.cross(b - a, [0.0, 0.0, 1.0])
     side /= np.linalg.norm(side)
     centre = (a + b) / 2.0 + 0.045 * side

@@ -159,6 +159,7 @@ def test_what_the_jaws_let_go_over_the_box_comes_to_rest_on_its_floor(
     assert box.contains(p)
 
 
+@pytest.mark.ycb
 def test_a_scanned_foam_brick_let_go_over_the_box_comes_to_rest_on_its_floor(ycb_root: Path) -> None:
     """The real-scan Table 1's foam brick (real-P2-C5, block2), 4 cm across its scaled width: it sank
     into the 1 cm board and stuck there, its origin 12 mm below the floor, judged ``not_in_box`` in

@@ -69,7 +69,7 @@ class EpisodeJudge:
         record["contacts_before_close"] = [c.to_json() for c in self.watch.records.values()]
         self.held = held[0] if held and record.get("grasped") else None
         self.lost_at_s = None
-        if self.held is not None:
+        if record.get("grasped"):  # the hand lifts and carries, held or not
             self.transit.start()
 
     def lifted(self, record: dict[str, Any]) -> None:
@@ -82,10 +82,13 @@ class EpisodeJudge:
         )
         record["lost_at_s"] = self.lost_at_s
         self.transit.stop()
-        # What the arm or hand touched while carrying, the pads' grip left out: the held object
-        # pressed against a link (a carry folding onto its load), or a neighbour swept on the way.
+        # What the robot touched from the close to the settle after the release, the pads' grip on
+        # the held object left out: the held object pressed against a link (a carry folding onto
+        # its load), or a neighbour swept on the way (by any part, the pads too).
         record["contacts_in_transit"] = [
-            c.to_json() for c in self.transit.records.values() if set(c.parts) - {"pad"}
+            c.to_json()
+            for c in self.transit.records.values()
+            if c.instance != self.held or set(c.parts) - {"pad"}
         ]
 
     def next_attempt(self) -> None:

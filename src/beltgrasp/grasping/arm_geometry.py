@@ -17,7 +17,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from beltgrasp.grasping.feasibility import hand_boxes, swept_boxes
-from beltgrasp.grasping.reachability import ARM_LINKS as ARM_LINKS  # re-exported: the links are named here
+from beltgrasp.grasping.reachability import ARM_LINKS as ARM_LINKS  # re-exported: defined in reachability
 from beltgrasp.grasping.reachability import link_capsules, link_frames
 from beltgrasp.robot.gripper import Box, GripperSpec
 from beltgrasp.robot.kinematics import UR5eKinematics

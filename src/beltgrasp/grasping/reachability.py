@@ -93,37 +93,37 @@ def _arm_hits_clutter(
     """Mask (N,) of configurations one of whose :data:`CLUTTER_LINKS` comes within the link radius
     (and the collision margin) of a clutter point.
 
-    On the usual branches every link stands well above the clutter and is culled by height; on a
+    On the usual branches every link stands well above the clutter and is culled by its box; on a
     branch with the shoulder turned back over the base, the upper arm and elbow sweep low beside the
     hand (measured on the README's demo: 7 cm from the grasped box, and a neighbouring box hit at
-    127 N before the jaws closed).
+    127 N before the jaws closed). The points are what the caller gives: the planner's checks pass
+    the neighbours within the hand's reach of the target's grasps (about 0.3 m), which holds the
+    links that sweep beside the hand but not an upper arm reaching further out.
     """
     hits = np.zeros(len(q), dtype=bool)
     if len(q) == 0 or len(points_world) == 0:
         return hits
     r = cfg.link_radius_m + cfg.collision_margin_m
-    top = float(points_world[:, 2].max())
     lo, hi = points_world.min(axis=0) - r, points_world.max(axis=0) + r
-    F = np.matmul(np.asarray(kinematics.T_world_base), link_frames(q))
-    capsules = link_capsules(F)
+    capsules = link_capsules(np.matmul(np.asarray(kinematics.T_world_base), link_frames(q)))
     for name in CLUTTER_LINKS:
         a, b = capsules[name]
-        # Only links that reach down into the clutter's box can touch it.
-        near = (np.minimum(a, b) <= hi).all(axis=1) & (np.maximum(a, b) >= lo).all(axis=1)
-        near &= np.minimum(a[:, 2], b[:, 2]) <= top + r
-        for i in np.flatnonzero(near & ~hits):
-            seg_lo, seg_hi = np.minimum(a[i], b[i]) - r, np.maximum(a[i], b[i]) + r
-            p = points_world[((points_world >= seg_lo) & (points_world <= seg_hi)).all(axis=1)]
-            if len(p) and _segment_distance_min(p, a[i], b[i]) < r:
-                hits[i] = True
+        # Only links whose box meets the clutter's can touch it.
+        near = np.flatnonzero(
+            ~hits & (np.minimum(a, b) <= hi).all(axis=1) & (np.maximum(a, b) >= lo).all(axis=1)
+        )
+        for chunk in np.array_split(near, max(1, len(near) // 64)) if len(near) else ():
+            hits[chunk] = _segments_min_distance(a[chunk], b[chunk], points_world) < r
     return hits
 
 
-def _segment_distance_min(p: FloatArray, a: FloatArray, b: FloatArray) -> float:
-    """Least distance from points p (K, 3) to the segment a-b."""
+def _segments_min_distance(a: FloatArray, b: FloatArray, p: FloatArray) -> FloatArray:
+    """Least distance (S,) from the points p (K, 3) to each segment a[s]-b[s] ((S, 3) each)."""
     ab = b - a
-    u = np.clip((p - a) @ ab / max(float(ab @ ab), 1e-18), 0.0, 1.0)
-    return float(np.sqrt(((p - a - u[:, None] * ab) ** 2).sum(axis=1)).min())
+    ap = p[None, :, :] - a[:, None, :]  # (S, K, 3)
+    u = np.clip(np.einsum("skj,sj->sk", ap, ab) / np.maximum((ab * ab).sum(axis=1), 1e-18)[:, None], 0.0, 1.0)
+    d = ap - u[:, :, None] * ab[:, None, :]
+    return np.asarray(np.sqrt(np.einsum("skj,skj->sk", d, d).min(axis=1)))
 
 
 def solve_ik(
@@ -149,7 +149,7 @@ def solve_ik(
 
     Returns:
         q (n, 6) (NaN where none), reachable (n,) (some branch exists), free (n,) (some branch clears
-        the belt).
+        the belt, and the clutter when its points are given).
     """
     cfg = config or StaticPlannerConfig()
     ref = np.asarray(q_ref_rad, dtype=float).reshape(6)

@@ -88,7 +88,7 @@ class StaticPlannerConfig:
             approach (same contacts, shallower) when its contacts then stay on the pads, at least
             ``pad_edge_margin_m`` from the pads' ends (low objects: a tuna can, a golf ball).
         pad_edge_margin_m: closest a contact may come to a pad's end after such a lift.
-        link_radius_m: radius of the forearm and wrist links in the arm's belt check.
+        link_radius_m: radius of the arm's links in its belt and clutter checks.
         links_clear_of_clutter: the IK branch of a grasp must also keep the arm's links (but the
             last wrist, inside the hand) a link radius and the collision margin off the target's and
             neighbours' points (:func:`~beltgrasp.grasping.reachability.solve_ik`); without it, a

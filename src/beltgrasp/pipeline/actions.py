@@ -137,7 +137,7 @@ def lift_and_place(
     times: dict[str, float] | None = None,
     slot: int = 0,
     load_points_tcp: NDArray[np.float64] | None = None,
-    carry: dict[str, float] | None = None,
+    carry: dict[str, float | int | bool] | None = None,
 ) -> dict[str, float]:
     """Lift straight up, carry to the box, open; returns the phase end times (world clock).
 
@@ -147,7 +147,8 @@ def lift_and_place(
     (K, 3) is the held object in the TCP frame, which the carry keeps the arm's links clear of
     (:mod:`.carry`); None stands a box as wide as the jaws' opening, down to the belt, in for it.
     ``carry`` (optional) is filled with the chosen move's ``clearance_m`` (free space between the
-    links and the load) and ``candidate`` (0: the drop configuration nearest the swung pose).
+    links and the load), ``candidate`` (0: the drop configuration nearest the swung pose) and
+    ``clear`` (False: no move kept the asked clearance, and the clearest was taken).
     """
     kin = kinematics_for(world)
     ex = config.execution
@@ -202,7 +203,7 @@ def lift_and_place(
     if drop is None:
         raise TaskCycleError("the drop pose above the box is out of reach")
     if carry is not None:
-        carry.update(clearance_m=round(drop.clearance_m, 4), candidate=drop.rank)
+        carry.update(clearance_m=round(drop.clearance_m, 4), candidate=drop.rank, clear=drop.clear)
     world.arm.move(drop.trajectory, "motion:carry")
     times["carried_s"] = world.clock.now_s()
     world.gripper.open()

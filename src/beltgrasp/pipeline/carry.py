@@ -6,13 +6,15 @@ usually the right one; but from a grasp on an unusual branch (the shoulder turne
 base, which a grasp far downstream may need) the nearest solution at the drop folds the forearm onto
 the load (:mod:`~beltgrasp.grasping.load_clearance`). So each IK solution of the drop pose, with the
 hand's orientation kept and with the hand levelled to point straight down, is tried in order of
-joint distance, and the first whose move keeps the links' surfaces ``clearance_m`` off the load, and
-the hand no lower than where it starts and ends, is taken.
+joint distance, and the first whose move keeps the links' surfaces ``clearance_m`` off the load, dips
+the hand at most ``MAX_DIP_M`` below the lower of its ends, and turns no joint more than
+``MAX_TURN_RAD``, is taken.
 """
 
 from __future__ import annotations
 
 import logging
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -29,10 +31,13 @@ log = logging.getLogger(__name__)
 
 FloatArray = NDArray[np.float64]
 
-SAMPLES_PER_MOVE = 24
-"""Configurations looked at along each candidate move (a carry move turns the joints by up to a few
-radians; the links' surfaces are 4.5 cm from their axes, the margin beyond it is what catches what
-falls between two samples)."""
+MAX_SAMPLE_STEP_RAD = 0.02
+"""Largest joint step between two configurations looked at along a move: the upper arm's far end
+(0.43 m out) moves under 1 cm between two, inside the 2 cm margin asked beyond the links' radius."""
+
+MAX_TURN_RAD = 2.5
+"""No joint turns more than this in the move to the box: a looping wrist turn flung a held can out of
+the jaws (see :func:`~beltgrasp.pipeline.actions.lift_and_place`)."""
 
 MAX_DIP_M = 0.03
 """A move may take the hand at most this far below the lower of its two ends (a joint move between
@@ -46,8 +51,9 @@ class DropMove:
     Attributes:
         trajectory: the joint move.
         clearance_m: free space between the links' surfaces and the load along it (the least).
-        rank: which candidate it was (0: the IK solution nearest the start with the hand's
-            orientation kept, the carry before the load was checked).
+        rank: which candidate it was, counted over the poses in order and each pose's IK solutions
+            nearest first (0: the first pose's nearest solution; with the hand's orientation kept
+            first, the carry before the load was checked).
         clear: whether it keeps the asked clearance (False: none did; the clearest was taken).
     """
 
@@ -97,8 +103,12 @@ def choose_drop_move(
     for T in T_drop_candidates:
         lowest_allowed = min(start_z, float(T[2, 3])) - MAX_DIP_M
         for q in kinematics.ik_all_near(T, q_from):
+            turn = float(np.max(np.abs(q - q_from)))
+            if turn > MAX_TURN_RAD:
+                continue
             traj = plan_point_to_point(q_from, q, limits)
-            qs = np.array([traj.position(t) for t in np.linspace(0.0, traj.duration_s, SAMPLES_PER_MOVE)])
+            n = max(2, math.ceil(turn / MAX_SAMPLE_STEP_RAD) + 1)
+            qs = np.array([traj.position(t) for t in np.linspace(0.0, traj.duration_s, n)])
             free = float(load_clearance_m(qs, kinematics, load_points_tcp).min()) - link_radius_m
             high = min(float(kinematics.tcp_pose(c)[2, 3]) for c in qs) >= lowest_allowed
             move = DropMove(traj, free, len(tried), high and free >= clearance_m)
@@ -137,10 +147,7 @@ def load_points_of(planned: PlannedObject, grasp_index: int | None) -> FloatArra
     """
     if grasp_index is None or not 0 <= grasp_index < len(planned.grasps.T_frame_grasp):
         return None
-    obj = planned.object
-    points = obj.points_world
-    if obj.model_points_world is not None:
-        points = np.vstack([points, obj.model_points_world])
+    points = planned.object.collision_points_world
     if len(points) > MAX_LOAD_POINTS:
         points = points[np.linspace(0, len(points) - 1, MAX_LOAD_POINTS).astype(int)]
     T_grasp_world = invert(planned.grasps.T_frame_grasp[grasp_index])
