@@ -380,6 +380,15 @@ def check_prepared(
     q = np.full((len(grasps), 6), np.nan)
     todo = np.flatnonzero(reason < 0)
     clutter = np.vstack([scene.target_points, scene.neighbour_points]) if cfg.links_clear_of_clutter else None
+
+    def solve(rows: NDArray[np.int64]) -> tuple[FloatArray, NDArray[np.int64]]:
+        """The chosen branch and the reason code of the grasps ``rows``."""
+        T = grasps.T_frame_grasp[rows]
+        qm, reach, free = solve_ik(T, kinematics, q_ref, cfg, belt=scene.belt, clutter_points_world=clutter)
+        codes = _ik_codes(reach, free)
+        _pregrasp_reach(T, qm, codes, kinematics, cfg)
+        return qm, codes
+
     if len(todo):
         if ik_cache is not None and index is not None:
             if clutter is not None:
@@ -389,38 +398,17 @@ def check_prepared(
                     # The branches were chosen clear of other neighbours (an earlier round's): solve again.
                     ik_cache.clear()
                     ik_cache[_CLUTTER_KEY] = (fingerprint, -1)
-            missing = [i for i in todo if int(index[i]) not in ik_cache]
-            if missing:
-                mi = np.asarray(missing)
-                qm, reach, free = solve_ik(
-                    grasps.T_frame_grasp[mi],
-                    kinematics,
-                    q_ref,
-                    cfg,
-                    belt=scene.belt,
-                    clutter_points_world=clutter,
-                )
-                codes = _ik_codes(reach, free)
-                _pregrasp_reach(grasps.T_frame_grasp[mi], qm, codes, kinematics, cfg)
-                for j, i in enumerate(mi):
+            missing = np.asarray([i for i in todo if int(index[i]) not in ik_cache], dtype=np.int64)
+            if len(missing):
+                qm, codes = solve(missing)
+                for j, i in enumerate(missing):
                     ik_cache[int(index[i])] = (qm[j], int(codes[j]))
             for i in todo:
                 qi, code = ik_cache[int(index[i])]
                 q[i] = qi
                 reason[i] = code
         else:
-            qm, reach, free = solve_ik(
-                grasps.T_frame_grasp[todo],
-                kinematics,
-                q_ref,
-                cfg,
-                belt=scene.belt,
-                clutter_points_world=clutter,
-            )
-            q[todo] = qm
-            codes = _ik_codes(reach, free)
-            _pregrasp_reach(grasps.T_frame_grasp[todo], qm, codes, kinematics, cfg)
-            reason[todo] = codes
+            q[todo], reason[todo] = solve(todo)
     return GraspCheck(grasps, reason < 0, q, reason)
 
 

@@ -93,7 +93,11 @@ class StaticPlannerConfig:
             last wrist, inside the hand) a link radius and the collision margin off the target's and
             neighbours' points (:func:`~beltgrasp.grasping.reachability.solve_ik`); without it, a
             branch with the shoulder turned back over the base swept the upper arm into the
-            neighbours (the README's demo, a neighbour hit at 127 N before the close).
+            neighbours (the README's demo, a neighbour hit at 127 N before the close). Off by
+            default: with it, in P1-C1-A1 at 5.5 cm/s with the belt 30% faster after t_2
+            (tests/pipeline/test_closed_loop.py), the second can kept only grasps whose pregrasps saw
+            nothing of the clutter and was never grasped; and the full sweep with it on (e59b25f)
+            gained SR in P1 but lost ER in P2, beside no baseline of the same run.
         contact_radius_m: observed points within this of a contact estimate its normal.
         contact_min_points: fewer observed points than this near a contact: the contact is unseen.
         collision_voxel_m: voxel size the clouds are thinned to for the collision tests (0: none).
@@ -122,7 +126,7 @@ class StaticPlannerConfig:
     settle_into_object: bool = True
     pad_edge_margin_m: float = 0.005
     link_radius_m: float = 0.045
-    links_clear_of_clutter: bool = True
+    links_clear_of_clutter: bool = False
     contact_radius_m: float = 0.01
     contact_min_points: int = 5
     collision_voxel_m: float = 0.008
