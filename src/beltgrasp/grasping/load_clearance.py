@@ -4,7 +4,7 @@ The motion checks keep the arm off the clutter; nothing kept it off its load. Th
 the jaws, below the TCP, and moves with the hand, and on some IK branches the links come round to it.
 Measured on the README's demo (P1-C2-A1 at 5.5 cm/s, box1, at a0fc472): grasped with the shoulder
 turned back (-3.4 rad), the move to the drop pose brought the forearm's axis to 3 mm from the box,
-which was knocked out of the jaws, or the arm stopped at 150-206 N, in each of 6 runs.
+which was knocked out of the jaws, or the arm stopped at 150-206 N, in each of 10 runs.
 
 The load is a set of points in the TCP frame (the planned object's cloud and model points, seen from
 the grasp), the links the capsules of :mod:`~beltgrasp.grasping.arm_geometry`.

@@ -68,7 +68,7 @@ class ExecutionConfig:
         load_clearance_m: the carry's move to the box keeps this much free space between the arm's
             links and the object it holds (:mod:`~beltgrasp.pipeline.carry`; measured: the nearest
             drop configuration of a grasp with the shoulder turned back folded the forearm onto a
-            held box, lost in each of 6 runs of the README's demo at a0fc472).
+            held box, lost in each of 10 runs of the README's demo at a0fc472).
         max_approach_turn_rad: a grasp is usable only if its pregrasp has an IK solution within
             this (max over joints) of the grasp's own: the straight approach stays on one IK branch.
             Near the edge of the reach the pregrasp's nearest solution can be on another branch, and
