@@ -372,8 +372,8 @@ def check_prepared(
         q_ref: configuration (6,) the IK branch is chosen near.
         cfg: planner settings.
         ik_cache: IK result (q (6,), reason code) per grasp index, filled as grasps are solved; or None.
-            With ``cfg.links_clear_of_clutter`` the results hold for one clutter only, and the cache
-            is emptied when the scene's points change (a later round, fewer neighbours).
+            With ``cfg.links_clear_of_clutter`` the results hold for this scene's clutter only: the
+            caller empties the cache when the neighbours change.
         index: each grasp's index (n,) into the object's grasps (the cache's key); with ``ik_cache``.
     """
     reason = geometric_reasons(grasps, scene, hand, gripper, cfg)
@@ -391,13 +391,6 @@ def check_prepared(
 
     if len(todo):
         if ik_cache is not None and index is not None:
-            if clutter is not None:
-                seen = ik_cache.get(_CLUTTER_KEY)
-                fingerprint = _fingerprint(clutter)
-                if seen is None or not np.array_equal(seen[0], fingerprint):
-                    # The branches were chosen clear of other neighbours (an earlier round's): solve again.
-                    ik_cache.clear()
-                    ik_cache[_CLUTTER_KEY] = (fingerprint, -1)
             missing = np.asarray([i for i in todo if int(index[i]) not in ik_cache], dtype=np.int64)
             if len(missing):
                 qm, codes = solve(missing)
@@ -410,16 +403,6 @@ def check_prepared(
         else:
             q[todo], reason[todo] = solve(todo)
     return GraspCheck(grasps, reason < 0, q, reason)
-
-
-_CLUTTER_KEY = -1
-"""The IK cache's entry whose array says which clutter its branches were chosen clear of (grasp
-indices are >= 0)."""
-
-
-def _fingerprint(points: FloatArray) -> FloatArray:
-    """A cheap identity (2,) of a point set: its size and its coordinates' sum."""
-    return np.array([float(len(points)), float(points.sum())])
 
 
 def _ik_codes(reach: NDArray[np.bool_], free: NDArray[np.bool_]) -> NDArray[np.int64]:

@@ -287,6 +287,10 @@ def plan_static(
             best.seconds * 1e3,
         )
         remaining.remove(best.index)
+        if cfg.links_clear_of_clutter:
+            # The IK branches were chosen clear of this round's neighbours, one more than the next's.
+            for i in remaining:
+                ik_caches[i].clear()
     seconds = {
         "setup": seconds_setup,
         "rounds": time.perf_counter() - t_rounds,
