@@ -15,7 +15,8 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from beltgrasp.grasping.arm_geometry import ARM_LINKS, arm_capsules_and_flange, segment_distance
+from beltgrasp.grasping.arm_geometry import ARM_LINKS, arm_capsules_and_flange
+from beltgrasp.grasping.reachability import segments_min_distance
 from beltgrasp.robot.kinematics import UR5eKinematics
 
 FloatArray = NDArray[np.float64]
@@ -37,13 +38,11 @@ def load_clearance_m(q_rad: ArrayLike, kinematics: UR5eKinematics, load_points_t
         return np.full(len(q), np.inf)
     capsules, T_flange = arm_capsules_and_flange(q, kinematics)
     T_tcp = T_flange @ np.asarray(kinematics.T_flange_tcp, dtype=float)
-    s, k = len(q), len(load)
-    world = (np.einsum("sij,kj->ski", T_tcp[:, :3, :3], load) + T_tcp[:, None, :3, 3]).reshape(-1, 3)
-    nearest = np.full(s, np.inf)
+    world = np.einsum("sij,kj->ski", T_tcp[:, :3, :3], load) + T_tcp[:, None, :3, 3]  # (S, K, 3)
+    nearest = np.full(len(q), np.inf)
     for name in ARM_LINKS:
         a, b = capsules[name]
-        d = segment_distance(world, np.repeat(a, k, axis=0), np.repeat(b, k, axis=0)).reshape(s, k)
-        nearest = np.minimum(nearest, d.min(axis=1))
+        nearest = np.minimum(nearest, segments_min_distance(a, b, world))
     return nearest
 
 

@@ -113,14 +113,15 @@ def _arm_hits_clutter(
             ~hits & (np.minimum(a, b) <= hi).all(axis=1) & (np.maximum(a, b) >= lo).all(axis=1)
         )
         for chunk in np.array_split(near, max(1, len(near) // 64)) if len(near) else ():
-            hits[chunk] = _segments_min_distance(a[chunk], b[chunk], points_world) < r
+            hits[chunk] = segments_min_distance(a[chunk], b[chunk], points_world) < r
     return hits
 
 
-def _segments_min_distance(a: FloatArray, b: FloatArray, p: FloatArray) -> FloatArray:
-    """Least distance (S,) from the points p (K, 3) to each segment a[s]-b[s] ((S, 3) each)."""
+def segments_min_distance(a: FloatArray, b: FloatArray, p: FloatArray) -> FloatArray:
+    """Least distance (S,) from points to each segment a[s]-b[s] ((S, 3) each): the same points
+    p (K, 3) for every segment, or their own p[s] (S, K, 3)."""
     ab = b - a
-    ap = p[None, :, :] - a[:, None, :]  # (S, K, 3)
+    ap = (p if p.ndim == 3 else p[None, :, :]) - a[:, None, :]  # (S, K, 3)
     u = np.clip(np.einsum("skj,sj->sk", ap, ab) / np.maximum((ab * ab).sum(axis=1), 1e-18)[:, None], 0.0, 1.0)
     d = ap - u[:, :, None] * ab[:, None, :]
     return np.asarray(np.sqrt(np.einsum("skj,skj->sk", d, d).min(axis=1)))
