@@ -255,6 +255,47 @@ def test_a_grasp_rejected_at_the_pregrasp_is_not_executed_and_the_next_state_is_
     assert len(robot.waited) == 2
 
 
+class TooWideRobot(ScriptedRobot):
+    """Rejects its first grasp as the object being wider along the jaw than the stroke; checks its
+    moves (as the closed loop does), so a far grasp may be taken next."""
+
+    checks_motions = True
+
+    def wait_for_object(
+        self, wait_s: float, T_world_grasp: np.ndarray, width_m: float, t_close_s: float
+    ) -> GraspDecision:
+        self.clock.wait(wait_s, "wait_for_object")
+        self.waited.append(wait_s)
+        if self.reject > 0:
+            self.reject -= 1
+            return GraspDecision(None, width_m, "wider_than_the_stroke", along_jaw=True)
+        return GraspDecision(T_world_grasp, width_m)
+
+
+def test_a_grasp_too_wide_along_its_jaw_takes_out_every_grasp_closing_along_that_axis() -> None:
+    clock = ScriptedClock(t0_s=10.0, planning_s=0.05)
+    robot = TooWideRobot(clock, [0.3], reject=1)
+    motion = ClutterMotion(t_2_s=10.0, p_2_x_m=-0.4, speed_m_s=0.055, lead_p0_x_m=0.05)
+    grasps = _grasps(5)
+    # Jaws: 0 and 1 along +y, 2 along -y (the same axis), 3 at 15° from y, 4 along x. 0 is the nearest.
+    for i, deg in enumerate((0.0, 0.0, 180.0, 15.0, 90.0)):
+        a = np.radians(deg)
+        grasps.grasps.T_frame_grasp[i, :3, :3] = [
+            [np.cos(a), -np.sin(a), 0],
+            [np.sin(a), np.cos(a), 0],
+            [0, 0, 1],
+        ]
+    attempt = grasp_moving_object("obj", motion, lambda _o, _q: grasps, robot, clock, DynamicPlannerConfig())
+    assert attempt.grasped and attempt.n == 4 and len(attempt.tries) == 2
+    assert attempt.tries[0].rejected == "wider_than_the_stroke"
+    assert attempt.grasp_index == 4  # the only one not closing across the too-wide extent
+    # At 10°, the grasp at 15° would stay.
+    narrow = DynamicPlannerConfig(same_jaw_axis_deg=10.0)
+    robot = TooWideRobot(ScriptedClock(t0_s=10.0, planning_s=0.05), [0.3], reject=1)
+    again = grasp_moving_object("obj", motion, lambda _o, _q: grasps, robot, robot.clock, narrow)
+    assert again.grasped and again.grasp_index == 3
+
+
 def test_a_grasp_whose_pregrasp_move_is_blocked_gives_way_to_the_next_nearest() -> None:
     clock = ScriptedClock(t0_s=10.0, planning_s=0.05)
     robot = ScriptedRobot(clock, [0.3], blocked_x_m=(0.0,))  # grasp 0 (nearest q = 0) is blocked

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import math
-import time
 
 import numpy as np
 import pytest
@@ -273,7 +272,8 @@ def test_samples_keep_joint_point_and_time_steps() -> None:
     assert np.linalg.norm(np.diff(tips, axis=0), axis=1).max() <= 1.05 * CFG.max_point_step_m
 
 
-def test_two_second_move_against_2000_moving_points_is_fast() -> None:
+def test_a_two_second_move_skimming_2000_moving_points_is_stopped_by_the_hand() -> None:
+    # Its latency is measured in benchmarks/bench_motion_check.py ("skim"), not timed here.
     slow = JointLimits().scaled(0.35)
     traj = plan_point_to_point(HOME - PAN, HOME + PAN + [0.0, 0.2, -0.2, 0.3, 0.0, 1.0], slow)
     assert 1.5 < traj.duration_s < 2.5
@@ -281,17 +281,13 @@ def test_two_second_move_against_2000_moving_points_is_fast() -> None:
     # 2000 points filling the belt under the hand's path (the hand skims them), moving at 11 cm/s.
     pts = np.c_[rng.uniform(-0.3, 0.3, 2000), rng.uniform(0.3, 0.7, 2000), rng.uniform(0.0, 0.25, 2000)]
     v_m_s = np.array([0.11, 0.0, 0.0])
-
-    def points_at(t_s: float) -> np.ndarray:
-        return pts + v_m_s * t_s
-
-    runs = []
-    for _ in range(5):
-        t0 = time.perf_counter()
-        res = motion_is_clear(traj, KIN, GRIPPER, 0.08, points_at, belt=BeltConfig())
-        runs.append(time.perf_counter() - t0)
+    res = motion_is_clear(traj, KIN, GRIPPER, 0.08, lambda t: pts + v_m_s * t, belt=BeltConfig())
     assert isinstance(res, MotionCheck) and not res.clear and res.hit_link == "hand"
-    assert min(runs) < 0.050  # measured 9-15 ms with both cores busy running a sweep
+    # 5 cm lower, the same points pass under the hand: every sample is checked and the move is clear.
+    low = motion_is_clear(
+        traj, KIN, GRIPPER, 0.08, lambda t: pts + v_m_s * t - [0, 0, 0.05], belt=BeltConfig()
+    )
+    assert low.clear
 
 
 def test_bad_config_and_input_raise() -> None:

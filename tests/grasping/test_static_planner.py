@@ -13,7 +13,7 @@ from beltgrasp.grasping.feasibility import check_grasps_at, settle_into_object
 from beltgrasp.grasping.grasps import GraspSet
 from beltgrasp.grasping.reachability import link_points
 from beltgrasp.grasping.stability import classify_stability, contact_angles
-from beltgrasp.grasping.static_planner import plan_static
+from beltgrasp.grasping.static_planner import plan_static, replan_object
 from beltgrasp.grasping.static_types import REJECTION_REASONS, PlanningObject, StaticPlannerConfig
 from beltgrasp.robot.gripper import ROBOTIQ_2F140
 from beltgrasp.robot.kinematics import UR5eKinematics
@@ -263,6 +263,44 @@ def test_sequence_by_priority_and_removal_unblocks_a_neighbour() -> None:
     assert REJECTION_REASONS[blocked.reason[0]] == "neighbour_collision"
     free = check_grasps_at(eb, np.zeros(3), KIN, plan.q_ref_rad, belt=CELL.belt)
     assert free.feasible[0]
+
+
+def test_an_object_planned_again_with_an_earlier_one_still_on_the_belt_keeps_only_grasps_clear_of_it() -> (
+    None
+):
+    # As above, and b has a second grasp, its jaw along y, clear of a. Planned after a (a assumed
+    # grasped), b keeps both; planned again with a left on the belt, only the one clear of a.
+    ga = stack([topdown((X0, 0.5)), topdown((X0, 0.5), math.radians(10))])
+    gb = stack([topdown((X0 + 0.08, 0.5), yaw_rad=math.pi / 2), topdown((X0 + 0.08, 0.5))])
+    a = obj("a", (X0, 0.5), grasps=ga, S_c=0.9, S_f=0.8)
+    b = obj("b", (X0 + 0.08, 0.5), grasps=gb, S_c=0.95, S_f=0.9)
+    plan = plan_static([b, a], KIN, config=HAND_BUILT, cell=CELL)
+    ea, eb = plan.sequence
+    assert (ea.name, eb.name) == ("a", "b") and len(eb.grasps) == 2
+    again = replan_object(eb, [ea.object], KIN, ROBOTIQ_2F140, HAND_BUILT, plan.q_ref_rad, belt=CELL.belt)
+    assert again.rank == eb.rank and again.name == "b"
+    assert len(again.grasps) == 1 and again.G_p == 1
+    jaw = again.grasps.T_frame_grasp[0][:3, 1]
+    assert abs(jaw[1]) == pytest.approx(1.0, abs=1e-9)  # the jaw along y
+    assert again.rejected["neighbour_collision"] == 1
+    # Every kept grasp is feasible at p_0 with a there.
+    chk = check_grasps_at(again, np.zeros(3), KIN, plan.q_ref_rad, neighbours=[ea.object], belt=CELL.belt)
+    assert chk.feasible.all()
+    # With a grasp of b through a only (its jaw along x), nothing is left, and the reason says why.
+    through_a = [i for i in range(2) if abs(eb.grasps.T_frame_grasp[i][0, 1]) > 0.99]
+    assert len(through_a) == 1
+    only = replan_object(
+        dataclasses.replace(
+            eb, object=dataclasses.replace(eb.object, grasps_world=eb.grasps.subset(through_a))
+        ),
+        [ea.object],
+        KIN,
+        ROBOTIQ_2F140,
+        HAND_BUILT,
+        plan.q_ref_rad,
+        belt=CELL.belt,
+    )
+    assert len(only.grasps) == 0 and only.reason is not None and "neighbour_collision 1" in only.reason
 
 
 def test_check_grasps_at_translates_and_rechecks_ik() -> None:

@@ -230,6 +230,8 @@ def _cmd_run(args: argparse.Namespace) -> int:
             a.get("t_m"),
             a.get("wait"),
         )
+    for p in ep.get("passed_over", []):
+        log.info("passed over %s: %s", p["object"], p["reason"])
     log.info(
         "targets %d, performed %d (closed on the target %d), successes %d%s",
         ep["targets"],

@@ -316,6 +316,13 @@ def _match_of(cycle: CycleResult, object_name: str | None) -> MatchResult | None
     return cycle.matches[i] if i is not None and 0 <= i < len(cycle.matches) else None
 
 
+def _passed_over_reason(cycle: CycleResult) -> str | None:
+    """Why the plan ran out of targets: the objects passed over, each with its reason."""
+    if not cycle.passed_over:
+        return None
+    return "passed over: " + "; ".join(f"{p['object']}: {p['reason']}" for p in cycle.passed_over)
+
+
 def _unattempted(cycle: CycleResult) -> dict[str, Any]:
     """The record of a target the cycle never reached (it stopped early, or the plan ran out)."""
     return {
@@ -324,7 +331,7 @@ def _unattempted(cycle: CycleResult) -> dict[str, Any]:
         "performed": False,
         "closed_on_target": False,
         "outcome": "cycle_error" if cycle.error else "no_feasible_grasp_before_belt_end",
-        "reason": cycle.error,
+        "reason": cycle.error or _passed_over_reason(cycle),
         "t_p": None,
         "t_m": None,
         "wait": None,
@@ -366,6 +373,7 @@ def _episode_json(
         "matches": [match_record(m, world, scene.database, scene.global_view_poses) for m in cycle.matches],
         "sequence": [] if cycle.plan is None else [sequence_record(e) for e in cycle.plan.sequence],
         "plan": None if cycle.plan is None else plan_record(cycle.plan, cycle.static_local),
+        "passed_over": list(cycle.passed_over),
         "database_prep": None if scene.preparation is None else _preparation_record(scene.preparation),
         "timeline": timeline_record(world.clock.timeline),
         "stage_totals_s": {k: round(v, 4) for k, v in world.clock.totals_s().items()},

@@ -61,6 +61,11 @@ class DynamicPlannerConfig:
             the first state was 0.4 s in the past when Algorithm 1 began, and its try cost a
             planning and a move to a pregrasp for nothing. False tries every state, as the paper's
             loop reads.
+        same_jaw_axis_deg: a grasp rejected because the object is wider along its jaw than the
+            stroke (``GraspDecision.along_jaw``) takes out every grasp of the object whose jaw lies
+            within this angle of its own: they close across the same extent (measured: 10 attempts
+            of the full sweep at e59b25f rejected 1-14 grasps each this way, one state per grasp,
+            and none of them was executed).
     """
 
     dt_s: float = 1.0
@@ -71,10 +76,13 @@ class DynamicPlannerConfig:
     max_blocked_per_state: int = 5
     requeue_blocked: bool = False
     skip_missed_states: bool = True
+    same_jaw_axis_deg: float = 20.0
 
     def __post_init__(self) -> None:
         if self.dt_s <= 0.0 or self.approach_s < 0.0 or self.first_n < 3:
             raise ValueError("dt_s must be > 0, approach_s >= 0 and first_n >= 3")
+        if not 0.0 <= self.same_jaw_axis_deg <= 90.0:
+            raise ValueError(f"same_jaw_axis_deg must be within [0, 90] (got {self.same_jaw_axis_deg})")
         if self.max_switch_rad <= 0.0:
             raise ValueError("max_switch_rad must be positive")
 
@@ -133,11 +141,14 @@ class GraspDecision:
             camera saw; None when the grasp was rejected.
         width_m: its width.
         rejected: why the grasp is not executed (a check against the fresh observation failed), or None.
+        along_jaw: the rejection holds for the object's extent along the jaw (wider than the stroke),
+            so for every grasp closing along the same axis.
     """
 
     T_world_grasp: NDArray[np.float64] | None
     width_m: float
     rejected: str | None = None
+    along_jaw: bool = False
 
 
 class MotionModel(Protocol):
@@ -295,6 +306,14 @@ def future_states(t_2_s: float, config: DynamicPlannerConfig) -> Iterator[tuple[
         n += 1
 
 
+def same_jaw_axis(grasps: GraspSet, index: int, max_angle_deg: float) -> set[int]:
+    """The grasps whose jaw (the TCP's y axis) lies within ``max_angle_deg`` of grasp ``index``'s,
+    either way round (a jaw's two directions close across the same extent)."""
+    jaws = grasps.jaw_axes
+    cos = np.abs(jaws @ jaws[index])
+    return {int(i) for i in np.flatnonzero(cos >= np.cos(np.radians(max_angle_deg)) - 1e-12)}
+
+
 def _nearest_untried(
     check: FeasibleGrasps,
     feasible: NDArray[np.bool_],
@@ -409,6 +428,8 @@ def _algorithm_1(
             if decision.T_world_grasp is None:
                 rejected = decision.rejected or "rejected"
                 excluded.add(best)
+                if decision.along_jaw:
+                    excluded.update(same_jaw_axis(check.grasps, best, cfg.same_jaw_axis_deg))
             else:
                 accepted = True
                 robot.approach_and_grasp(decision.T_world_grasp, decision.width_m, cfg.approach_s)

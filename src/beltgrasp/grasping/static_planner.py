@@ -297,3 +297,31 @@ def plan_static(
         "total": time.perf_counter() - t_start,
     }
     return StaticPlan(tuple(sequence), offset, local_observation, q_ref, seconds)
+
+
+def replan_object(
+    entry: PlannedObject,
+    neighbours: Sequence[PlanningObject],
+    kinematics: UR5eKinematics,
+    gripper: GripperSpec,
+    config: StaticPlannerConfig,
+    q_ref_rad: ArrayLike,
+    *,
+    belt: BeltConfig,
+    timer: Callable[[], float] = time.perf_counter,
+) -> PlannedObject:
+    """``entry`` planned again at ``p_0`` against ``neighbours`` (at ``p_0`` too), its rank kept.
+
+    The sequence plans each object as if those before it had left the belt. When one of them is still
+    there (no grasp of it could be executed), the later objects' usable grasps were chosen through
+    it (measured: P1-C3-A6 at 5.5 cm/s, the first bottle could not be grasped at any state, and
+    each of the other two bottles' 50 usable grasps then hit it at every state). Their candidates are
+    rated again, with every check of the plan, against the objects actually left.
+    """
+    objects = [entry.object, *neighbours]
+    hand = hand_boxes(gripper)
+    q_ref = np.asarray(q_ref_rad, dtype=float).reshape(6)
+    rating = _rate(
+        0, objects, range(len(objects)), hand, gripper, kinematics, q_ref, config, belt, {}, {}, timer
+    )
+    return _entry(rating, entry.object, entry.rank, entry.offset_m, config)

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import logging
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 
 import numpy as np
 from numpy.typing import NDArray
@@ -82,6 +82,23 @@ class WorldGraspActions:
         T[:3, 3] -= back * T[:3, 2]
         return T
 
+    def pregrasp_candidates(self, T_world_grasp: NDArray[np.float64]) -> Iterator[NDArray[np.float64]]:
+        """The pregrasps to wait at for this grasp, the preferred first (here only the planner's)."""
+        yield self.pregrasp_of(T_world_grasp)
+
+    def pregrasp_ik(
+        self, T_world_grasp: NDArray[np.float64], q_grasp_rad: NDArray[np.float64]
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64]] | None:
+        """The first of :meth:`pregrasp_candidates` in reach on the grasp's own IK branch, with its
+        joint solution: within ``max_approach_turn_rad`` (every joint) of ``q_grasp_rad``, so the
+        straight approach stays on one branch. None where no candidate is."""
+        limit = self.cfg.execution.max_approach_turn_rad
+        for T_pre in self.pregrasp_candidates(T_world_grasp):
+            q_pre = self.kin.ik_nearest(T_pre, q_grasp_rad)
+            if q_pre is not None and float(np.max(np.abs(q_pre - q_grasp_rad))) <= limit:
+                return T_pre, q_pre
+        return None
+
     def pre_close_width(self, width_m: float) -> float:
         """The opening before closing: the grasp width plus the planner's clearance on each side."""
         return self.world.gripper.spec.clamp_width(width_m + 2.0 * self.cfg.static.pre_close_clearance_m)
@@ -89,11 +106,10 @@ class WorldGraspActions:
     def move_to_pregrasp(
         self, T_world_grasp: NDArray[np.float64], q_grasp_rad: NDArray[np.float64], width_m: float
     ) -> float:
-        T_pre = self.pregrasp_of(T_world_grasp)
-        q_pre = self.kin.ik_nearest(T_pre, q_grasp_rad)
-        if q_pre is None:
-            raise UnreachableError("pregrasp out of reach")
-        traj = plan_point_to_point(self.world.arm.joint_positions(), q_pre, self.world.arm.limits)
+        found = self.pregrasp_ik(T_world_grasp, q_grasp_rad)
+        if found is None:
+            raise UnreachableError("pregrasp out of reach on the grasp's IK branch")
+        traj = plan_point_to_point(self.world.arm.joint_positions(), found[1], self.world.arm.limits)
         # The hand pre-shapes to the grasp's opening while the arm moves.
         self.world.gripper.open(self.pre_close_width(width_m), blocking=False)
         self.world.arm.move(traj, "motion:to_pregrasp")

@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import dataclasses
 import logging
+from collections.abc import Iterator
 from typing import Any
 
 import numpy as np
@@ -103,14 +104,29 @@ class ClosedLoopActions(WorldGraspActions):
         need = (top + self.cfg.closed_loop.hover_clearance_m - lowest_at_grasp) / -a_z
         return float(min(max(d, need), self.cfg.closed_loop.max_backoff_m))
 
-    def pregrasp_of(self, T_world_grasp: FloatArray) -> FloatArray:
-        """The pose to wait at: backed off along the approach (:meth:`backoff_m`) and upstream by the
-        belt's travel during the approach, so the descent runs with the object: straight down its
-        approach axis in the object's frame, not onto it from the side."""
+    def pregrasp_of(self, T_world_grasp: FloatArray, backoff_m: float | None = None) -> FloatArray:
+        """The pose to wait at: backed off along the approach (:meth:`backoff_m`, unless given) and
+        upstream by the belt's travel during the approach, so the descent runs with the object:
+        straight down its approach axis in the object's frame, not onto it from the side."""
         T = np.array(T_world_grasp, dtype=float)
-        T[:3, 3] -= self.backoff_m(T_world_grasp) * T[:3, 2]
+        back = self.backoff_m(T_world_grasp) if backoff_m is None else backoff_m
+        T[:3, 3] -= back * T[:3, 2]
         T[0, 3] -= self.speed_m_s * self.cfg.dynamic.approach_s
         return T
+
+    def pregrasp_candidates(self, T_world_grasp: FloatArray) -> Iterator[FloatArray]:
+        """The full back-off first, then shorter ones down to the planner's.
+
+        A steep grasp whose back-off clears the clutter's top reaches far out along a tilted approach,
+        and there the pregrasp can be out of reach while the grasp is not (measured: P1-C3-A6 at
+        5.5 cm/s, each of the first bottle's 23 grasps, tilted 68° from the vertical, wanted the
+        0.2 m cap and had no IK solution on its branch; the bottle was never a target). A shorter wait
+        lets the passing clutter nearer the fingers, which the route's check of the wait covers."""
+        full = self.backoff_m(T_world_grasp)
+        shortest = self.cfg.static.pregrasp_distance_m
+        steps = max(1, int(np.ceil((full - shortest) / self.cfg.closed_loop.backoff_step_m)))
+        for back in np.linspace(full, shortest, steps + 1) if full > shortest else (full,):
+            yield self.pregrasp_of(T_world_grasp, float(back))
 
     # -- the move to a pregrasp ------------------------------------------------------------------------
     def path_is_clear(
@@ -121,10 +137,10 @@ class ClosedLoopActions(WorldGraspActions):
         the approach, keeps clear of every object (the belt brings them on). The first clear route
         is kept for :meth:`move_to_pregrasp`."""
         self._route = None
-        T_pre = self.pregrasp_of(T_world_grasp)
-        q_pre = self.kin.ik_nearest(T_pre, q_grasp_rad)
-        if q_pre is None:
+        found = self.pregrasp_ik(T_world_grasp, q_grasp_rad)
+        if found is None:
             return False
+        T_pre, q_pre = found
         w = self.world
         now = w.clock.now_s()
         approach_starts = t_close_s - self.cfg.dynamic.approach_s
@@ -522,7 +538,7 @@ class ClosedLoopActions(WorldGraspActions):
         entry["rejected"] = reason
         self.log["checks"].append(entry)
         log.info("%s: grasp rejected at the pregrasp (%s)", self.name, reason)
-        return GraspDecision(None, 0.0, reason)
+        return GraspDecision(None, 0.0, reason, along_jaw=reason == "wider_than_the_stroke")
 
     def _depth_frames(self, duration_s: float) -> Any:
         cam = self.world.camera

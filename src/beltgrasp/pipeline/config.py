@@ -104,6 +104,9 @@ class ClosedLoopConfig:
         hover_clearance_m: a hand waiting above the clutter keeps its fingertips this far above
             the clutter's top (the objects pass under it).
         max_backoff_m: the longest back-off along the approach a waiting hand takes.
+        backoff_step_m: where the full back-off's pregrasp is out of reach on the grasp's IK branch,
+            shorter ones are tried, at most this much shorter each, down to the planner's
+            ``pregrasp_distance_m``.
         max_correction_m: a correction of the grasp's position beyond this (x-y) rejects it: the
             object is not where it was planned for and the grasp is planned again (within it, the
             corrected grasp is checked against what is seen, neighbours included).
@@ -158,6 +161,7 @@ class ClosedLoopConfig:
     reacquire_max_m: float = 0.07
     hover_clearance_m: float = 0.03
     max_backoff_m: float = 0.2
+    backoff_step_m: float = 0.05
     max_correction_m: float = 0.05
     max_correction_rad: float = 0.35
     max_centring_m: float = 0.02
@@ -184,6 +188,8 @@ class ClosedLoopConfig:
     def __post_init__(self) -> None:
         if self.observe_fps_hz <= 0.0 or self.max_frames < 1 or self.max_retries < 0:
             raise ValueError("observe_fps_hz must be > 0, max_frames >= 1 and max_retries >= 0")
+        if self.backoff_step_m <= 0.0:
+            raise ValueError(f"backoff_step_m must be > 0 (got {self.backoff_step_m})")
         if self.belt_change_tolerance_m < 0.0 or not 0.0 <= self.belt_change_min_fraction < (
             self.belt_change_max_fraction
         ):

@@ -23,6 +23,7 @@ from beltgrasp.grasping.dynamic_planner import (
 )
 from beltgrasp.grasping.feasibility import check_grasps_at
 from beltgrasp.grasping.observation import LocalObservation
+from beltgrasp.grasping.static_planner import replan_object
 from beltgrasp.grasping.static_types import PlannedObject, PlanningObject, StaticPlan
 from beltgrasp.interfaces import Clock, World
 from beltgrasp.matching.matcher import (
@@ -75,6 +76,7 @@ class CycleResult:
         error: why the cycle stopped early, if it did.
         static_local: the local observation pose static planning chose.
         detection_of: each planned object's index into ``observation.detections``.
+        passed_over: the objects Algorithm 1 did not make targets, in order: name and why.
     """
 
     observation: GlobalObservation | None = None
@@ -87,6 +89,7 @@ class CycleResult:
     error: str | None = None
     static_local: LocalObservation | None = None
     detection_of: dict[str, int] = field(default_factory=dict)
+    passed_over: list[dict[str, str]] = field(default_factory=list)
 
 
 def attempt_record(attempt: DynamicAttempt) -> dict[str, Any]:
@@ -129,8 +132,12 @@ def dynamic_grasping(
     config: PipelineConfig,
     on_grasped: GraspObserver | None = None,
     loop: TrackedClutter | None = None,
+    passed_over: list[dict[str, str]] | None = None,
 ) -> list[dict[str, Any]]:
     """Step 5: Algorithm 1 for the first ``targets`` objects of the sequence, with pick and place.
+
+    Objects not made targets (no usable grasp, or none feasible at any future state) are appended to
+    ``passed_over`` (if given) with the reason.
 
     With ``loop`` (the closed-loop execution) each target's motion is its track, its actions look
     again from the pregrasp and check before closing, and a miss is tried again while the belt allows
@@ -147,14 +154,26 @@ def dynamic_grasping(
     if loop is not None:
         sequence = [e for e in sequence if e.name in loop.objects]
     records: list[dict[str, Any]] = []
-    remaining: list[PlannedObject] = list(sequence)
+    # Every object on the belt is a neighbour, those with no usable grasp too: the plan checked each
+    # object's grasps against them.
+    remaining: list[PlannedObject] = list(plan.sequence)
     retries = config.closed_loop.max_retries if loop is not None else 0
     skipped: list[str] = []
-    for entry in sequence:
+    passed = passed_over if passed_over is not None else []
+    for planned in sequence:
         if len(records) >= targets:
             break
         k = len(records)
+        entry = planned_against_the_belt(world, plan, planned, remaining, config)
+        remaining = [entry if e is planned else e for e in remaining]
         neighbours = [e.object for e in remaining if e is not entry]
+        if not len(entry.grasps):
+            log.info(
+                "%s: no usable grasp among the objects left on the belt; the next is the target", entry.name
+            )
+            skipped.append(entry.name)
+            passed.append({"object": entry.name, "reason": f"no usable grasp ({entry.reason})"})
+            continue
         # Later objects: t_2 delayed by the time spent on the earlier ones; the first one starts from
         # the measured t_2. The paper propagates the clutter with the speed, the loop with the track.
         t_2 = motion.t_2_s if k == 0 else world.clock.now_s()
@@ -180,11 +199,7 @@ def dynamic_grasping(
             feasible = chk.feasible.copy()
             # The pregrasp must be reachable on the grasp's own IK branch (the planner checks the grasp).
             for i in np.flatnonzero(feasible):
-                q_pre = kin.ik_nearest(a.pregrasp_of(chk.grasps.T_frame_grasp[i]), chk.q_rad[i])
-                if (
-                    q_pre is None
-                    or np.max(np.abs(q_pre - chk.q_rad[i])) > config.execution.max_approach_turn_rad
-                ):
+                if a.pregrasp_ik(chk.grasps.T_frame_grasp[i], chk.q_rad[i]) is None:
                     feasible[i] = False
             return FeasibleGrasps(chk.grasps, feasible, chk.q_rad)
 
@@ -198,6 +213,7 @@ def dynamic_grasping(
                 "%s: no grasp is feasible at any future state; the next object is the target", entry.name
             )
             skipped.append(entry.name)
+            passed.append({"object": entry.name, "reason": "no grasp feasible at any future state"})
             continue
         earlier: list[dict[str, Any]] = []
         excluded: set[int] = set()
@@ -279,6 +295,39 @@ def dynamic_grasping(
         # later targets' checks keep it as a neighbour (measured, P1-C3-A6: dropped from them, the
         # next target's grasp became "feasible" through it and ended in a collision).
     return records
+
+
+def planned_against_the_belt(
+    world: World,
+    plan: StaticPlan,
+    entry: PlannedObject,
+    remaining: list[PlannedObject],
+    config: PipelineConfig,
+) -> PlannedObject:
+    """``entry``, or where an object ranked before it is still on the belt (never grasped), ``entry``
+    planned again against the objects left (:func:`~beltgrasp.grasping.static_planner.replan_object`).
+    """
+    if not any(e.rank < entry.rank for e in remaining if e is not entry):
+        return entry
+    with world.clock.compute("static_planning:replan"):
+        again = replan_object(
+            entry,
+            [e.object for e in remaining if e is not entry],
+            kinematics_for(world),
+            world.gripper.spec,
+            config.static,
+            plan.q_ref_rad,
+            belt=world.cell.belt,
+            timer=world.clock.measure,
+        )
+    log.info(
+        "%s: planned again with %s still on the belt: %d usable grasps (were %d)",
+        entry.name,
+        ", ".join(e.name for e in remaining if e is not entry and e.rank < entry.rank),
+        len(again.grasps),
+        len(entry.grasps),
+    )
+    return again
 
 
 def feasible_somewhere(
@@ -443,7 +492,9 @@ def run_task_cycle(
                     lead_obs,
                     on_reregistered,
                 )
-        result.attempts = dynamic_grasping(world, result.plan, motion, targets, cfg, on_grasped, loop)
+        result.attempts = dynamic_grasping(
+            world, result.plan, motion, targets, cfg, on_grasped, loop, result.passed_over
+        )
     except (BeltgraspError, InputDataError) as exc:
         log.warning("task cycle stopped: %s", exc)
         result.error = f"{type(exc).__name__}: {exc}"
