@@ -34,6 +34,12 @@ class TallClutter:
     def clutter_top_z_m(self, t_s: float) -> float:
         return 0.30
 
+    def object_points_at(self, name: str, t_s: float) -> np.ndarray:
+        """The target, a 12 cm (across the belt) box whose near face is at y = 0.44, moving along x."""
+        g = np.arange(0.0, 1.0 + 1e-9, 0.1)
+        X, Y, Z = np.meshgrid(0.1 * g - 0.05 + SPEED_M_S * t_s, 0.44 + 0.12 * g, 0.15 * g)
+        return np.c_[X.ravel(), Y.ravel(), Z.ravel()]
+
 
 @pytest.fixture(scope="module")
 def actions() -> Iterator[ClosedLoopActions]:
@@ -95,3 +101,28 @@ def test_a_shorter_back_off_where_the_full_one_is_out_of_reach(actions: ClosedLo
 def test_none_where_even_the_planners_back_off_is_out_of_reach(actions: ClosedLoopActions) -> None:
     T, q = _grasp(actions, 0.54)
     assert actions.pregrasp_ik(T, q) is None
+
+
+def test_a_side_grasps_hand_waits_out_of_the_targets_lane_when_asked(actions: ClosedLoopActions) -> None:
+    import dataclasses
+
+    # From the base's side across the belt (+y), level, the TCP 4 cm into the box at mid-height.
+    R_side = np.column_stack([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]])
+    T = make_transform(R_side, [0.0, 0.48, 0.075])
+    cfg = PipelineConfig()
+    assert actions.backoff_m(T) == pytest.approx(cfg.static.pregrasp_distance_m)  # off by default
+    on = dataclasses.replace(cfg, closed_loop=dataclasses.replace(cfg.closed_loop, side_clear_of_target=True))
+    actions.cfg = on
+    try:
+        back = actions.backoff_m(T)
+        tip_y = 0.48 + actions.world.gripper.spec.fingertip_z_m - back
+        # The fingertips wait hover_clearance_m short of the near face (y = 0.44).
+        assert tip_y == pytest.approx(0.44 - on.closed_loop.hover_clearance_m, abs=1e-9)
+        assert back > cfg.static.pregrasp_distance_m
+        # Along the belt (the target rides into or away from it) the planner's back-off stays.
+        R_along = np.column_stack([[0.0, 1.0, 0.0], [0.0, 0.0, -1.0], [-1.0, 0.0, 0.0]])
+        assert actions.backoff_m(make_transform(R_along, [0.0, 0.5, 0.075])) == pytest.approx(
+            cfg.static.pregrasp_distance_m
+        )
+    finally:
+        actions.cfg = cfg

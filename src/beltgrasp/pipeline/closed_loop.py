@@ -97,11 +97,31 @@ class ClosedLoopActions(WorldGraspActions):
         d = self.cfg.static.pregrasp_distance_m
         a_z = float(T_world_grasp[2, 2])
         if a_z > FROM_ABOVE_APPROACH_Z:
-            return d
+            return self._side_backoff_m(T_world_grasp) if self.cfg.closed_loop.side_clear_of_target else d
         spec = self.world.gripper.spec
         lowest_at_grasp = float(T_world_grasp[2, 3]) + a_z * spec.fingertip_z_m
         top = self.loop.clutter_top_z_m(self.world.clock.now_s())
         need = (top + self.cfg.closed_loop.hover_clearance_m - lowest_at_grasp) / -a_z
+        return float(min(max(d, need), self.cfg.closed_loop.max_backoff_m))
+
+    def _side_backoff_m(self, T_world_grasp: FloatArray) -> float:
+        """A side grasp's back-off that keeps the waiting fingertips ``hover_clearance_m`` out of the
+        target's lane: the belt moves the target along x only, so across the belt (the approach with
+        its x part taken out) the target's near face stays where it is, and the hand waiting beside
+        the lane is not run into (measured: P3-C1-A4 at 5.5 cm/s, the first box's side grasps at the
+        planner's 8 cm were blocked at state after state, the fingers on the target 1-10 s before the
+        approach). An approach mostly along the belt keeps the planner's back-off."""
+        d = self.cfg.static.pregrasp_distance_m
+        a = T_world_grasp[:3, 2]
+        across = np.array([0.0, a[1], a[2]])
+        share = float(np.linalg.norm(across))
+        if share < 0.5:
+            return d
+        across /= share
+        points = self.loop.object_points_at(self.name, self.world.clock.now_s())
+        near_face = float(np.min((points - T_world_grasp[:3, 3]) @ across))
+        tip = self.world.gripper.spec.fingertip_z_m
+        need = tip - (near_face - self.cfg.closed_loop.hover_clearance_m) / share
         return float(min(max(d, need), self.cfg.closed_loop.max_backoff_m))
 
     def pregrasp_of(self, T_world_grasp: FloatArray, backoff_m: float | None = None) -> FloatArray:

@@ -104,6 +104,9 @@ class ClosedLoopConfig:
         hover_clearance_m: a hand waiting above the clutter keeps its fingertips this far above
             the clutter's top (the objects pass under it).
         max_backoff_m: the longest back-off along the approach a waiting hand takes.
+        side_clear_of_target: a side grasp's hand waits with its fingertips ``hover_clearance_m``
+            out of the target's lane across the belt (backed off further than the planner's
+            ``pregrasp_distance_m`` where that is needed, up to ``max_backoff_m``).
         backoff_step_m: where the full back-off's pregrasp is out of reach on the grasp's IK branch,
             shorter ones are tried, at most this much shorter each, down to the planner's
             ``pregrasp_distance_m``.
@@ -162,6 +165,7 @@ class ClosedLoopConfig:
     hover_clearance_m: float = 0.03
     max_backoff_m: float = 0.2
     backoff_step_m: float = 0.05
+    side_clear_of_target: bool = False
     max_correction_m: float = 0.05
     max_correction_rad: float = 0.35
     max_centring_m: float = 0.02
