@@ -68,6 +68,8 @@ class ScriptedRobot:
         motion_times_s: list[float],
         reject: int = 0,
         blocked_x_m: tuple[float, ...] = (),
+        reject_as: str = "jaw_off_target",
+        along_jaw: bool = False,
     ) -> None:
         self.clock = clock
         self.motion_times_s = list(motion_times_s)
@@ -75,6 +77,7 @@ class ScriptedRobot:
         self.grasped_at_s: float | None = None
         self.approach_started_s: float | None = None
         self.reject = reject  # the first ``reject`` grasps seen at the pregrasp are rejected
+        self.reject_as, self.along_jaw = reject_as, along_jaw  # ... for this reason
         self.blocked_x_m = blocked_x_m  # grasps (by x) whose pregrasp move would hit the clutter
         self.waited: list[float] = []
         self.gave_way = 0
@@ -96,7 +99,7 @@ class ScriptedRobot:
         self.waited.append(wait_s)
         if self.reject > 0:
             self.reject -= 1
-            return GraspDecision(None, width_m, "jaw_off_target")
+            return GraspDecision(None, width_m, self.reject_as, along_jaw=self.along_jaw)
         return GraspDecision(T_world_grasp, width_m)
 
     def move_to_pregrasp(self, T_world_grasp: np.ndarray, q_grasp_rad: np.ndarray, width_m: float) -> float:
@@ -255,26 +258,17 @@ def test_a_grasp_rejected_at_the_pregrasp_is_not_executed_and_the_next_state_is_
     assert len(robot.waited) == 2
 
 
-class TooWideRobot(ScriptedRobot):
+def _too_wide_robot(clock: ScriptedClock) -> ScriptedRobot:
     """Rejects its first grasp as the object being wider along the jaw than the stroke; checks its
     moves (as the closed loop does), so a far grasp may be taken next."""
-
-    checks_motions = True
-
-    def wait_for_object(
-        self, wait_s: float, T_world_grasp: np.ndarray, width_m: float, t_close_s: float
-    ) -> GraspDecision:
-        self.clock.wait(wait_s, "wait_for_object")
-        self.waited.append(wait_s)
-        if self.reject > 0:
-            self.reject -= 1
-            return GraspDecision(None, width_m, "wider_than_the_stroke", along_jaw=True)
-        return GraspDecision(T_world_grasp, width_m)
+    robot = ScriptedRobot(clock, [0.3], reject=1, reject_as="wider_than_the_stroke", along_jaw=True)
+    robot.checks_motions = True
+    return robot
 
 
 def test_a_grasp_too_wide_along_its_jaw_takes_out_every_grasp_closing_along_that_axis() -> None:
     clock = ScriptedClock(t0_s=10.0, planning_s=0.05)
-    robot = TooWideRobot(clock, [0.3], reject=1)
+    robot = _too_wide_robot(clock)
     motion = ClutterMotion(t_2_s=10.0, p_2_x_m=-0.4, speed_m_s=0.055, lead_p0_x_m=0.05)
     grasps = _grasps(5)
     # Jaws: 0 and 1 along +y, 2 along -y (the same axis), 3 at 15° from y, 4 along x. 0 is the nearest.
@@ -291,7 +285,7 @@ def test_a_grasp_too_wide_along_its_jaw_takes_out_every_grasp_closing_along_that
     assert attempt.grasp_index == 4  # the only one not closing across the too-wide extent
     # At 10°, the grasp at 15° would stay.
     narrow = DynamicPlannerConfig(same_jaw_axis_deg=10.0)
-    robot = TooWideRobot(ScriptedClock(t0_s=10.0, planning_s=0.05), [0.3], reject=1)
+    robot = _too_wide_robot(ScriptedClock(t0_s=10.0, planning_s=0.05))
     again = grasp_moving_object("obj", motion, lambda _o, _q: grasps, robot, robot.clock, narrow)
     assert again.grasped and again.grasp_index == 3
 

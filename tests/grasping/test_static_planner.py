@@ -50,17 +50,6 @@ def box_cloud(
     return np.vstack(pts) + np.array([center_xy[0], center_xy[1], 0.0])
 
 
-def stack(sets: list[GraspSet]) -> GraspSet:
-    return GraspSet(
-        np.concatenate([g.T_frame_grasp for g in sets]),
-        np.concatenate([g.width_m for g in sets]),
-        np.concatenate([g.contacts for g in sets]),
-        np.concatenate([g.normals for g in sets]),
-        np.concatenate([g.quality for g in sets]),
-        "world",
-    )
-
-
 def grasp(
     center: tuple[float, float, float],
     approach: tuple[float, float, float],
@@ -106,7 +95,7 @@ def obj(
     size: tuple[float, float, float] = SIZE,
     cloud: np.ndarray | None = None,
 ) -> PlanningObject:
-    g = grasps if grasps is not None else stack([topdown(xy, size=size)])
+    g = grasps if grasps is not None else GraspSet.concatenated([topdown(xy, size=size)])
     return PlanningObject(name, box_cloud(xy, size) if cloud is None else cloud, g, S_c, S_f)
 
 
@@ -216,7 +205,7 @@ def test_classify_stability() -> None:
 
 def test_priority_follows_eq1() -> None:
     # 4 stable grasps (jaw 0-20° off the face normal) and 3 unstable ones (40-60°).
-    g = stack(
+    g = GraspSet.concatenated(
         [topdown((X0, 0.5), math.radians(a), quality=0.5 + a / 200) for a in (0, 5, 15, 20, 40, 50, 60)]
     )
     objects = [obj("a", (X0, 0.5), grasps=g, S_c=0.9, S_f=0.7)]
@@ -235,7 +224,7 @@ def test_priority_follows_eq1() -> None:
 def test_the_window_T_is_counted_on_the_timer_given() -> None:
     # A timer that jumps 4 s per reading: the window (5 s) closes after the first chunk of grasps, so
     # the rest are "not checked in the time window", whatever the wall clock says.
-    g = stack([topdown((X0, 0.5), math.radians(a)) for a in range(0, 60, 2)])
+    g = GraspSet.concatenated([topdown((X0, 0.5), math.radians(a)) for a in range(0, 60, 2)])
     objects = [obj("a", (X0, 0.5), grasps=g)]
     cfg = StaticPlannerConfig(time_window_s=5.0, settle_into_object=False, chunk=8)
     readings = iter(np.arange(0.0, 1000.0, 4.0))
@@ -248,7 +237,7 @@ def test_the_window_T_is_counted_on_the_timer_given() -> None:
 def test_sequence_by_priority_and_removal_unblocks_a_neighbour() -> None:
     # a: two grasps, jaw along y. b, 8 cm downstream: one grasp with the jaw along x, whose upstream
     # finger cuts a; once a is planned (grasped first) it no longer blocks b.
-    ga = stack([topdown((X0, 0.5)), topdown((X0, 0.5), math.radians(10))])
+    ga = GraspSet.concatenated([topdown((X0, 0.5)), topdown((X0, 0.5), math.radians(10))])
     gb = topdown((X0 + 0.08, 0.5), yaw_rad=math.pi / 2)
     a = obj("a", (X0, 0.5), grasps=ga, S_c=0.9, S_f=0.8)
     b = obj("b", (X0 + 0.08, 0.5), grasps=gb, S_c=0.95, S_f=0.9)
@@ -270,8 +259,8 @@ def test_an_object_planned_again_with_an_earlier_one_still_on_the_belt_keeps_onl
 ):
     # As above, and b has a second grasp, its jaw along y, clear of a. Planned after a (a assumed
     # grasped), b keeps both; planned again with a left on the belt, only the one clear of a.
-    ga = stack([topdown((X0, 0.5)), topdown((X0, 0.5), math.radians(10))])
-    gb = stack([topdown((X0 + 0.08, 0.5), yaw_rad=math.pi / 2), topdown((X0 + 0.08, 0.5))])
+    ga = GraspSet.concatenated([topdown((X0, 0.5)), topdown((X0, 0.5), math.radians(10))])
+    gb = GraspSet.concatenated([topdown((X0 + 0.08, 0.5), yaw_rad=math.pi / 2), topdown((X0 + 0.08, 0.5))])
     a = obj("a", (X0, 0.5), grasps=ga, S_c=0.9, S_f=0.8)
     b = obj("b", (X0 + 0.08, 0.5), grasps=gb, S_c=0.95, S_f=0.9)
     plan = plan_static([b, a], KIN, config=HAND_BUILT, cell=CELL)
@@ -321,7 +310,7 @@ def test_unseen_contacts_are_potential_and_only_a_fallback() -> None:
     cloud = full[(full[:, 2] > SIZE[2] - 1e-6) | (full[:, 0] <= X0 + 1e-9)]
     seen = topdown((X0, 0.5), dx=-0.02, quality=0.5)
     unseen = topdown((X0, 0.5), dx=+0.02, quality=0.9)
-    a = obj("a", (X0, 0.5), grasps=stack([unseen, seen]), cloud=cloud)
+    a = obj("a", (X0, 0.5), grasps=GraspSet.concatenated([unseen, seen]), cloud=cloud)
     e = plan_static([a], KIN, config=HAND_BUILT, cell=CELL).sequence[0]
     assert (e.G_p, e.G_u, e.n_stable, e.n_potential) == (2, 0, 1, 1)
     assert e.labels == ("stable",)

@@ -50,17 +50,6 @@ def _topdown(x: float, y: float, yaw_rad: float) -> GraspSet:
     return GraspSet(T[None], np.array([2 * half]), contacts, np.array([[jaw, -jaw]]), np.ones(1), "world")
 
 
-def _stack(sets: list[GraspSet]) -> GraspSet:
-    return GraspSet(
-        np.concatenate([g.T_frame_grasp for g in sets]),
-        np.concatenate([g.width_m for g in sets]),
-        np.concatenate([g.contacts for g in sets]),
-        np.concatenate([g.normals for g in sets]),
-        np.concatenate([g.quality for g in sets]),
-        "world",
-    )
-
-
 @pytest.fixture(scope="module")
 def world() -> Iterator[Any]:
     from beltgrasp.experiments.episode import episode_world
@@ -76,12 +65,16 @@ def test_a_later_object_is_planned_again_against_an_earlier_one_left_on_the_belt
     # a is planned first (more grasps). b, 8 cm downstream, has one grasp whose jaw along x cuts a,
     # and one along y clear of it: planned after a (a assumed gone), b keeps both.
     a = PlanningObject(
-        "a", _box_points(X0, 0.5), _stack([_topdown(X0, 0.5, 0.0), _topdown(X0, 0.5, 0.17)]), 0.9, 0.8
+        "a",
+        _box_points(X0, 0.5),
+        GraspSet.concatenated([_topdown(X0, 0.5, 0.0), _topdown(X0, 0.5, 0.17)]),
+        0.9,
+        0.8,
     )
     b = PlanningObject(
         "b",
         _box_points(X0 + 0.08, 0.5),
-        _stack([_topdown(X0 + 0.08, 0.5, math.pi / 2), _topdown(X0 + 0.08, 0.5, 0.0)]),
+        GraspSet.concatenated([_topdown(X0 + 0.08, 0.5, math.pi / 2), _topdown(X0 + 0.08, 0.5, 0.0)]),
         0.95,
         0.9,
     )

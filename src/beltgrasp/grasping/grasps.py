@@ -8,6 +8,7 @@ and feasibility checks are vectorised.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -55,6 +56,26 @@ class GraspSet:
         """A set with no grasps."""
         return GraspSet(
             np.zeros((0, 4, 4)), np.zeros(0), np.zeros((0, 2, 3)), np.zeros((0, 2, 3)), np.zeros(0), frame
+        )
+
+    @staticmethod
+    def concatenated(sets: Sequence[GraspSet]) -> GraspSet:
+        """The grasps of ``sets`` in turn, as one set (all in the first one's frame).
+
+        Raises:
+            ValueError: no sets, or sets in different frames.
+        """
+        if not sets:
+            raise ValueError("concatenated needs at least one grasp set")
+        if len({g.frame for g in sets}) > 1:
+            raise ValueError(f"grasp sets in different frames: {sorted({g.frame for g in sets})}")
+        return GraspSet(
+            np.concatenate([g.T_frame_grasp for g in sets]),
+            np.concatenate([g.width_m for g in sets]),
+            np.concatenate([g.contacts for g in sets]),
+            np.concatenate([g.normals for g in sets]),
+            np.concatenate([g.quality for g in sets]),
+            sets[0].frame,
         )
 
     def transformed(self, T_new_frame: ArrayLike, frame: str) -> GraspSet:
