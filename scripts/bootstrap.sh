@@ -78,7 +78,8 @@ case "$mode" in
       --cov=beltgrasp.experiments.judge --cov-report=json:.coverage.json --cov-report=)
     # pytest exits 5 when it collected no test: that is a failure here, not a pass.
     set +e
-    .venv/bin/python -m pytest -m "not slow" "${cov[@]}" "$@"
+    # The slowest tests are listed, so a CI that grows past its 20 minutes says where.
+    .venv/bin/python -m pytest -m "not slow" --durations=15 "${cov[@]}" "$@"
     rc=$?
     set -e
     if [ "$rc" -eq 5 ]; then
