@@ -18,6 +18,8 @@ from beltgrasp.experiments.metrics import (
     format_rate,
     latest_records,
     load_records,
+    not_performed_cause,
+    not_performed_causes,
     paper_rate,
     stage_times,
     table1_rows,
@@ -172,6 +174,60 @@ def test_failure_counts_per_speed() -> None:
     f = failure_counts(RECORDS)
     assert f[5.5] == {"success": 4, "collision": 1, "no_feasible_grasp_before_belt_end": 1}
     assert f[11.0] == {"slipped": 1, "success": 1}
+
+
+def _state(
+    feasible: int, rejected: str | None = None, blocked: int = 0, moved: bool = True
+) -> dict[str, Any]:
+    """One of Algorithm 1's future states as the attempt record lists it (``tries``)."""
+    return {
+        "feasible": feasible,
+        "rejected": rejected,
+        "blocked": blocked,
+        "t_m_s": 0.4 if moved else 0.0,
+        "accepted": False,
+    }
+
+
+NO_GRASP = "no_feasible_grasp_before_belt_end"
+
+
+def test_why_a_target_was_not_performed() -> None:
+    executed = {"outcome": "missed", "performed": True, "tries": [_state(3)]}
+    assert not_performed_cause(executed) is None
+    passed = {
+        "outcome": NO_GRASP,
+        "performed": False,
+        "tries": [],
+        "reason": "passed over: can1: no grasp feasible at any future state; can2: no usable grasp (x)",
+    }
+    assert not_performed_cause(passed) == "passed over: no state feasible"
+    passed["reason"] = "passed over: can2: no usable grasp (no feasible grasp: belt_collision 3)"
+    assert not_performed_cause(passed) == "passed over: no usable grasp"
+    assert not_performed_cause({"outcome": NO_GRASP, "performed": False, "reason": None}) == "not reached"
+    assert not_performed_cause({"outcome": "cycle_error", "performed": False}) == "cycle_error"
+    # The commonest end over the states with a feasible grasp; the many states after the clutter
+    # left the reach (none feasible) do not count.
+    states = [_state(5, blocked=5, moved=False)] * 3 + [_state(4, "jaw_off_target")] * 2 + [_state(0)] * 30
+    assert not_performed_cause({"outcome": NO_GRASP, "performed": False, "tries": states}) == (
+        "every route blocked"
+    )
+    states = [_state(2, "sweep_hits_neighbour")] * 2 + [_state(2)] + [_state(0)] * 30
+    assert not_performed_cause({"outcome": NO_GRASP, "performed": False, "tries": states}) == (
+        "rejected at the pregrasp: sweep_hits_neighbour"
+    )
+    late = {"outcome": NO_GRASP, "performed": False, "tries": [_state(2)] * 4}
+    assert not_performed_cause(late) == "too late for the state"
+    none = {"outcome": NO_GRASP, "performed": False, "tries": [_state(0)] * 4}
+    assert not_performed_cause(none) == "no feasible grasp at any state"
+
+
+def test_not_performed_causes_per_speed_leave_crashed_episodes_to_the_failure_counts() -> None:
+    r = rec("P1-C1-A2", 5.5, 2, ["collision", NO_GRASP])
+    r["attempts"][1]["reason"] = "passed over: can1: no grasp feasible at any future state"
+    causes = not_performed_causes([r, crashed("P1-C1-A3", 5.5, 2), rec("P1-C1-A1", 11.0, 1, ["success"])])
+    assert causes[5.5] == {"passed over: no state feasible": 1}
+    assert causes[11.0] == {}
 
 
 def test_stage_times_median_counts_missing_stage_as_zero() -> None:

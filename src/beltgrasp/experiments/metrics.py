@@ -356,6 +356,58 @@ def failure_counts(records: Iterable[dict[str, Any]]) -> dict[float, Counter[str
     return out
 
 
+def not_performed_cause(attempt: dict[str, Any]) -> str | None:
+    """Why a targeted object got no executed grasp, from its record; None when one was executed.
+
+    A target the plan ran out for is "passed over" (every object left had no usable grasp, or none
+    feasible at any future state). Otherwise the commonest end of Algorithm 1's future states: a
+    grasp rejected at the pregrasp (by the check's reason), every route to a pregrasp blocked, or the
+    move too late for the state's time condition, over the states that had a feasible grasp ("no
+    feasible grasp at any state" when none had).
+    """
+    if attempt.get("performed", True):
+        return None
+    outcome = str(attempt.get("outcome") or "unknown")
+    tries = attempt.get("tries") or []
+    if not tries:
+        if outcome != "no_feasible_grasp_before_belt_end":
+            return outcome
+        reason = str(attempt.get("reason") or "")
+        if not reason.startswith("passed over"):
+            return "not reached"
+        if "no grasp feasible at any future state" in reason:
+            return "passed over: no state feasible"
+        return "passed over: no usable grasp"
+    # The states after the clutter has left the reach (none feasible) would outnumber the rest.
+    live = [t for t in tries if t.get("feasible")]
+    if not live:
+        return "no feasible grasp at any state"
+    ends: Counter[str] = Counter()
+    for t in live:
+        if t.get("rejected"):
+            ends[f"rejected at the pregrasp: {t['rejected']}"] += 1
+        elif t.get("blocked") and not t.get("t_m_s"):
+            ends["every route blocked"] += 1
+        elif not t.get("accepted"):
+            ends["too late for the state"] += 1
+    return ends.most_common(1)[0][0] if ends else outcome
+
+
+def not_performed_causes(records: Iterable[dict[str, Any]]) -> dict[float, Counter[str]]:
+    """Per speed, the targets with no executed grasp by :func:`not_performed_cause` (crashed
+    episodes left out: :func:`failure_counts` counts them)."""
+    out: dict[float, Counter[str]] = {}
+    for r in records:
+        c = out.setdefault(speed_key(r["speed_cm_s"]), Counter())
+        if r.get("crashed"):
+            continue
+        for a in r.get("attempts") or []:
+            cause = not_performed_cause(a)
+            if cause is not None:
+                c[cause] += 1
+    return out
+
+
 @dataclass(frozen=True)
 class StageTime:
     """World seconds charged to one stage, over the episodes of a group.

@@ -14,6 +14,7 @@ import html
 import json
 import logging
 import statistics
+from collections import Counter
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -35,6 +36,7 @@ from beltgrasp.experiments.metrics import (
     format_rate,
     latest_records,
     load_records,
+    not_performed_causes,
     objects_of,
     paper_rate,
     speed_label,
@@ -383,10 +385,14 @@ def _outcome_groups(records: Sequence[dict[str, Any]]) -> list[tuple[str, list[d
     return out
 
 
-def _failures_markdown(failures: dict[float, Any]) -> str:
-    classes = sorted({k for c in failures.values() for k in c}, key=lambda k: (k != "success", k))
+def _failures_markdown(failures: dict[float, Any], what: str = "Outcome", by_count: bool = False) -> str:
+    """Counts per class and speed; success first, then by name (or by the total, most first)."""
+    total = Counter({k: 0 for c in failures.values() for k in c})
+    for c in failures.values():
+        total.update(c)
+    classes = sorted(total, key=lambda k: (k != "success", -total[k] if by_count else 0, k))
     speeds = sorted(failures)
-    out = ["| Outcome | " + " | ".join(f"{speed_label(s)} cm/s" for s in speeds) + " |"]
+    out = [f"| {what} | " + " | ".join(f"{speed_label(s)} cm/s" for s in speeds) + " |"]
     out.append("|" + "|".join([":--"] + [":-:"] * len(speeds)) + "|")
     for k in classes:
         out.append(f"| {k} | " + " | ".join(str(failures[s].get(k, 0)) for s in speeds) + " |")
@@ -491,6 +497,14 @@ def render_markdown(
     parts += ["## Attempt outcomes", ""]
     for title, mine in _outcome_groups(records):
         parts += [f"### {title}", "", _failures_markdown(failure_counts(mine)), ""]
+        causes = not_performed_causes(mine)
+        if any(causes.values()):
+            parts += [
+                NOT_PERFORMED_NOTE,
+                "",
+                _failures_markdown(causes, "Not performed: why", by_count=True),
+                "",
+            ]
     parts += ["## World seconds per stage and episode", "", _stages_markdown(stage_times(records)), ""]
     if soak is not None:
         parts += ["## Faults", "", SOAK_NOTE, "", soak_markdown(soak), ""]
@@ -559,6 +573,12 @@ _CSS = (
 )
 
 
+NOT_PERFORMED_NOTE = (
+    "The targets with no executed grasp, by why (ER's shortfall): passed over when every object left "
+    "had no usable grasp or none feasible at any future state; otherwise the commonest end of "
+    "Algorithm 1's future states for the target."
+)
+
 SOAK_NOTE = (
     "A soak: each episode had one fault injected (beltgrasp.experiments.faults). Per fault: its "
     "episodes, what came of their attempts, and what was injected."
@@ -610,6 +630,10 @@ def render_html(
     for title, mine in _outcome_groups(records):
         body.append(f"<h3>{html.escape(title)}</h3>")
         body.append(_md_table_to_html(_failures_markdown(failure_counts(mine))))
+        causes = not_performed_causes(mine)
+        if any(causes.values()):
+            body.append(f"<p>{html.escape(NOT_PERFORMED_NOTE)}</p>")
+            body.append(_md_table_to_html(_failures_markdown(causes, "Not performed: why", by_count=True)))
     body.append(f'<img alt="failure classes" src="{_data_uri(images["failures"], "image/png")}">')
     body.append("<h2>World seconds per stage</h2>")
     body.append(f'<img alt="stage times" src="{_data_uri(images["stage_times"], "image/png")}">')
