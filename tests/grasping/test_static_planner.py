@@ -292,6 +292,21 @@ def test_an_object_planned_again_with_an_earlier_one_still_on_the_belt_keeps_onl
     assert len(only.grasps) == 0 and only.reason is not None and "neighbour_collision 1" in only.reason
 
 
+def test_planned_again_with_the_checks_of_the_future_states_not_the_collision_area() -> None:
+    # a's grasp from above has its pregrasp in the red area of a tall neighbour upstream: the plan
+    # rejects it. Planned again against the same neighbour it is kept, as every future state's check
+    # (check_grasps_at) keeps it: the collision area orders the sequence at p_0 only.
+    a = obj("a", (X0, 0.5))
+    tall = obj("tall", (X0 - 0.12, 0.5), size=(0.06, 0.05, 0.30), grasps=GraspSet.empty("world"))
+    plan = plan_static([a, tall], KIN, config=HAND_BUILT, cell=CELL)
+    ea, et = entry(plan, "a"), entry(plan, "tall")
+    assert ea.rejected["pregrasp_in_collision_area"] == 1 and len(ea.grasps) == 0
+    again = replan_object(ea, [et.object], KIN, ROBOTIQ_2F140, HAND_BUILT, plan.q_ref_rad, belt=CELL.belt)
+    assert len(again.grasps) == 1 and again.rejected["pregrasp_in_collision_area"] == 0
+    chk = check_grasps_at(again, np.zeros(3), KIN, plan.q_ref_rad, neighbours=[et.object], belt=CELL.belt)
+    assert chk.feasible.all()
+
+
 def test_check_grasps_at_translates_and_rechecks_ik() -> None:
     plan = plan_static([obj("a", (X0, 0.5))], KIN, config=HAND_BUILT, cell=CELL)
     e = plan.sequence[0]

@@ -6,6 +6,7 @@ The twin's arm and the real kinematics; the tracks are a stand-in that gives the
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Iterator
 from typing import Any
 
@@ -22,13 +23,18 @@ APPROACH = np.array([0.0, -0.93, -0.37]) / np.linalg.norm([0.0, -0.93, -0.37])
 R_TILTED = np.column_stack([[1.0, 0.0, 0.0], np.cross(APPROACH, [1.0, 0.0, 0.0]), APPROACH])
 
 
+FALLBACK = PipelineConfig(
+    closed_loop=dataclasses.replace(PipelineConfig().closed_loop, backoff_fallback=True)
+)
+
+
 class TallClutter:
     """Stands in for the tracks (``TrackedClutter``): only the clutter's top, 30 cm up, which asks a
-    grasp at 9 cm for the longest back-off."""
+    grasp at 9 cm for the longest back-off. The back-off's fallback is on."""
 
     def __init__(self, world: Any) -> None:
         self.world = world
-        self.config = PipelineConfig()
+        self.config = FALLBACK
         self.speed_m_s = SPEED_M_S
 
     def clutter_top_z_m(self, t_s: float) -> float:
@@ -64,6 +70,17 @@ def _backoff_of(T_grasp: np.ndarray, T_pre: np.ndarray) -> float:
     d = T_grasp[:3, 3] - T_pre[:3, 3]
     d[0] -= SPEED_M_S * PipelineConfig().dynamic.approach_s
     return float(d @ T_grasp[:3, 2])
+
+
+def test_without_the_fallback_only_the_full_back_off(actions: ClosedLoopActions) -> None:
+    T, q = _grasp(actions, 0.44)
+    actions.cfg = PipelineConfig()
+    try:
+        (only,) = list(actions.pregrasp_candidates(T))
+        assert _backoff_of(T, only) == pytest.approx(actions.backoff_m(T), abs=1e-9)
+        assert actions.pregrasp_ik(T, q) is None  # the full back-off is out of reach there
+    finally:
+        actions.cfg = FALLBACK
 
 
 def test_the_full_back_off_where_it_is_in_reach(actions: ClosedLoopActions) -> None:
@@ -109,7 +126,7 @@ def test_a_side_grasps_hand_waits_out_of_the_targets_lane_when_asked(actions: Cl
     # From the base's side across the belt (+y), level, the TCP 4 cm into the box at mid-height.
     R_side = np.column_stack([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]])
     T = make_transform(R_side, [0.0, 0.48, 0.075])
-    cfg = PipelineConfig()
+    cfg = FALLBACK
     assert actions.backoff_m(T) == pytest.approx(cfg.static.pregrasp_distance_m)  # off by default
     on = dataclasses.replace(cfg, closed_loop=dataclasses.replace(cfg.closed_loop, side_clear_of_target=True))
     actions.cfg = on

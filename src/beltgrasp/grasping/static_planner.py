@@ -93,11 +93,15 @@ def _rate(
     ik_cache: dict[int, tuple[FloatArray, int]],
     trees: dict[int, cKDTree],
     timer: Callable[[], float],
+    check_areas: bool = True,
 ) -> _Rating:
     t0 = timer()
     target = objects[i]
     scene = scene_for(target, [objects[j] for j in remaining if j != i], cfg, belt)
     assert scene.areas is not None
+    # The areas always order the checks (outside the overlap area first); without check_areas the
+    # pregrasp is not tested against the collision area, as at Algorithm 1's future states.
+    checked = scene if check_areas else replace(scene, areas=None)
     g = target.grasps_world
     n = len(g)
     outside = ~scene.areas.in_overlap_area(g.centers) if n else np.zeros(0, dtype=bool)
@@ -109,7 +113,7 @@ def _rate(
         if timer() - t0 > cfg.time_window_s:
             break
         idx = order[s : s + cfg.chunk]
-        chk = check_prepared(g.subset(idx), scene, hand, gripper, kinematics, q_ref, cfg, ik_cache, idx)
+        chk = check_prepared(g.subset(idx), checked, hand, gripper, kinematics, q_ref, cfg, ik_cache, idx)
         feasible[idx] = chk.feasible
         q[idx] = chk.q_rad
         reason[idx] = chk.reason
@@ -316,12 +320,27 @@ def replan_object(
     there (no grasp of it could be executed), the later objects' usable grasps were chosen through
     it (measured: P1-C3-A6 at 5.5 cm/s, the first bottle could not be grasped at any state, and
     each of the other two bottles' 50 usable grasps then hit it at every state). Their candidates are
-    rated again, with every check of the plan, against the objects actually left.
+    rated again against the objects actually left, with the checks Algorithm 1 makes at each future
+    state (:func:`~beltgrasp.grasping.feasibility.check_grasps_at`): not the collision area, which
+    orders the sequence at ``p_0`` (measured: with it, P1-C5-A1's two fruits left by a first one
+    never grasped kept 0 usable grasps of 14 and 22, 72 and 32 of their candidates rejected by it).
     """
     objects = [entry.object, *neighbours]
     hand = hand_boxes(gripper)
     q_ref = np.asarray(q_ref_rad, dtype=float).reshape(6)
     rating = _rate(
-        0, objects, range(len(objects)), hand, gripper, kinematics, q_ref, config, belt, {}, {}, timer
+        0,
+        objects,
+        range(len(objects)),
+        hand,
+        gripper,
+        kinematics,
+        q_ref,
+        config,
+        belt,
+        {},
+        {},
+        timer,
+        check_areas=False,
     )
     return _entry(rating, entry.object, entry.rank, entry.offset_m, config)

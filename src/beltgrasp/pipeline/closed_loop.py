@@ -141,8 +141,16 @@ class ClosedLoopActions(WorldGraspActions):
         and there the pregrasp can be out of reach while the grasp is not (measured: P1-C3-A6 at
         5.5 cm/s, each of the first bottle's 23 grasps, tilted 68° from the vertical, wanted the
         0.2 m cap and had no IK solution on its branch; the bottle was never a target). A shorter wait
-        lets the passing clutter nearer the fingers, which the route's check of the wait covers."""
+        lets the passing clutter nearer the fingers, which the route's check of the wait covers.
+
+        Off by default (``closed_loop.backoff_fallback``): in P2-C1-A3 at 5.5 cm/s it made 18 grasps
+        of the first bottle feasible at the first state where none had been; the move there came too
+        late for the state, and from that lower wait every later route ran into the bottle (at three
+        states before, the hand went at the seventh and placed it)."""
         full = self.backoff_m(T_world_grasp)
+        if not self.cfg.closed_loop.backoff_fallback:
+            yield self.pregrasp_of(T_world_grasp, full)
+            return
         shortest = self.cfg.static.pregrasp_distance_m
         steps = max(1, int(np.ceil((full - shortest) / self.cfg.closed_loop.backoff_step_m)))
         for back in np.linspace(full, shortest, steps + 1) if full > shortest else (full,):

@@ -107,9 +107,11 @@ class ClosedLoopConfig:
         side_clear_of_target: a side grasp's hand waits with its fingertips ``hover_clearance_m``
             out of the target's lane across the belt (backed off further than the planner's
             ``pregrasp_distance_m`` where that is needed, up to ``max_backoff_m``).
-        backoff_step_m: where the full back-off's pregrasp is out of reach on the grasp's IK branch,
-            shorter ones are tried, at most this much shorter each, down to the planner's
-            ``pregrasp_distance_m``.
+        backoff_fallback: where the full back-off's pregrasp is out of reach on the grasp's IK
+            branch, shorter ones are tried, at most ``backoff_step_m`` shorter each, down to the
+            planner's ``pregrasp_distance_m`` (off by default: ``ClosedLoopActions.pregrasp_candidates``
+            gives the episode it lost).
+        backoff_step_m: see ``backoff_fallback``.
         max_correction_m: a correction of the grasp's position beyond this (x-y) rejects it: the
             object is not where it was planned for and the grasp is planned again (within it, the
             corrected grasp is checked against what is seen, neighbours included).
@@ -164,6 +166,7 @@ class ClosedLoopConfig:
     reacquire_max_m: float = 0.07
     hover_clearance_m: float = 0.03
     max_backoff_m: float = 0.2
+    backoff_fallback: bool = False
     backoff_step_m: float = 0.05
     side_clear_of_target: bool = False
     max_correction_m: float = 0.05
