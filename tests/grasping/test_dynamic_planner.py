@@ -80,6 +80,7 @@ class ScriptedRobot:
         self.reject_as, self.along_jaw = reject_as, along_jaw  # ... for this reason
         self.blocked_x_m = blocked_x_m  # grasps (by x) whose pregrasp move would hit the clutter
         self.waited: list[float] = []
+        self.knows_arrival = False
         self.gave_way = 0
 
     def joint_positions(self) -> np.ndarray:
@@ -91,6 +92,11 @@ class ScriptedRobot:
         self, T_world_grasp: np.ndarray, q_grasp_rad: np.ndarray, width_m: float, t_close_s: float
     ) -> bool:
         return not any(abs(T_world_grasp[0, 3] - x) < 1e-9 for x in self.blocked_x_m)
+
+    def arrival_s(self, T_world_grasp: np.ndarray) -> float | None:
+        if self.knows_arrival:  # the next scripted motion, from now
+            return self.clock.t + self.motion_times_s[0]
+        return None
 
     def wait_for_object(
         self, wait_s: float, T_world_grasp: np.ndarray, width_m: float, t_close_s: float
@@ -159,6 +165,28 @@ def test_time_condition_missed_goes_on_to_later_states() -> None:
     assert [s.t_c_s for s in a.tries] == pytest.approx([1.3, 1.6, 1.9])
     assert a.n == 5 and a.wait_s == pytest.approx(0.6)
     assert robot.grasped_at_s == pytest.approx(3.0)
+
+
+@pytest.mark.parametrize("before_moving", [True, False])
+def test_a_state_the_move_would_arrive_too_late_for_is_passed_over_without_moving(
+    before_moving: bool,
+) -> None:
+    clock = ScriptedClock(t0_s=0.0, planning_s=0.1)
+    robot = ScriptedRobot(clock, [1.2, 0.2])
+    robot.knows_arrival = True  # as the closed loop's checked route does
+    motion = ClutterMotion(0.0, 0.0, 0.1, 0.0)
+    cfg = DynamicPlannerConfig(time_before_moving=before_moving)
+    a = grasp_moving_object("o1", motion, lambda o, q: _grasps(2), robot, clock, cfg)
+    if before_moving:
+        # n=3: it would arrive at 1.3, 1.8 >= 1: it stays. n=4: from 0.2 it arrives at 1.4, 1.9 < 2.
+        assert [(s.accepted, s.rejected, s.t_m_s) for s in a.tries] == [
+            (False, "too_late_to_move", 0.0),
+            (True, None, pytest.approx(1.2)),
+        ]
+        assert a.n == 4 and a.t_m_s == pytest.approx(1.2)
+    else:
+        # The paper's loop: it moves for n=3 (1.2 s), misses it, and is taken at n=5.
+        assert [s.accepted for s in a.tries] == [False, False, True] and a.n == 5
 
 
 @pytest.mark.parametrize("skip", [True, False])

@@ -384,7 +384,9 @@ def not_performed_cause(attempt: dict[str, Any]) -> str | None:
         return "no feasible grasp at any state"
     ends: Counter[str] = Counter()
     for t in live:
-        if t.get("rejected"):
+        if t.get("rejected") == "too_late_to_move":
+            ends["too late for the state"] += 1
+        elif t.get("rejected"):
             ends[f"rejected at the pregrasp: {t['rejected']}"] += 1
         elif t.get("blocked") and not t.get("t_m_s"):
             ends["every route blocked"] += 1

@@ -61,6 +61,13 @@ class DynamicPlannerConfig:
             the first state was 0.4 s in the past when Algorithm 1 began, and its try cost a
             planning and a move to a pregrasp for nothing. False tries every state, as the paper's
             loop reads.
+        time_before_moving: where the robot knows before it moves when it would arrive at the
+            pregrasp (:meth:`GraspActions.arrival_s`, the closed loop's checked route), a state whose
+            time condition that arrival would miss is passed over without moving; the paper's loop
+            moves, then tests the condition with the measured ``t_m``. Measured: of the 43 targets
+            of the full sweep at e59b25f that ended with every route to a pregrasp blocked, 20 had
+            first moved to a pregrasp too late for its state, and stood beside the clutter there
+            while it came on.
         same_jaw_axis_deg: a grasp rejected because the object is wider along its jaw than the
             stroke (``GraspDecision.along_jaw``) takes out every grasp of the object whose jaw lies
             within this angle of its own: they close across the same extent (measured: 10 attempts
@@ -76,6 +83,7 @@ class DynamicPlannerConfig:
     max_blocked_per_state: int = 5
     requeue_blocked: bool = False
     skip_missed_states: bool = True
+    time_before_moving: bool = True
     same_jaw_axis_deg: float = 20.0
 
     def __post_init__(self) -> None:
@@ -193,6 +201,11 @@ class GraspActions(Protocol):
         and the wait there until the approach that closes at ``t_close_s``, keep clear of the clutter."""
         ...
 
+    def arrival_s(self, T_world_grasp: NDArray[np.float64]) -> float | None:
+        """When (world time) the move to this grasp's pregrasp that :meth:`path_is_clear` just found
+        would arrive there, or None where that is not known before moving (the paper's execution)."""
+        ...
+
     def wait_for_object(
         self, wait_s: float, T_world_grasp: NDArray[np.float64], width_m: float, t_close_s: float
     ) -> GraspDecision:
@@ -218,6 +231,10 @@ class GraspActions(Protocol):
         """A state ended without a grasp: move out of the clutter's way if the arm stands in it
         (the paper's execution stays where it is)."""
         ...
+
+
+TOO_LATE = "too_late_to_move"
+"""``StateTry.rejected`` of a state passed over before moving (``time_before_moving``)."""
 
 
 @dataclass
@@ -413,6 +430,19 @@ def _algorithm_1(
         t_m = 0.0
         accepted = False
         rejected: str | None = None
+        arrival = robot.arrival_s(check.grasps.T_frame_grasp[best]) if best is not None else None
+        if (
+            cfg.time_before_moving
+            and arrival is not None
+            and arrival - motion.t_2_s + cfg.approach_s >= (n - 2) * cfg.dt_s
+        ):
+            # It would arrive too late for this state: stay, and plan the next one from here.
+            attempt.tries.append(
+                StateTry(
+                    n, t_n, int(feasible.sum()), t_p, 0.0, arrival - motion.t_2_s, False, TOO_LATE, blocked
+                )
+            )
+            continue
         if best is not None:
             t_m = robot.move_to_pregrasp(
                 check.grasps.T_frame_grasp[best], check.q_rad[best], float(check.grasps.width_m[best])

@@ -54,6 +54,10 @@ class WorldGraspActions:
         """The paper's execution does not check the joint move to a pregrasp."""
         return True
 
+    def arrival_s(self, T_world_grasp: NDArray[np.float64]) -> float | None:
+        """The paper's execution measures its motion time once it has moved."""
+        return None
+
     def wait_for_object(
         self, wait_s: float, T_world_grasp: NDArray[np.float64], width_m: float, t_close_s: float
     ) -> GraspDecision:

@@ -205,6 +205,13 @@ class ClosedLoopActions(WorldGraspActions):
         log.debug("%s: every route to a pregrasp is blocked (%s)", self.name, "; ".join(hits))
         return False
 
+    def arrival_s(self, T_world_grasp: FloatArray) -> float | None:
+        """When the route :meth:`path_is_clear` kept for this grasp reaches its pregrasp."""
+        if self._route is None or not np.allclose(self._route[0], T_world_grasp):
+            return None
+        route = self._route[1]
+        return route.depart_s + route.motion_s
+
     def move_to_pregrasp(self, T_world_grasp: FloatArray, q_grasp_rad: FloatArray, width_m: float) -> float:
         """Take the route :meth:`path_is_clear` found for this grasp: stand until it leaves, then its
         legs. Returns the time in motion (the stand is a wait, not motion)."""
