@@ -94,3 +94,20 @@ def test_a_later_object_is_planned_again_against_an_earlier_one_left_on_the_belt
     assert again.rejected["neighbour_collision"] == 1
     # The planning is charged to the world's clock.
     assert world.clock.totals_s()["static_planning:replan"] > before
+
+
+def test_objects_the_plan_found_no_usable_grasp_for_are_passed_over_with_the_reason(world: Any) -> None:
+    from beltgrasp.grasping.dynamic_planner import ClutterMotion
+    from beltgrasp.pipeline.cycle import dynamic_grasping
+
+    a = PlanningObject("a", _box_points(X0, 0.5), _topdown(X0, 0.5, 0.0), 0.9, 0.8)
+    bare = PlanningObject("bare", _box_points(X0 + 0.2, 0.5), GraspSet.empty("world"), 0.9, 0.8)
+    config = PipelineConfig(static=StaticPlannerConfig(settle_into_object=False))
+    plan = plan_static([a, bare], kinematics_for(world), world.gripper.spec, config.static, cell=world.cell)
+    passed: list[dict[str, str]] = []
+    # No target asked: nothing moves, and the object with no usable grasp is listed.
+    motion = ClutterMotion(t_2_s=world.clock.now_s(), p_2_x_m=-0.5, speed_m_s=0.055, lead_p0_x_m=0.0)
+    assert dynamic_grasping(world, plan, motion, 0, config, passed_over=passed) == []
+    assert passed == [
+        {"object": "bare", "reason": "no usable grasp (no grasps were transferred to the object)"}
+    ]

@@ -160,6 +160,12 @@ def dynamic_grasping(
     retries = config.closed_loop.max_retries if loop is not None else 0
     skipped: list[str] = []
     passed = passed_over if passed_over is not None else []
+    # Never targets: the plan found no usable grasp for them at p_0.
+    passed += [
+        {"object": e.name, "reason": f"no usable grasp ({e.reason})"}
+        for e in plan.sequence
+        if not len(e.grasps)
+    ]
     for planned in sequence:
         if len(records) >= targets:
             break
