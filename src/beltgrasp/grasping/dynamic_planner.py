@@ -67,7 +67,12 @@ class DynamicPlannerConfig:
             moves, then tests the condition with the measured ``t_m``. Measured: of the 43 targets
             of the full sweep at e59b25f that ended with every route to a pregrasp blocked, 20 had
             first moved to a pregrasp too late for its state, and stood beside the clutter there
-            while it came on.
+            while it came on. Off by default: the move that came too late also brings the hand
+            near the next state's pregrasp, which it then reaches in time (P3-C3-A2 at 5.5 cm/s:
+            moved for n = 3, taken at n = 4 with a 0.47 s move; with the setting it stayed, needed
+            0.77 s for n = 4 and took n = 5), and on 60 episodes (P1-P3 x C1-C5 x A1-A4 at
+            5.5 cm/s) the change set with it on performed 87 of 120 targets with 75 successes,
+            where the base in the same run performed 92 with 84.
         same_jaw_axis_deg: a grasp rejected because the object is wider along its jaw than the
             stroke (``GraspDecision.along_jaw``) takes out every grasp of the object whose jaw lies
             within this angle of its own: they close across the same extent (measured: 10 attempts
@@ -83,7 +88,7 @@ class DynamicPlannerConfig:
     max_blocked_per_state: int = 5
     requeue_blocked: bool = False
     skip_missed_states: bool = True
-    time_before_moving: bool = True
+    time_before_moving: bool = False
     same_jaw_axis_deg: float = 20.0
 
     def __post_init__(self) -> None:
