@@ -69,18 +69,24 @@ def test_a_journal_cut_after_each_segment_is_dropped_and_its_episode_run_again(
     assert (tmp_path / EPISODES_FILE).read_bytes().splitlines() == lines
 
 
-def test_a_soak_of_20_real_episodes_with_every_fault(tmp_path: Path) -> None:
+@pytest.mark.parametrize(
+    "episodes",
+    # Each of the 10 episode faults once in CI (the longest test there: 20 took 777 s of a 39-minute
+    # CI beside sweeps); twice with -m slow.
+    [10, pytest.param(20, marks=pytest.mark.slow)],
+)
+def test_a_soak_of_real_episodes_with_every_fault(tmp_path: Path, episodes: int) -> None:
     config = SoakConfig(
-        episodes=20,
+        episodes=episodes,
         faults=FAULTS,
         workers=2,
-        segment=10,
+        segment=episodes // 2,
         config_overrides={"clock": {"time_measure": "process"}, "episode": {"record_video": False}},
     )
     summary = run_soak(tmp_path, config, progress=False).summary
     journal = summary["journal"]
     assert summary["crashed"] == 0, summary
-    assert journal["records"] == 20 and journal["missing"] == 0 and journal["duplicated"] == 0
+    assert journal["records"] == episodes and journal["missing"] == 0 and journal["duplicated"] == 0
     assert journal["cuts"] >= 1
     faults = summary["faults"]
     assert set(faults) == set(EPISODE_FAULTS)
