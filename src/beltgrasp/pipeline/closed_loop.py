@@ -138,9 +138,10 @@ class ClosedLoopActions(WorldGraspActions):
         """The full back-off first, then shorter ones down to the planner's.
 
         A steep grasp whose back-off clears the clutter's top reaches far out along a tilted approach,
-        and there the pregrasp can be out of reach while the grasp is not (measured: P1-C3-A6 at
-        5.5 cm/s, each of the first bottle's 23 grasps, tilted 68° from the vertical, wanted the
-        0.2 m cap and had no IK solution on its branch; the bottle was never a target). A shorter wait
+        and there the pregrasp can be out of reach while the grasp is not (P1-C3-A6 at 5.5 cm/s: the
+        first bottle's 23 grasps, tilted 68° from the vertical, wanted the 0.2 m cap and had no IK
+        solution there; their pregrasps at the planner's 8 cm were out of reach too, so the fallback
+        did not save that bottle). A shorter wait
         lets the passing clutter nearer the fingers, which the route's check of the wait covers.
 
         Off by default (``closed_loop.backoff_fallback``): in P2-C1-A3 at 5.5 cm/s it made 18 grasps
