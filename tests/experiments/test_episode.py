@@ -214,3 +214,21 @@ def test_an_episode_charges_no_per_model_preparation_to_its_clock(monkeypatch: p
     assert ep["database_prep"] is None
     on_the_clock = {part for part, _, _ in control.on_the_clock()}
     assert {"model", "features", "view_extents", "ray_scene", "grasps"} <= on_the_clock
+
+
+def test_a_box_out_of_reach_loses_each_object_but_not_the_episode(database: ObjectDatabase) -> None:
+    # The drop pose out of reach (measured in a sweep, P2-C2-A4) ended the cycle, its executed grasp and
+    # the next target lost. Here no drop pose is in reach at all: a box 1.4 m from the base, beyond the
+    # UR5e's 0.85 m. Each grasp is performed, its object let go where the arm stands, and the second
+    # target is still tried.
+    far = FROZEN.with_overrides({"cell": {"box": {"center_y_m": -1.4}}, "episode": {"record_video": False}})
+    ep = run_episode("P1-C1-A1", 5.5, database, None, None, 0, far)
+    assert ep["error"] is None
+    assert ep["targets"] == 2 and ep["successes"] == 0
+    objects = [a["object"] for a in ep["attempts"]]
+    assert None not in objects and len(set(objects)) == 2
+    for a in ep["attempts"]:
+        if a["grasped"]:
+            assert a["performed"] and "no drop pose" in a["transit_error"]
+            assert a["outcome"] != "success"
+    assert ep["performed"] >= 1

@@ -182,14 +182,18 @@ def lift_and_place(
     try:
         world.arm.move(rise_path(kin, world.arm.joint_positions(), rise_m, lift_s), "motion:lift")
     except UnreachableError as exc:
-        raise TaskCycleError(f"the held object cannot be lifted out of the clutter: {exc}") from exc
+        # Measured (P2-C5-A1): a hand low at the edge of the reach, the straight way up ending 3.5 cm
+        # above the belt. The ways out of a collision lift the object too.
+        log.warning("the held object cannot go straight up (%s); lifting it the way a retreat goes", exc)
+        try:
+            _back_up(world, config, rise_m, lift_s, "motion:lift")
+        except TaskCycleError as why:
+            raise TaskCycleError(f"the held object cannot be lifted out of the clutter: {why}") from exc
     times["lifted_s"] = world.clock.now_s()
     if on_lifted is not None:
         on_lifted()
-    drop_x, drop_y = drop_point(box, slot)
-    T_drop = make_transform(
-        np.diag([1.0, -1.0, -1.0]), [drop_x, drop_y, max(box.floor_z_m + ex.drop_height_m, clear_z)]
-    )
+    drop_z = max(box.floor_z_m + ex.drop_height_m, clear_z)
+    T_drop = make_transform(np.diag([1.0, -1.0, -1.0]), [*drop_point(box, slot), drop_z])
     limits = world.arm.limits.scaled(ex.carry_speed_fraction)
     # Swing over on the base joint alone, so the arm keeps the lifted pose's shape: a straight
     # joint-space move to the drop pose folds the elbow and the forearm can hit the held object
@@ -207,21 +211,31 @@ def lift_and_place(
     # out of the jaws (measured: a 9 cm can, the jaws forced open to 0.17 m).
     # Its IK solution is the one nearest the swung pose whose move keeps the links off the load;
     # failing that, the hand levelled, then the fixed drop orientation.
-    T_keep = kin.tcp_pose(world.arm.joint_positions())
-    T_keep[:3, 3] = T_drop[:3, 3]
     if load_points_tcp is None:
         load_points_tcp = box_load_points_tcp(world.gripper.width_m(), T[2, 3] - belt.top_z_m)
-    drop = choose_drop_move(
-        kin,
-        world.arm.joint_positions(),
-        [T_keep, levelled(T_keep), T_drop],
-        load_points_tcp,
-        limits,
-        config.static.link_radius_m,
-        ex.load_clearance_m,
-    )
+    # The slot's drop point first, then the box's other drop points (measured, P2-C2-A4: the slot's
+    # pose was out of reach from the swung arm).
+    slots = [slot] + [s for s in range(len(_DROP_SLOTS)) if s != slot % len(_DROP_SLOTS)]
+    drop = None
+    for s in slots:
+        T_drop = make_transform(np.diag([1.0, -1.0, -1.0]), [*drop_point(box, s), drop_z])
+        T_keep = kin.tcp_pose(world.arm.joint_positions())
+        T_keep[:3, 3] = T_drop[:3, 3]
+        drop = choose_drop_move(
+            kin,
+            world.arm.joint_positions(),
+            [T_keep, levelled(T_keep), T_drop],
+            load_points_tcp,
+            limits,
+            config.static.link_radius_m,
+            ex.load_clearance_m,
+        )
+        if drop is not None:
+            if s != slot:
+                log.warning("carry: drop point %d is out of reach; letting go over drop point %d", slot, s)
+            break
     if drop is None:
-        raise TaskCycleError("the drop pose above the box is out of reach")
+        raise TaskCycleError("no drop pose above the box is in reach of the carried arm")
     if carry is not None:
         carry.update(clearance_m=round(drop.clearance_m, 4), candidate=drop.rank, clear=drop.clear)
     world.arm.move(drop.trajectory, "motion:carry")
@@ -272,7 +286,9 @@ def recover_from_stop(world: World, config: PipelineConfig) -> None:
     world.gripper.open()
 
 
-def _retreat_in_joint_space(world: World, config: PipelineConfig, q: NDArray[np.float64], why: str) -> None:
+def _retreat_in_joint_space(
+    world: World, config: PipelineConfig, q: NDArray[np.float64], why: str, label: str = "motion:retreat"
+) -> None:
     """The last way out, where no straight line leaves (a stretched arm over the box, its reach ending
     a few centimetres up): a joint move, slow, to a pose up to ``retreat_m`` higher and drawn in
     towards the base, the nearest IK solution of the first that has one.
@@ -299,7 +315,7 @@ def _retreat_in_joint_space(world: World, config: PipelineConfig, q: NDArray[np.
                 1e3 * rise,
                 1e3 * draw_in,
             )
-            world.arm.move(plan_point_to_point(q, q_c, world.arm.limits.scaled(0.5)), "motion:retreat")
+            world.arm.move(plan_point_to_point(q, q_c, world.arm.limits.scaled(0.5)), label)
             return
     raise TaskCycleError(f"the arm cannot back away from the collision: {why}")
 
@@ -308,17 +324,29 @@ def _retreat_in_joint_space(world: World, config: PipelineConfig, q: NDArray[np.
 _MAX_RETREAT_JOINT_RAD = 0.8
 
 
-def _back_up(world: World, config: PipelineConfig) -> None:
-    """Move the TCP straight up by the retreat height (drawn in towards the base where the arm's
-    reach ends, see :func:`.rise_path`); where the arm cannot start straight up (an IK branch ends a
-    few centimetres up, measured beside a wrist singularity), back out along the approach axis, the
-    way the hand came in, and rise from there as far as the arm allows."""
+def _back_up(
+    world: World,
+    config: PipelineConfig,
+    rise_m: float | None = None,
+    duration_s: float | None = None,
+    label: str = "motion:retreat",
+) -> None:
+    """Move the TCP straight up by ``rise_m`` (the retreat height by default; drawn in towards the
+    base where the arm's reach ends, see :func:`.rise_path`); where the arm cannot start straight up
+    (an IK branch ends a few centimetres up, measured beside a wrist singularity), back out along the
+    approach axis, the way the hand came in, and rise from there as far as the arm allows; failing
+    that, a joint move up and in (:func:`_retreat_in_joint_space`).
+
+    Raises:
+        TaskCycleError: none of those ways out is open.
+    """
     kin = kinematics_for(world)
     ex = config.execution
-    duration_s = ex.lift_s * ex.retreat_m / ex.lift_m
+    rise_m = ex.retreat_m if rise_m is None else rise_m
+    duration_s = ex.lift_s * rise_m / ex.lift_m if duration_s is None else duration_s
     q = world.arm.joint_positions()
     try:
-        world.arm.move(rise_path(kin, q, ex.retreat_m, duration_s), "motion:retreat")
+        world.arm.move(rise_path(kin, q, rise_m, duration_s), label)
         return
     except UnreachableError as exc:
         up_exc = exc
@@ -326,18 +354,17 @@ def _back_up(world: World, config: PipelineConfig) -> None:
     T_out = T.copy()
     T_out[:3, 3] -= ex.retreat_m * T[:3, 2]
     if T_out[2, 3] < T[2, 3] - 1e-3:
-        _retreat_in_joint_space(world, config, q, f"{up_exc}")
+        _retreat_in_joint_space(world, config, q, f"{up_exc}", label)
         return
     try:
-        world.arm.move(linear_path(kin, q, T_out, duration_s), "motion:retreat")
+        world.arm.move(linear_path(kin, q, T_out, duration_s), label)
     except UnreachableError as exc:
-        _retreat_in_joint_space(world, config, q, f"{up_exc}; nor back along the approach: {exc}")
+        _retreat_in_joint_space(world, config, q, f"{up_exc}; nor back along the approach: {exc}", label)
         return
     log.info("backed out along the approach (straight up was out of reach: %s)", up_exc)
     try:
         world.arm.move(
-            rise_path(kin, world.arm.joint_positions(), ex.retreat_m, duration_s, min_straight_m=0.0),
-            "motion:retreat",
+            rise_path(kin, world.arm.joint_positions(), rise_m, duration_s, min_straight_m=0.0), label
         )
     except UnreachableError:
         log.info("no rise after backing out along the approach; the arm stays there")

@@ -133,8 +133,12 @@ def dynamic_grasping(
     on_grasped: GraspObserver | None = None,
     loop: TrackedClutter | None = None,
     passed_over: list[dict[str, str]] | None = None,
+    records: list[dict[str, Any]] | None = None,
 ) -> list[dict[str, Any]]:
     """Step 5: Algorithm 1 for the first ``targets`` objects of the sequence, with pick and place.
+
+    The attempts' records are appended to ``records`` (if given) as each ends, so a caller keeps
+    them when a later stage raises.
 
     Objects not made targets (no usable grasp, or none feasible at any future state) are appended to
     ``passed_over`` (if given) with the reason.
@@ -153,7 +157,7 @@ def dynamic_grasping(
     sequence = [e for e in plan.sequence if len(e.grasps) > 0]
     if loop is not None:
         sequence = [e for e in sequence if e.name in loop.objects]
-    records: list[dict[str, Any]] = []
+    records = records if records is not None else []
     # Every object on the belt is a neighbour, those with no usable grasp too: the plan checked each
     # object's grasps against them.
     remaining: list[PlannedObject] = list(plan.sequence)
@@ -230,8 +234,8 @@ def dynamic_grasping(
                 )
             except UnreachableError as exc:
                 attempt = DynamicAttempt(object=entry.name, t_2_s=m.t_2_s, reason=f"unreachable: {exc}")
-            if attempt.protective_stop is not None:
-                recover_from_stop(world, config)
+            # Where the arm cannot get clear, the cycle ends once the record is kept.
+            stuck = _recovered(world, config) if attempt.protective_stop is not None else None
             record = attempt_record(attempt)
             record["sequence_rank"] = k
             record["skipped_before"] = list(skipped)
@@ -244,6 +248,8 @@ def dynamic_grasping(
                 record["miss_detected"] = attempt.grasped and is_miss(world, attempt, config)
             if on_grasped is not None:
                 on_grasped(k, record, "closed")
+            if stuck is not None:
+                break
             if loop is None or not record.get("miss_detected") or try_no == retries:
                 break
             # Closed on nothing: back off to the pregrasp and try the target again from here.
@@ -257,7 +263,7 @@ def dynamic_grasping(
             except ArmStoppedError as exc:
                 log.warning("%s: %s while backing off; no second try", entry.name, exc)
                 record["protective_stop_backing_off"] = dict(exc.details)
-                recover_from_stop(world, config)
+                stuck = _recovered(world, config)
                 break
             if attempt.grasp_index is not None:
                 excluded.add(attempt.grasp_index)
@@ -267,7 +273,7 @@ def dynamic_grasping(
             m = loop.motion_for(entry.name, world.clock.now_s())
             actions = ClosedLoopActions(loop, entry.name)
         record["earlier_tries"] = earlier
-        if attempt.grasped:
+        if attempt.grasped and stuck is None:
             lifted = None if on_grasped is None else functools.partial(on_grasped, k, record, "lifted")
             record["phase_times"] = {}
             record["carry"] = {}
@@ -286,10 +292,20 @@ def dynamic_grasping(
                 # classifies what became of the object.
                 log.warning("%s: %s", entry.name, exc)
                 record["protective_stop_in_transit"] = dict(exc.details)
-                recover_from_stop(world, config)
+                stuck = _recovered(world, config)
+            except TaskCycleError as exc:
+                # No way up or to the box from here: the grasp was performed, the object goes where
+                # it falls, and the next target is still tried (measured, P2-C5-A1 and P2-C2-A4:
+                # the cycle ended, the executed grasp and the next target lost).
+                log.warning("%s: %s; letting go here", entry.name, exc)
+                record["transit_error"] = str(exc)
+                world.gripper.open()
+                stuck = _recovered(world, config)
             if on_grasped is not None:
                 on_grasped(k, record, "placed")
         records.append(record)
+        if stuck is not None:
+            raise stuck
         skipped = []
         touched = attempt.grasped or attempt.protective_stop is not None
         if touched or loop is None or not config.closed_loop.keep_untouched_targets:
@@ -301,6 +317,16 @@ def dynamic_grasping(
         # later targets' checks keep it as a neighbour (measured, P1-C3-A6: dropped from them, the
         # next target's grasp became "feasible" through it and ended in a collision).
     return records
+
+
+def _recovered(world: World, config: PipelineConfig) -> TaskCycleError | None:
+    """:func:`.recover_from_stop`; its error (the arm cannot get clear) returned, so the caller keeps
+    the attempt's record before the cycle ends."""
+    try:
+        recover_from_stop(world, config)
+    except TaskCycleError as exc:
+        return exc
+    return None
 
 
 def planned_against_the_belt(
@@ -498,8 +524,8 @@ def run_task_cycle(
                     lead_obs,
                     on_reregistered,
                 )
-        result.attempts = dynamic_grasping(
-            world, result.plan, motion, targets, cfg, on_grasped, loop, result.passed_over
+        dynamic_grasping(
+            world, result.plan, motion, targets, cfg, on_grasped, loop, result.passed_over, result.attempts
         )
     except (BeltgraspError, InputDataError) as exc:
         log.warning("task cycle stopped: %s", exc)
