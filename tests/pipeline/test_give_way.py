@@ -7,7 +7,6 @@ come from a stand-in for the tracks: a 12 cm box riding the belt towards the han
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Iterator
 from typing import Any
 
 import numpy as np
@@ -62,14 +61,8 @@ class RidingBox:
 
 
 @pytest.fixture(scope="module")
-def world() -> Iterator[Any]:
-    from beltgrasp.experiments.episode import episode_world
-    from beltgrasp.experiments.settings import Settings
-    from beltgrasp.objects import open_database
-
-    settings = Settings().with_overrides({"episode": {"record_video": False}})
-    with episode_world("P1-C1-A1", 5.5, open_database("builtin"), settings) as scene:
-        yield scene.world
+def world(twin_world: Any) -> Any:
+    return twin_world
 
 
 def _wait_beside_the_belt(world: Any) -> None:

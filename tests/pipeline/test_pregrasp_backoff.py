@@ -7,7 +7,6 @@ The twin's arm and the real kinematics; the tracks are a stand-in that gives the
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Iterator
 from typing import Any
 
 import numpy as np
@@ -48,14 +47,8 @@ class TallClutter:
 
 
 @pytest.fixture(scope="module")
-def actions() -> Iterator[ClosedLoopActions]:
-    from beltgrasp.experiments.episode import episode_world
-    from beltgrasp.experiments.settings import Settings
-    from beltgrasp.objects import open_database
-
-    settings = Settings().with_overrides({"episode": {"record_video": False}})
-    with episode_world("P1-C1-A1", 5.5, open_database("builtin"), settings) as scene:
-        yield ClosedLoopActions(TallClutter(scene.world), "target")  # type: ignore[arg-type]
+def actions(twin_world: Any) -> ClosedLoopActions:
+    return ClosedLoopActions(TallClutter(twin_world), "target")  # type: ignore[arg-type]
 
 
 def _grasp(actions: ClosedLoopActions, y_m: float) -> tuple[np.ndarray, np.ndarray]:

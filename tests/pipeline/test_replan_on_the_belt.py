@@ -8,7 +8,6 @@ hand-built boxes with top-down grasps.
 from __future__ import annotations
 
 import math
-from collections.abc import Iterator
 from typing import Any
 
 import numpy as np
@@ -51,14 +50,8 @@ def _topdown(x: float, y: float, yaw_rad: float) -> GraspSet:
 
 
 @pytest.fixture(scope="module")
-def world() -> Iterator[Any]:
-    from beltgrasp.experiments.episode import episode_world
-    from beltgrasp.experiments.settings import Settings
-    from beltgrasp.objects import open_database
-
-    settings = Settings().with_overrides({"episode": {"record_video": False}})
-    with episode_world("P1-C1-A1", 5.5, open_database("builtin"), settings) as scene:
-        yield scene.world
+def world(twin_world: Any) -> Any:
+    return twin_world
 
 
 def test_a_later_object_is_planned_again_against_an_earlier_one_left_on_the_belt(world: Any) -> None:
