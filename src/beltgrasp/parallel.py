@@ -32,3 +32,21 @@ def environment(env: Mapping[str, str]) -> Iterator[None]:
                 os.environ.pop(k, None)
             else:
                 os.environ[k] = v
+
+
+@contextlib.contextmanager
+def open3d_threads(n: int) -> Iterator[None]:
+    """Open3D's own thread pool held to ``n`` threads for the duration.
+
+    Open3D sizes its pool from the machine's cores, not from ``OMP_NUM_THREADS`` (measured here: 2
+    threads with ``OMP_NUM_THREADS=1``), and its RANSAC and ICP sum in thread order, so on more than
+    one thread a registration of the same cloud differs from run to run.
+    """
+    import open3d as o3d
+
+    before = o3d.utility.get_max_threads()
+    o3d.utility.set_max_threads(n)
+    try:
+        yield
+    finally:
+        o3d.utility.set_max_threads(before)

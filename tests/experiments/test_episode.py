@@ -22,9 +22,9 @@ from beltgrasp.objects.builtin import BuiltinDatabase
 from beltgrasp.objects.database import ObjectDatabase
 from beltgrasp.objects.model import ObjectModel
 
-# Exact replay holds on one Open3D thread (sweep workers run on one): more threads sum ICP residuals
-# in a different order each run, and a 1e-5 m difference in a pose changes a motion time.
-pytestmark = pytest.mark.usefixtures("one_open3d_thread")
+# Exact replay holds on one Open3D thread: more threads sum ICP residuals in a different order each
+# run, and a 1e-5 m difference in a pose changes a motion time. An episode holds Open3D to one thread
+# itself (``run_episode``), so the replay below is run on the machine's default pool.
 
 FROZEN = Settings().with_overrides({"clock": {"compute_time_scale": 0.0}})
 SCENARIO, SPEED = "P1-C1-A3", 11.0  # three cans at 11 cm/s: one target, about 6 s here

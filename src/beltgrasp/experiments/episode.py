@@ -47,6 +47,7 @@ from beltgrasp.experiments.truth_labels import TruthLabelledSegmenter
 from beltgrasp.matching.matcher import MatchResult
 from beltgrasp.objects.database import ObjectDatabase
 from beltgrasp.objects.scenarios import Scenario
+from beltgrasp.parallel import open3d_threads
 from beltgrasp.perception.geometric_segmenter import GeometricSegmenter
 from beltgrasp.perception.segmentation import ObjectTruth, Segmenter, SimSegmenter, SimSegmenterConfig
 from beltgrasp.pipeline import CycleResult, run_task_cycle
@@ -109,7 +110,8 @@ def episode_world(
     """The twin with the scenario at the belt's start and the belt running at ``speed_cm_s`` from t = 0.
 
     The database is prepared first (``settings.episode.prepare_database``), before the world and its
-    clock exist: the paper pre-loads its models, and the belt must not wait for them.
+    clock exist: the paper pre-loads its models, and the belt must not wait for them. While the world
+    exists, Open3D runs on one thread (:func:`~beltgrasp.parallel.open3d_threads`).
 
     Raises:
         InputDataError: an unknown scenario or a bad speed.
@@ -126,7 +128,10 @@ def episode_world(
     if settings.episode.prepare_database:
         preparation = prepare_database(database, settings.pipeline, gripper_preset(settings.cell.gripper))
     workcell = settings.with_overrides({"camera": {"seed": seed}}).workcell
-    with SimWorld(workcell, scenario.placed()) as world:
+    # One Open3D thread while the belt runs: an episode then replays exactly (measured, P1-C5-A3: on
+    # two threads the same frame registered the plum and the lemon differently in two runs), and the
+    # process-time clock, which sums every thread's CPU, charges what one core takes.
+    with open3d_threads(1), SimWorld(workcell, scenario.placed()) as world:
         scene = EpisodeScene(
             scenario,
             world,
