@@ -12,4 +12,3 @@ def test_open3d_is_held_to_one_thread_and_given_back() -> None:
     with open3d_threads(1):
         assert o3d.utility.get_max_threads() == 1
     assert o3d.utility.get_max_threads() == before
-

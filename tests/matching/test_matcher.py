@@ -8,9 +8,11 @@ import pytest
 from beltgrasp.geometry.se3 import make_transform, rot_z
 from beltgrasp.grasping.grasps import GraspSet
 from beltgrasp.grasping.transfer import transfer_grasps
-from beltgrasp.matching.matcher import MatchConfig, match_objects
+from beltgrasp.matching.matcher import MatchConfig, MatchResult, fallback_rank, match_objects, with_reference
 from beltgrasp.matching.prescreen_interface import NoPreScreener
+from beltgrasp.matching.registration_types import Registration
 from beltgrasp.objects import open_database
+from beltgrasp.objects.database import ObjectDatabase
 from beltgrasp.perception.segmentation import Detection
 
 
@@ -124,3 +126,57 @@ def test_larger_object_matched_to_a_smaller_model_scaled(db, render_frame) -> No
     fits = scaled_widths + 0.006 <= ROBOTIQ_2F140.stroke_m
     assert 0 < len(world) == int(fits.sum()) < len(grasps)  # the grasps across the can's height go
     assert np.allclose(world.width_m, scaled_widths[fits])
+
+
+def _registered(model_id: str, score: float, scale: float = 1.0) -> Registration:
+    return Registration(model_id, np.eye(4), score, 0.002, score, score, score, 0.0, "upright0", {}, scale)
+
+
+def _match(registrations: list[Registration], db: ObjectDatabase) -> MatchResult:
+    best = registrations[0]
+    return MatchResult(
+        category="can",
+        confidence=0.9,
+        instance_index=0,
+        candidates=tuple(r.model_id for r in registrations),
+        reference=best.model_id,
+        T_world_model=best.T_world_model,
+        fitness=best.fitness,
+        score=best.score,
+        inlier_rmse_m=best.inlier_rmse_m,
+        near_tie=False,
+        runner_up=registrations[1].model_id,
+        registrations=tuple(registrations),
+        n_points=500,
+        seconds={},
+        reference_category=db.category_of(best.model_id),
+    )
+
+
+def test_the_fallback_reference_is_the_next_within_the_margin(db) -> None:  # type: ignore[no-untyped-def]
+    regs = [
+        _registered("061_foam_brick", 0.84, 1.27),
+        _registered("016_pear", 0.80, 1.19),
+        _registered("005_tomato_soup_can", 0.78),
+        _registered("025_mug", 0.40),
+    ]
+    match = _match(regs, db)
+    config = MatchConfig(fallback_references=2, fallback_margin=0.1)
+    assert fallback_rank(match, config) == 1
+    second = with_reference(match, 1, db)
+    assert second.reference == "016_pear" and second.scale == 1.19 and second.score == 0.80
+    assert second.reference_category == "fruit" and second.category_fallback  # a can's reference
+    assert second.reference_rank == 1 and second.fallback_from == ("061_foam_brick",)
+    assert fallback_rank(second, config) == 2
+    third = with_reference(second, 2, db)
+    assert third.category_relation == "same" and not third.category_fallback and third.category_note is None
+    assert third.fallback_from == ("061_foam_brick", "016_pear")
+    assert fallback_rank(third, config) is None  # the mug ranks 0.44 below the best; two were allowed
+    assert fallback_rank(match, MatchConfig(fallback_references=0)) is None
+    # The ranking counts the rescaling penalty: the brick at x1.27 ranks at 0.816, the pear at x1.19 at
+    # 0.783, 0.034 lower, where their scores differ by 0.04.
+    assert fallback_rank(match, MatchConfig(fallback_margin=0.035)) == 1
+    assert fallback_rank(match, MatchConfig(fallback_margin=0.03)) is None
+    back = with_reference(third, 0, db)
+    assert back.reference == "061_foam_brick" and back.reference_rank == 0 and back.fallback_from == ()
+    assert back.to_json()["reference_rank"] == 0

@@ -19,3 +19,18 @@ def twin_world() -> Iterator[Any]:
     settings = Settings().with_overrides({"episode": {"record_video": False}})
     with episode_world("P1-C1-A1", 5.5, open_database("builtin"), settings) as scene:
         yield scene.world
+
+
+@pytest.fixture(scope="module")
+def frozen_twin_scene() -> Iterator[Any]:
+    """The twin's scene of P1-C1-A1 at 5.5 cm/s (world, segmenter, database) with compute charged no
+    world time, so what a module's tests run on it does not depend on the machine's load."""
+    from beltgrasp.experiments.episode import episode_world
+    from beltgrasp.experiments.settings import Settings
+    from beltgrasp.objects import open_database
+
+    settings = Settings().with_overrides(
+        {"clock": {"compute_time_scale": 0.0}, "episode": {"record_video": False}}
+    )
+    with episode_world("P1-C1-A1", 5.5, open_database("builtin"), settings) as scene:
+        yield scene

@@ -67,6 +67,10 @@ class MatchConfig:
             YCB leave-one-out a sponge scaled by 1.6 otherwise edged out a sugar box for the
             mustard bottle by 0.004.
         extents: how the size ratio is estimated (the offline pre-screener's view extents).
+        fallback_references: an object the static plan finds no usable grasp for takes the next
+            registered candidate, best first, up to this many times (0: never); see
+            :func:`~beltgrasp.pipeline.reference_fallback.plan_with_fallback_references`.
+        fallback_margin: ... only a candidate whose ranking score is within this of the best's.
     """
 
     k: int = 5
@@ -80,10 +84,14 @@ class MatchConfig:
     rescale_margin: float = 0.02
     rescale_penalty: float = 0.1
     extents: OfflineConfig = field(default_factory=OfflineConfig)
+    fallback_references: int = 2
+    fallback_margin: float = 0.1
 
     def __post_init__(self) -> None:
         if self.k < 1:
             raise ValueError(f"k must be >= 1, got {self.k}")
+        if self.fallback_references < 0 or self.fallback_margin < 0.0:
+            raise ValueError("fallback_references and fallback_margin must be >= 0")
         if self.min_rescale < 0.0 or self.max_rescale < 1.0:
             raise ValueError("min_rescale must be >= 0 and max_rescale >= 1")
 
@@ -116,6 +124,9 @@ class MatchResult:
         category_fallback: the reference is of another category than the object's.
         category_note: why it is (the database holds no model of the category, or the pre-screener
             proposed none, or theirs fitted worse), or None.
+        reference_rank: the reference's place among ``registrations`` (0: the best fit; more when
+            the better ones left the static plan no usable grasp, see :func:`with_reference`).
+        fallback_from: the better-fitting references given up for that reason, best first.
     """
 
     category: str
@@ -138,6 +149,8 @@ class MatchResult:
     category_relation: str | None = None
     category_fallback: bool = False
     category_note: str | None = None
+    reference_rank: int = 0
+    fallback_from: tuple[str, ...] = ()
 
     @property
     def ok(self) -> bool:
@@ -162,6 +175,8 @@ class MatchResult:
             "category_relation": self.category_relation,
             "category_fallback": self.category_fallback,
             "category_note": self.category_note,
+            "reference_rank": self.reference_rank,
+            "fallback_from": list(self.fallback_from),
             "T_world_model": None if self.T_world_model is None else np.round(self.T_world_model, 6).tolist(),
             "n_points": self.n_points,
             "seconds": {k: round(v, 4) for k, v in self.seconds.items()},
@@ -311,6 +326,47 @@ def match_cloud(
         category_relation=relation,
         category_fallback=relation == OTHER,
         category_note=note,
+    )
+
+
+def fallback_rank(match: MatchResult, config: MatchConfig) -> int | None:
+    """The place among ``match.registrations`` of the next reference to fall back to, after the
+    current one: the next that scored at least ``min_score`` and ranks within ``fallback_margin`` of
+    the best, within ``fallback_references`` fallbacks; None when there is none."""
+    rank = match.reference_rank + 1
+    if not match.registrations or rank > config.fallback_references or rank >= len(match.registrations):
+        return None
+    best = _rank_score(match.registrations[0], config)
+    for k in range(rank, min(len(match.registrations), config.fallback_references + 1)):
+        reg = match.registrations[k]
+        if reg.score >= config.min_score and best - _rank_score(reg, config) <= config.fallback_margin:
+            return k
+    return None
+
+
+def with_reference(match: MatchResult, rank: int, database: ObjectDatabase) -> MatchResult:
+    """The match with its ``rank``-th registration (best first) as the reference; the references
+    before it are recorded in ``fallback_from``. Rank 0 is the match as the matcher made it."""
+    reg = match.registrations[rank]
+    reference_category = database.category_of(reg.model_id)
+    relation = category_relation(match.category, reference_category)
+    note = None
+    if relation == OTHER:
+        note = _fallback_note(match.category, match.candidates, database)
+    return replace(
+        match,
+        reference=reg.model_id,
+        T_world_model=reg.T_world_model,
+        fitness=reg.fitness,
+        score=reg.score,
+        inlier_rmse_m=reg.inlier_rmse_m,
+        scale=reg.scale,
+        reference_category=reference_category,
+        category_relation=relation,
+        category_fallback=relation == OTHER,
+        category_note=note,
+        reference_rank=rank,
+        fallback_from=tuple(r.model_id for r in match.registrations[:rank]),
     )
 
 

@@ -36,6 +36,7 @@ from beltgrasp.pipeline.actions import WorldGraspActions, lift_and_place, recove
 from beltgrasp.pipeline.carry import load_points_of
 from beltgrasp.pipeline.closed_loop import ClosedLoopActions
 from beltgrasp.pipeline.config import PipelineConfig
+from beltgrasp.pipeline.reference_fallback import plan_with_fallback_references
 from beltgrasp.pipeline.stages import (
     GlobalObservation,
     TaskCycleError,
@@ -462,6 +463,16 @@ def plan_cycle(
         index = {object_name(c, i): i for i, c in enumerate(result.observation.clouds)}
         result.detection_of = {o.name: index[o.name] for o in objects}
         result.plan, result.local = static_planning(world, objects, cfg, local)
+        result.matches, result.plan = plan_with_fallback_references(
+            world,
+            result.observation,
+            result.matches,
+            database,
+            result.plan,
+            result.local,
+            cfg,
+            result.detection_of,
+        )
         result.static_local = result.local
         if arrival is not None:
             await_arrival(world, *arrival, "motion:to_local_view")

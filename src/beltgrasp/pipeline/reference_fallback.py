@@ -1,0 +1,105 @@
+"""Step 3's second chance: an object the static plan found no usable grasp for takes its next reference.
+
+Similarity matching registers a few candidates to each object and keeps the best fit. The grasps come
+from that reference, so a reference that fits the visible surface best can still leave no grasp the
+static plan accepts: in the built-in P1-C1-A10 (three cans), the best fits were a foam brick at x1.27
+and a pear at x1.19, whose transferred grasps all hit the belt, the cans beside or the can itself, so
+two cans were passed over and the episode performed nothing. Every candidate's registration is kept
+(``MatchResult.registrations``), so trying the next one costs only another static plan, no
+registration. A candidate is taken only while it ranks within ``MatchConfig.fallback_margin`` of the
+best fit; the match records the references given up (``fallback_from``).
+"""
+
+from __future__ import annotations
+
+import logging
+
+from beltgrasp.grasping.static_types import PlanningObject, StaticPlan
+from beltgrasp.interfaces import World
+from beltgrasp.matching.matcher import MatchResult, fallback_rank, with_reference
+from beltgrasp.objects.database import ObjectDatabase
+from beltgrasp.pipeline.config import PipelineConfig
+from beltgrasp.pipeline.stages import GlobalObservation, LocalObservation, planning_objects, static_planning
+
+log = logging.getLogger(__name__)
+
+
+def plan_with_fallback_references(
+    world: World,
+    observation: GlobalObservation,
+    matches: list[MatchResult],
+    database: ObjectDatabase,
+    plan: StaticPlan,
+    local: LocalObservation,
+    config: PipelineConfig,
+    detection_of: dict[str, int],
+) -> tuple[list[MatchResult], StaticPlan]:
+    """The matches and the static plan, with each object the plan left without a usable grasp moved
+    to its next reference (:func:`~beltgrasp.matching.matcher.fallback_rank`) and the clutter planned
+    again, as long as some such object has a next reference. An object whose fallbacks all leave it
+    without a grasp goes back to its best fit, so the plan and the records use the reference that
+    fits it best. Each planning round is charged to the clock as static planning.
+
+    Args:
+        world: the cell (its clock is charged).
+        observation: the global view (the objects' clouds).
+        matches: one per cloud, as matched.
+        database: the models the matches name.
+        plan: the static plan of ``matches``.
+        local: the local observation pose the plan was made with.
+        config: the pipeline's settings (``match.fallback_references``, ``match.fallback_margin``).
+        detection_of: each planned object's cloud index, by name.
+    """
+    matches = list(matches)
+    name_of = {i: name for name, i in detection_of.items()}
+    tried: dict[int, list[str]] = {}
+    changed = False
+    while True:
+        moved = []
+        for entry in plan.sequence:
+            i = detection_of.get(entry.name)
+            if i is None or len(entry.grasps):
+                continue
+            rank = fallback_rank(matches[i], config.match)
+            if rank is None:
+                continue
+            tried.setdefault(i, []).append(str(matches[i].reference))
+            matches[i] = with_reference(matches[i], rank, database)
+            moved.append(f"{entry.name}: {tried[i][-1]} -> {matches[i].reference}")
+        if not moved:
+            break
+        log.info("no usable grasp with the best-fitting reference; trying the next: %s", "; ".join(moved))
+        plan = _replan(world, observation, matches, database, local, config)
+        changed = True
+    if not changed:
+        return matches, plan
+    # Those still without a grasp go back to their best fit (the fallback bought them nothing).
+    graspless = {detection_of[e.name] for e in plan.sequence if not len(e.grasps) and e.name in detection_of}
+    back = [i for i in graspless if matches[i].reference_rank > 0]
+    for i in back:
+        matches[i] = with_reference(matches[i], 0, database)
+    if back:
+        plan = _replan(world, observation, matches, database, local, config)
+    for i, refs in sorted(tried.items()):
+        if matches[i].reference_rank > 0:
+            log.warning(
+                "%s: no usable grasp from %s; its grasps come from %s (fit %.3f)",
+                name_of.get(i, f"object {i}"),
+                ", ".join(refs[: matches[i].reference_rank]),
+                matches[i].reference,
+                matches[i].score,
+            )
+    return matches, plan
+
+
+def _replan(
+    world: World,
+    observation: GlobalObservation,
+    matches: list[MatchResult],
+    database: ObjectDatabase,
+    local: LocalObservation,
+    config: PipelineConfig,
+) -> StaticPlan:
+    objects: list[PlanningObject] = planning_objects(observation, matches, database, world, config)
+    plan, _ = static_planning(world, objects, config, local)
+    return plan

@@ -1,0 +1,132 @@
+"""An object whose best-fitting reference leaves the static plan no usable grasp takes the next one
+(``pipeline.reference_fallback``), on a real plan of the twin's P1-C1-A1."""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any
+
+import numpy as np
+import pytest
+
+from beltgrasp.matching.matcher import MatchResult, with_reference
+from beltgrasp.pipeline.config import PipelineConfig
+from beltgrasp.pipeline.cycle import CycleResult, plan_cycle
+from beltgrasp.pipeline.reference_fallback import plan_with_fallback_references
+from beltgrasp.pipeline.stages import planning_objects, static_planning
+
+
+def _config(fallbacks: int, margin: float) -> PipelineConfig:
+    base = PipelineConfig()
+    match = dataclasses.replace(base.match, fallback_references=fallbacks, fallback_margin=margin)
+    return dataclasses.replace(base, match=match)
+
+
+# Every registered candidate may be fallen back to: the tests are about the mechanism, not the margin.
+CONFIG = _config(4, 1.0)
+BEST_FITS = _config(0, 0.1)  # the matcher's best fits, as the paper plans
+
+
+@pytest.fixture(scope="module")
+def planned(frozen_twin_scene: Any) -> CycleResult:
+    scene = frozen_twin_scene
+    result = plan_cycle(scene.world, scene.segmenter, scene.database, BEST_FITS)
+    assert result.error is None and result.plan is not None
+    assert all(m.reference_rank == 0 for m in result.matches)
+    return result
+
+
+def _far_away(match: MatchResult, ranks: range) -> MatchResult:
+    """The match with the registrations at ``ranks`` posed 3 m above the belt, out of the arm's reach:
+    their grasps cannot be usable."""
+    regs = list(match.registrations)
+    for k in ranks:
+        T = np.array(regs[k].T_world_model)
+        T[2, 3] += 3.0
+        regs[k] = dataclasses.replace(regs[k], T_world_model=T)
+    return dataclasses.replace(match, registrations=tuple(regs))
+
+
+def _usable(plan: Any) -> dict[str, int]:
+    return {e.name: len(e.grasps) for e in plan.sequence}
+
+
+def _fallback(scene: Any, result: CycleResult, matches: list[MatchResult], config: PipelineConfig) -> Any:
+    """The static plan of ``matches``, then the fallback on it: (plan, matches after, plan after)."""
+    assert result.observation is not None and result.local is not None
+    objects = planning_objects(result.observation, matches, scene.database, scene.world, config)
+    plan, _ = static_planning(scene.world, objects, config, result.local)
+    after, replanned = plan_with_fallback_references(
+        scene.world,
+        result.observation,
+        matches,
+        scene.database,
+        plan,
+        result.local,
+        config,
+        result.detection_of,
+    )
+    return plan, after, replanned
+
+
+def _graspable(result: CycleResult) -> tuple[str, int]:
+    """An object the best fits gave usable grasps, with more than one registered candidate."""
+    assert result.plan is not None
+    usable = _usable(result.plan)
+    return next(
+        (n, i)
+        for n, i in result.detection_of.items()
+        if usable[n] > 0 and len(result.matches[i].registrations) >= 2
+    )
+
+
+def test_an_object_left_without_a_grasp_takes_its_next_reference(
+    planned: CycleResult, frozen_twin_scene: Any
+) -> None:
+    scene, result = frozen_twin_scene, planned
+    name, i = _graspable(result)
+    matches = list(result.matches)
+    matches[i] = with_reference(_far_away(matches[i], range(1)), 0, scene.database)
+    plan, after, replanned = _fallback(scene, result, matches, CONFIG)
+    assert _usable(plan)[name] == 0  # its best fit floats out of reach
+    assert after[i].reference_rank >= 1 and _usable(replanned)[name] > 0
+    assert after[i].reference == after[i].registrations[after[i].reference_rank].model_id
+    assert after[i].fallback_from[0] == result.matches[i].reference
+    assert after[i].to_json()["fallback_from"] == list(after[i].fallback_from)
+    _assert_fallbacks_bought_grasps(result, after, replanned)
+
+
+def _assert_fallbacks_bought_grasps(result: CycleResult, after: list[MatchResult], plan: Any) -> None:
+    """Every object off its best fit has usable grasps with the one it took (an object the others'
+    new references leave without grasps may fall back too)."""
+    usable = _usable(plan)
+    for n, j in result.detection_of.items():
+        if after[j].reference_rank > 0:
+            assert usable[n] > 0 and len(after[j].fallback_from) == after[j].reference_rank
+
+
+def test_an_object_no_reference_gives_a_grasp_keeps_its_best_fit(
+    planned: CycleResult, frozen_twin_scene: Any
+) -> None:
+    scene, result = frozen_twin_scene, planned
+    name, i = _graspable(result)
+    matches = list(result.matches)
+    everywhere = range(len(matches[i].registrations))
+    matches[i] = with_reference(_far_away(matches[i], everywhere), 0, scene.database)
+    _, after, replanned = _fallback(scene, result, matches, CONFIG)
+    assert after[i].reference == result.matches[i].reference and after[i].reference_rank == 0
+    assert after[i].fallback_from == ()
+    assert _usable(replanned)[name] == 0
+    _assert_fallbacks_bought_grasps(result, after, replanned)
+
+
+def test_without_fallbacks_the_plan_of_the_best_fits_stands(
+    planned: CycleResult, frozen_twin_scene: Any
+) -> None:
+    scene, result = frozen_twin_scene, planned
+    name, i = _graspable(result)
+    matches = list(result.matches)
+    matches[i] = with_reference(_far_away(matches[i], range(1)), 0, scene.database)
+    plan, after, replanned = _fallback(scene, result, matches, BEST_FITS)
+    assert replanned is plan and _usable(plan)[name] == 0
+    assert [m.reference for m in after] == [m.reference for m in matches]
