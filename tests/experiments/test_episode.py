@@ -58,6 +58,8 @@ def test_an_episode_grasps_a_can_and_places_it(first: tuple[dict[str, Any], Path
     # A reference outside the can's category and its relatives is recorded as a fallback.
     can_like = match["reference_category"] in ("can", "bottle", "cup", "pitcher")
     assert attempt["category_fallback"] is match["category_fallback"] is (not can_like)
+    # ... and the reference's place among the candidates (above 0: the better fits left no grasp).
+    assert attempt["reference_rank"] == match["reference_rank"] == len(match["fallback_from"])
     # The hand closed on the can it planned for, within 2 cm of the can's axis.
     assert attempt["held_instances"] and attempt["tcp_offset_m"]["instance"] == attempt["held_instances"][0]
     assert abs(attempt["tcp_offset_m"]["xyz"][0]) < 0.02 and abs(attempt["tcp_offset_m"]["xyz"][1]) < 0.02

@@ -98,13 +98,20 @@ def match_record(
 
 def attempt_match_fields(match: MatchResult | None) -> dict[str, Any]:
     """What an attempt's record says of the match its target came from: the reference, its category,
-    and whether that was a fallback to another category (so a miss can be traced to it)."""
+    whether that was a fallback to another category, and its place among the registered candidates
+    (above 0: the better fits left the static plan no usable grasp), so a miss can be traced to it."""
     if match is None:
-        return {"reference": None, "reference_category": None, "category_fallback": False}
+        return {
+            "reference": None,
+            "reference_category": None,
+            "category_fallback": False,
+            "reference_rank": 0,
+        }
     return {
         "reference": match.reference,
         "reference_category": match.reference_category,
         "category_fallback": match.category_fallback,
+        "reference_rank": match.reference_rank,
     }
 
 
