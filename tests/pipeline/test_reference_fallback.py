@@ -47,6 +47,16 @@ def _far_away(match: MatchResult, ranks: range) -> MatchResult:
     return dataclasses.replace(match, registrations=tuple(regs))
 
 
+def _moved_away(result: CycleResult, scene: Any, ranks: str) -> tuple[str, int, list[MatchResult]]:
+    """An object the best fits gave grasps (its name and index) and the matches with its best
+    registration ("best") or every one ("all") out of reach."""
+    name, i = _graspable(result)
+    matches = list(result.matches)
+    n = 1 if ranks == "best" else len(matches[i].registrations)
+    matches[i] = with_reference(_far_away(matches[i], range(n)), 0, scene.database)
+    return name, i, matches
+
+
 def _usable(plan: Any) -> dict[str, int]:
     return {e.name: len(e.grasps) for e in plan.sequence}
 
@@ -84,9 +94,7 @@ def test_an_object_left_without_a_grasp_takes_its_next_reference(
     planned: CycleResult, frozen_twin_scene: Any
 ) -> None:
     scene, result = frozen_twin_scene, planned
-    name, i = _graspable(result)
-    matches = list(result.matches)
-    matches[i] = with_reference(_far_away(matches[i], range(1)), 0, scene.database)
+    name, i, matches = _moved_away(result, scene, "best")
     plan, after, replanned = _fallback(scene, result, matches, CONFIG)
     assert _usable(plan)[name] == 0  # its best fit floats out of reach
     assert after[i].reference_rank >= 1 and _usable(replanned)[name] > 0
@@ -109,10 +117,7 @@ def test_an_object_no_reference_gives_a_grasp_keeps_its_best_fit(
     planned: CycleResult, frozen_twin_scene: Any
 ) -> None:
     scene, result = frozen_twin_scene, planned
-    name, i = _graspable(result)
-    matches = list(result.matches)
-    everywhere = range(len(matches[i].registrations))
-    matches[i] = with_reference(_far_away(matches[i], everywhere), 0, scene.database)
+    name, i, matches = _moved_away(result, scene, "all")
     _, after, replanned = _fallback(scene, result, matches, CONFIG)
     assert after[i].reference == result.matches[i].reference and after[i].reference_rank == 0
     assert after[i].fallback_from == ()
@@ -124,9 +129,7 @@ def test_without_fallbacks_the_plan_of_the_best_fits_stands(
     planned: CycleResult, frozen_twin_scene: Any
 ) -> None:
     scene, result = frozen_twin_scene, planned
-    name, i = _graspable(result)
-    matches = list(result.matches)
-    matches[i] = with_reference(_far_away(matches[i], range(1)), 0, scene.database)
+    name, _, matches = _moved_away(result, scene, "best")
     plan, after, replanned = _fallback(scene, result, matches, BEST_FITS)
     assert replanned is plan and _usable(plan)[name] == 0
     assert [m.reference for m in after] == [m.reference for m in matches]

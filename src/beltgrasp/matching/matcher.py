@@ -293,40 +293,34 @@ def match_cloud(
             runner.model_id,
             runner.score,
         )
-    reference_category = database.category_of(best_reg.model_id)
-    relation = category_relation(det.category, reference_category)
-    note = None
-    if relation == OTHER:
-        note = _fallback_note(det.category, candidates, database)
-        logger.warning(
-            "matched '%s' (instance %s) to %s of another category ('%s'): %s",
-            det.category,
-            det.instance_index,
-            best_reg.model_id,
-            reference_category,
-            note,
-        )
-    return MatchResult(
+    # The reference's fields (pose, scores, category relation) are the best registration's.
+    unplaced = MatchResult(
         category=det.category,
         confidence=det.confidence,
         instance_index=det.instance_index,
         candidates=tuple(candidates),
-        reference=best_reg.model_id,
-        T_world_model=best_reg.T_world_model,
-        fitness=best_reg.fitness,
-        score=best_reg.score,
-        inlier_rmse_m=best_reg.inlier_rmse_m,
+        reference=None,
+        T_world_model=None,
+        fitness=0.0,
+        score=0.0,
+        inlier_rmse_m=0.0,
         near_tie=near_tie,
         runner_up=None if runner is None else runner.model_id,
         registrations=tuple(registrations),
         n_points=len(cloud),
         seconds=seconds,
-        scale=best_reg.scale,
-        reference_category=reference_category,
-        category_relation=relation,
-        category_fallback=relation == OTHER,
-        category_note=note,
     )
+    result = with_reference(unplaced, 0, database)
+    if result.category_relation == OTHER:
+        logger.warning(
+            "matched '%s' (instance %s) to %s of another category ('%s'): %s",
+            det.category,
+            det.instance_index,
+            result.reference,
+            result.reference_category,
+            result.category_note,
+        )
+    return result
 
 
 def fallback_rank(match: MatchResult, config: MatchConfig) -> int | None:
