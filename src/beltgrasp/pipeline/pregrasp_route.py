@@ -80,7 +80,12 @@ class RouteConfig:
     made on (P3-C1-A4, P2-C5-A6 at 5.5 cm/s) place 2 of 2 where the defaults place 0 and 1; on 60
     episodes (P1-P3 x C1-C5 x A3,A6, both speeds, CPU-timed) they performed 66 of 90 targets where
     the defaults performed 72, but two runs of the defaults differed by 3 on 28 of them: the A/B
-    does not tell them apart. Each is a setting to measure on a full sweep.
+    does not tell them apart. With the clock frozen (``compute_time_scale = 0``, so that two arms
+    differ by the settings alone; at e13d778's behaviour), ``max_wait_s = 1``, ``over``,
+    ``step_up_m = 0.05`` and ``requeue_blocked`` performed 55 of 60 targets with 49 successes on
+    P1-P3 x C1-C5 x A1-A2 at 5.5 cm/s, the defaults 52 and 46: 3 episodes better, none worse. Not
+    yet measured at 11 cm/s nor with compute on the clock; each is a setting to measure on a full
+    sweep.
 
     Attributes:
         max_wait_s: the arm leaves so as to reach the pregrasp at most this long before the approach
