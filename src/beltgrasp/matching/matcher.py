@@ -327,13 +327,10 @@ def fallback_rank(match: MatchResult, config: MatchConfig) -> int | None:
     """The place among ``match.registrations`` of the next reference to fall back to, after the
     current one: the next that scored at least ``min_score`` and ranks within ``fallback_margin`` of
     the best, within ``fallback_references`` fallbacks; None when there is none."""
-    rank = match.reference_rank + 1
-    if not match.registrations or rank > config.fallback_references or rank >= len(match.registrations):
-        return None
-    best = _rank_score(match.registrations[0], config)
-    for k in range(rank, min(len(match.registrations), config.fallback_references + 1)):
-        reg = match.registrations[k]
-        if reg.score >= config.min_score and best - _rank_score(reg, config) <= config.fallback_margin:
+    regs = match.registrations
+    for k in range(match.reference_rank + 1, min(len(regs), config.fallback_references + 1)):
+        behind = _rank_score(regs[0], config) - _rank_score(regs[k], config)
+        if regs[k].score >= config.min_score and behind <= config.fallback_margin:
             return k
     return None
 

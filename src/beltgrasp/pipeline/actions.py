@@ -179,16 +179,12 @@ def lift_and_place(
     clear_z = box.rim_z_m + (T[2, 3] - belt.top_z_m) + ex.rim_clearance_m
     rise_m = max(ex.lift_m, clear_z - T[2, 3])
     lift_s = ex.lift_s * rise_m / ex.lift_m
+    # Straight up; where the arm cannot (measured, P2-C5-A1: a hand low at the edge of the reach, the
+    # straight way up ending 3.5 cm above the belt), the ways a retreat from a collision takes.
     try:
-        world.arm.move(rise_path(kin, world.arm.joint_positions(), rise_m, lift_s), "motion:lift")
-    except UnreachableError as exc:
-        # Measured (P2-C5-A1): a hand low at the edge of the reach, the straight way up ending 3.5 cm
-        # above the belt. The ways out of a collision lift the object too.
-        log.warning("the held object cannot go straight up (%s); lifting it the way a retreat goes", exc)
-        try:
-            _back_up(world, config, rise_m, lift_s, "motion:lift")
-        except TaskCycleError as why:
-            raise TaskCycleError(f"the held object cannot be lifted out of the clutter: {why}") from exc
+        _back_up(world, config, rise_m, lift_s, "motion:lift")
+    except TaskCycleError as exc:
+        raise TaskCycleError(f"the held object cannot be lifted out of the clutter: {exc}") from exc
     times["lifted_s"] = world.clock.now_s()
     if on_lifted is not None:
         on_lifted()
@@ -215,15 +211,16 @@ def lift_and_place(
         load_points_tcp = box_load_points_tcp(world.gripper.width_m(), T[2, 3] - belt.top_z_m)
     # The slot's drop point first, then the box's other drop points (measured, P2-C2-A4: the slot's
     # pose was out of reach from the swung arm).
-    slots = [slot] + [s for s in range(len(_DROP_SLOTS)) if s != slot % len(_DROP_SLOTS)]
+    first = slot % len(_DROP_SLOTS)
+    q_swung = world.arm.joint_positions()
+    R_swung = kin.tcp_pose(q_swung)[:3, :3]
     drop = None
-    for s in slots:
+    for s in [first] + [s for s in range(len(_DROP_SLOTS)) if s != first]:
         T_drop = make_transform(np.diag([1.0, -1.0, -1.0]), [*drop_point(box, s), drop_z])
-        T_keep = kin.tcp_pose(world.arm.joint_positions())
-        T_keep[:3, 3] = T_drop[:3, 3]
+        T_keep = make_transform(R_swung, T_drop[:3, 3])
         drop = choose_drop_move(
             kin,
-            world.arm.joint_positions(),
+            q_swung,
             [T_keep, levelled(T_keep), T_drop],
             load_points_tcp,
             limits,
@@ -231,8 +228,8 @@ def lift_and_place(
             ex.load_clearance_m,
         )
         if drop is not None:
-            if s != slot:
-                log.warning("carry: drop point %d is out of reach; letting go over drop point %d", slot, s)
+            if s != first:
+                log.warning("carry: drop point %d is out of reach; letting go over drop point %d", first, s)
             break
     if drop is None:
         raise TaskCycleError("no drop pose above the box is in reach of the carried arm")

@@ -51,9 +51,7 @@ def plan_with_fallback_references(
         detection_of: each planned object's cloud index, by name.
     """
     matches = list(matches)
-    name_of = {i: name for name, i in detection_of.items()}
-    tried: dict[int, list[str]] = {}
-    changed = False
+    replanned = False
     while True:
         moved = []
         for entry in plan.sequence:
@@ -63,29 +61,32 @@ def plan_with_fallback_references(
             rank = fallback_rank(matches[i], config.match)
             if rank is None:
                 continue
-            tried.setdefault(i, []).append(str(matches[i].reference))
+            before = matches[i].reference
             matches[i] = with_reference(matches[i], rank, database)
-            moved.append(f"{entry.name}: {tried[i][-1]} -> {matches[i].reference}")
+            moved.append(f"{entry.name}: {before} -> {matches[i].reference}")
         if not moved:
             break
         log.info("no usable grasp with the best-fitting reference; trying the next: %s", "; ".join(moved))
         plan = _replan(world, observation, matches, database, local, config)
-        changed = True
-    if not changed:
+        replanned = True
+    if not replanned:
         return matches, plan
     # Those still without a grasp go back to their best fit (the fallback bought them nothing).
-    graspless = {detection_of[e.name] for e in plan.sequence if not len(e.grasps) and e.name in detection_of}
-    back = [i for i in graspless if matches[i].reference_rank > 0]
+    back = [
+        detection_of[e.name]
+        for e in plan.sequence
+        if not len(e.grasps) and e.name in detection_of and matches[detection_of[e.name]].reference_rank > 0
+    ]
     for i in back:
         matches[i] = with_reference(matches[i], 0, database)
     if back:
         plan = _replan(world, observation, matches, database, local, config)
-    for i, refs in sorted(tried.items()):
+    for name, i in detection_of.items():
         if matches[i].reference_rank > 0:
             log.warning(
                 "%s: no usable grasp from %s; its grasps come from %s (fit %.3f)",
-                name_of.get(i, f"object {i}"),
-                ", ".join(refs[: matches[i].reference_rank]),
+                name,
+                ", ".join(matches[i].fallback_from),
                 matches[i].reference,
                 matches[i].score,
             )
