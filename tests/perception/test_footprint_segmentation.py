@@ -7,7 +7,8 @@ import pytest
 from scipy import ndimage
 
 from beltgrasp.errors import ConfigError
-from beltgrasp.perception.footprint_segmentation import FootprintConfig, HeightMap, _h_maxima, split_footprint
+from beltgrasp.perception.footprint_segmentation import FootprintConfig, HeightMap, split_footprint
+from beltgrasp.perception.watershed import h_maxima
 
 STEP_M = 0.0015  # sample spacing of the synthetic surfaces, finer than a 4 mm cell
 
@@ -173,7 +174,7 @@ def test_two_tops_of_one_height_with_a_shallow_dip_between_are_one_core():
 
     def cores(points: np.ndarray) -> int:
         height_m = HeightMap(points, 0.0, FootprintConfig()).height_m
-        return int(ndimage.label(_h_maxima(height_m, 0.015), structure=np.ones((3, 3)))[1])
+        return int(ndimage.label(h_maxima(height_m, 0.015), structure=np.ones((3, 3)))[1])
 
     top = box(0.0, 0.12, 0.0, 0.08, 0.065)
     peaks = [box(0.02, 0.028, 0.036, 0.044, 0.068), box(0.092, 0.1, 0.036, 0.044, 0.068)]

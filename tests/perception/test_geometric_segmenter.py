@@ -16,7 +16,7 @@ from beltgrasp.perception.geometric_segmenter import (
 )
 
 
-def _view(scenario: str, check=None):
+def _view(scenario: str, check=None, depth_model: str = "simple"):
     """The global view of ``scenario`` in the twin, its true masks and the belt; ``check(world)``
     (optional) must hold of the settled scene."""
     from beltgrasp.experiments.episode import episode_world
@@ -28,7 +28,11 @@ def _view(scenario: str, check=None):
     from beltgrasp.robot.camera_poses import diagonal_view
 
     settings = Settings().with_overrides(
-        {"clock": {"compute_time_scale": 0.0}, "episode": {"record_video": False}}
+        {
+            "clock": {"compute_time_scale": 0.0},
+            "episode": {"record_video": False},
+            "camera": {"depth_model": depth_model},
+        }
     )
     cfg = PipelineConfig()
     with episode_world(scenario, 5.5, open_database("builtin"), settings) as scene:
@@ -172,6 +176,26 @@ def test_a_can_leaning_on_a_box_is_its_own_detection(meshes, tmp_path):
     detections = GeometricSegmenter(belt).segment(frame)
     assert len(detections) == 2
     assert min(_best_iou(m, detections) for m in truth) > 0.9
+
+
+def test_a_ball_against_a_flat_can_is_split_by_its_colour_and_its_top():
+    """P3-C5-A2: the yellow ball lies against the green flat can, of about its height, and meets it at a
+    neck too shallow for the footprint's watershed. The height map's two tops with two colours part
+    them; without the colour split they are one detection."""
+    from dataclasses import replace
+
+    from beltgrasp.perception.footprint_segmentation import FootprintConfig
+
+    frame, truth, belt, categories = _view("P3-C5-A2", depth_model="d435")
+    ball = truth[categories.index("ball")]
+    can = truth[categories.index("can")]
+    detections = GeometricSegmenter(belt).segment(frame)
+    assert len(detections) == len(truth)
+    assert _best(ball, detections) is not _best(can, detections)
+    assert _best_iou(ball, detections) > 0.7 and _best_iou(can, detections) > 0.7
+    off = replace(GeometricSegmenterConfig(), footprint=FootprintConfig(colour_tops=None))
+    merged = GeometricSegmenter(belt, off).segment(frame)
+    assert _best(ball, merged) is _best(can, merged)
 
 
 def test_bad_configs_are_refused():

@@ -27,23 +27,24 @@ Each pixel then takes the label of its point's cell. What it cannot do: two boxe
 side with flush faces have one footprint with no neck and no step, and stay one instance; three cans
 of one height in a tight triangle leave a pocket between them smaller than a cell, so their footprint
 is one blob whose single core is its middle; an object lying on another is cut from it only where
-their heights differ; a ball against a flat can of about its height meets it at a neck too shallow
-to split. Over the 150 global views (D435 depth) the count is right in 86% of views: 10% are
-under-split (mostly objects hidden behind a taller one but for a sliver, balls against cans, flush
-boxes) and 4% over-split.
+their heights differ. A ball against a flat can of about its height meets it at a neck too shallow
+to split; when the frame's colours are known, a piece whose height map has two tops of two colours
+is split last (:mod:`.colour_tops`), which parts them. Over the 150 global views (D435 depth) the
+count is right in 90% of views (86% without the colour split): 6% are under-split (mostly objects
+hidden behind a taller one but for a sliver, the smallest blocks, flush boxes) and 4% over-split.
 
-Tried and not kept: a watershed on the height itself, splitting pieces with two tops standing 10-15 mm
+Tried and not kept: a watershed on the height alone, splitting pieces with two tops standing 10-15 mm
 above the valley between them. It separated balls from cans, but split partly seen cups at their
-floor as often (83% -> 78%, or no change when restricted to cuts at necks). Joining parts whose common
+floor as often (83% -> 78%, or no change when restricted to cuts at necks); the colour split asks for
+both cues. Joining parts whose common
 border has no height jump (one surface cut apart by another's step ring) joined touching objects as
 often as it mended shoulders (81% -> 79%).
 """
 
 from __future__ import annotations
 
-import heapq
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import cv2
 import numpy as np
@@ -51,6 +52,8 @@ from numpy.typing import NDArray
 from scipy import ndimage
 
 from beltgrasp.errors import ConfigError
+from beltgrasp.perception.colour_tops import ColourTopsConfig, cell_chroma, split_at_colour_tops
+from beltgrasp.perception.watershed import flood_from_markers, h_maxima
 
 
 @dataclass(frozen=True)
@@ -93,6 +96,8 @@ class FootprintConfig:
         rim_max_circles: at most this many circles per frame.
         rim_wall_m: the thin cells this near a circle found are its wall, and are not searched again.
         rim_ransac_iterations: three-cell samples drawn per circle.
+        colour_tops: a piece with two tops of different colours is split in two
+            (:mod:`.colour_tops`; needs the points' colours); None never splits so.
     """
 
     cell_m: float = 0.004
@@ -115,6 +120,7 @@ class FootprintConfig:
     rim_wall_m: float = 0.012
     rim_ransac_iterations: int = 300
     min_step_part_m2: float = 4e-4
+    colour_tops: ColourTopsConfig | None = field(default_factory=ColourTopsConfig)
 
     def __post_init__(self) -> None:
         for name in ("cell_m", "min_area_m2", "neck_depth_m", "min_core_m", "step_m"):
@@ -135,10 +141,16 @@ class HeightMap:
         points_world: (n, 3) points in the world frame.
         belt_top_z_m: the belt's top surface.
         config: the grid.
+        rgb: (n, 3) the points' colours (8-bit RGB), if known: the cells' chroma (``chroma``, NaN
+            where a cell holds no point) lets :func:`split_footprint` split two tops of two colours.
     """
 
     def __init__(
-        self, points_world: NDArray[np.float64], belt_top_z_m: float, config: FootprintConfig
+        self,
+        points_world: NDArray[np.float64],
+        belt_top_z_m: float,
+        config: FootprintConfig,
+        rgb: NDArray[np.uint8] | None = None,
     ) -> None:
         c = config
         self.config = config
@@ -158,6 +170,9 @@ class HeightMap:
         area = np.bincount(pieces.ravel(), minlength=n) * c.cell_m**2
         self.occupied: NDArray[np.bool_] = (pieces > 0) & (area[pieces] >= c.min_area_m2)
         self.height_m: NDArray[np.float32] = np.where(seen, height, 0.0).astype(np.float32)
+        self.chroma: NDArray[np.float32] | None = None
+        if rgb is not None:
+            self.chroma = cell_chroma(self.cells, rgb, shape)
         if c.rim_radius_m is not None:
             self._complete_rims(*c.rim_radius_m)
 
@@ -235,18 +250,22 @@ def _circle_through(
 
 
 def split_footprint(height_map: HeightMap) -> NDArray[np.int32]:
-    """Labels (per cell, 0 = empty) of the objects in the height map: split at necks, then at steps."""
+    """Labels (per cell, 0 = empty) of the objects in the height map: split at necks, then at steps,
+    then where two tops differ in colour (when the height map knows its points' colours)."""
     c = height_map.config
     occupied = height_map.occupied
     rim_distance_m = cv2.distanceTransform(occupied.astype(np.uint8), cv2.DIST_L2, 5) * c.cell_m
-    cores = _h_maxima(rim_distance_m, c.neck_depth_m) & (rim_distance_m >= c.min_core_m)
+    cores = h_maxima(rim_distance_m, c.neck_depth_m) & (rim_distance_m >= c.min_core_m)
     markers, n = ndimage.label(cores, structure=np.ones((3, 3)))
     if n == 0:
         return np.zeros(occupied.shape, np.int32)
-    pieces = _flood_from_markers(rim_distance_m, markers.astype(np.int32), occupied)
+    pieces = flood_from_markers(rim_distance_m, markers.astype(np.int32), occupied)
     if c.wide_neck_ratio > 0.0:
         pieces = _join_at_wide_necks(pieces, rim_distance_m, height_map.height_m, c)
-    return _split_at_steps(pieces, height_map)
+    pieces = _split_at_steps(pieces, height_map)
+    if c.colour_tops is None or height_map.chroma is None:
+        return pieces
+    return split_at_colour_tops(pieces, height_map.height_m, height_map.chroma, c.cell_m, c.colour_tops)
 
 
 def _join_at_wide_necks(
@@ -285,45 +304,6 @@ def _join_at_wide_necks(
             root[_root_of(root, x)] = _root_of(root, y)
     relabel = np.array([_root_of(root, i) for i in range(n + 1)], dtype=np.int32)
     return relabel[pieces]
-
-
-def _h_maxima(values: NDArray[np.float32], h: float) -> NDArray[np.bool_]:
-    """The h-maxima: the regional maxima of ``values`` reconstructed by dilation from ``values - h``
-    (Soille 2003, sec. 6.3.4). Each is a plateau covering one dome that stands at least ``h`` above
-    the pass to any higher one; two peaks of one height with a shallow dip between share one."""
-    values = values.astype(np.float32)
-    domes = _reconstruct(np.maximum(values - h, 0.0).astype(np.float32), values)
-    eps = np.float32(max(h * 1e-3, 1e-6))
-    lower = _reconstruct(np.maximum(domes - eps, 0.0).astype(np.float32), domes)
-    return np.asarray((domes - lower >= eps * 0.5) & (values > 0))
-
-
-def _reconstruct(marker: NDArray[np.float32], mask: NDArray[np.float32]) -> NDArray[np.float32]:
-    """Grey reconstruction by dilation of ``marker`` under ``mask``."""
-    rec = marker
-    while True:
-        grown = np.minimum(cv2.dilate(rec, _K3), mask)
-        if np.array_equal(grown, rec):
-            return rec
-        rec = grown
-
-
-def _flood_from_markers(
-    priority: NDArray[np.float32], markers: NDArray[np.int32], mask: NDArray[np.bool_]
-) -> NDArray[np.int32]:
-    """A watershed: the cells of ``mask`` flooded from the markers, highest ``priority`` first."""
-    labels = markers.copy()
-    rows, cols = labels.shape
-    heap = [(-float(priority[i, j]), int(i), int(j)) for i, j in zip(*np.nonzero(labels), strict=True)]
-    heapq.heapify(heap)
-    while heap:
-        _, i, j = heapq.heappop(heap)
-        label = labels[i, j]
-        for a, b in ((i + 1, j), (i - 1, j), (i, j + 1), (i, j - 1)):
-            if 0 <= a < rows and 0 <= b < cols and mask[a, b] and labels[a, b] == 0:
-                labels[a, b] = label
-                heapq.heappush(heap, (-float(priority[a, b]), a, b))
-    return labels
 
 
 def _split_at_steps(pieces: NDArray[np.int32], height_map: HeightMap) -> NDArray[np.int32]:

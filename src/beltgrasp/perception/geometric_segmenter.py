@@ -19,9 +19,10 @@ alone.
 
 Its limits, on purpose written down: objects that touch with no valley between them (two boxes of one
 height side by side, seen from above) stay one instance, and such a piece is named from the shape of
-the two together (two cans side by side read as a box); a textured object is not split (colour is not
-used); the thresholds were set on a few views in the twin (``benchmarks/segmentation.py`` measures it
-on all 150); an object lying on top of another is joined to it. Each piece's category comes from a
+the two together (two cans side by side read as a box); colour splits a piece only where its height
+map also has two tops (:mod:`.colour_tops`), so a textured object is not cut along its print; the
+thresholds were set on a few views in the twin (``benchmarks/segmentation.py`` measures it on all
+150); an object lying on top of another is joined to it. Each piece's category comes from a
 primitive fit to its points (:mod:`.shape_category`), or is "unknown".
 
 The confidence ``S_c`` says how clearly a piece stands apart: the fraction of its boundary that borders
@@ -262,7 +263,7 @@ class GeometricSegmenter:
         c = self.config
         world, valid = _world_points(frame)
         if c.method == "footprint":
-            labels = self.footprint_labels(world, self._foreground(world, valid))
+            labels = self.footprint_labels(world, self._foreground(world, valid), frame.rgb)
         else:
             labels = self.image_labels(frame)
         kernel = np.ones((3, 3), np.uint8)
@@ -279,13 +280,17 @@ class GeometricSegmenter:
         detections.sort(key=lambda d: -d.n_pixels)
         return detections
 
-    def footprint_labels(self, world: NDArray[np.float64], fg: NDArray[np.bool_]) -> NDArray[np.int32]:
+    def footprint_labels(
+        self, world: NDArray[np.float64], fg: NDArray[np.bool_], rgb: NDArray[np.uint8] | None = None
+    ) -> NDArray[np.int32]:
         """Pixel labels from the clutter's footprint on the belt (:mod:`.footprint_segmentation`), given
-        each pixel's world point and the foreground."""
+        each pixel's world point, the foreground, and the image's colours if known (two tops of two
+        colours in one piece are split)."""
         labels = np.zeros(fg.shape, np.int32)
         if not fg.any():
             return labels
-        height_map = HeightMap(world[fg], self.belt.top_z_m, self.config.footprint)
+        colours = None if rgb is None else rgb[fg]
+        height_map = HeightMap(world[fg], self.belt.top_z_m, self.config.footprint, colours)
         labels[fg] = height_map.labels_of_points(split_footprint(height_map))
         return labels
 
