@@ -16,6 +16,7 @@ Ours (``GeometricSegmenterConfig()``: the clutter's footprint on the belt split 
 categories) runs beside, on the same frames in the same run:
 
 - ``no_categories``: ours with every piece "unknown" (what the shape classifier costs in time);
+- ``no_colour_tops``: ours without the split of two tops of two colours (`perception/colour_tops.py`);
 - ``image_cuts``: the image cuts the footprint replaced (depth jumps and concave seams,
   ``method = "image"``), without categories;
 - ``baseline_depth_jumps_only``: the image cuts at depth jumps only (``concave_angle_deg = 0``).
@@ -48,6 +49,7 @@ from beltgrasp.experiments.episode import episode_world
 from beltgrasp.experiments.settings import Settings
 from beltgrasp.objects import open_database
 from beltgrasp.objects.scenarios import scenario_ids
+from beltgrasp.perception.footprint_segmentation import FootprintConfig
 from beltgrasp.perception.geometric_segmenter import GeometricSegmenter, GeometricSegmenterConfig
 from beltgrasp.perception.segmentation import filter_belt_roi, filter_contained
 from beltgrasp.pipeline.config import PipelineConfig
@@ -57,6 +59,7 @@ from beltgrasp.robot.camera_poses import diagonal_view
 VARIANTS = {
     "ours": GeometricSegmenterConfig(),
     "no_categories": GeometricSegmenterConfig(shape=None),
+    "no_colour_tops": GeometricSegmenterConfig(footprint=FootprintConfig(colour_tops=None)),
     "image_cuts": GeometricSegmenterConfig(method="image", shape=None, on_top_share=0.0),
     "baseline_depth_jumps_only": GeometricSegmenterConfig(
         method="image", concave_angle_deg=0.0, shape=None, on_top_share=0.0

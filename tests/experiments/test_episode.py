@@ -232,5 +232,6 @@ def test_a_box_out_of_reach_loses_each_object_but_not_the_episode(database: Obje
     for a in ep["attempts"]:
         if a["grasped"]:
             assert a["performed"] and "no drop pose" in a["transit_error"]
+            assert "[cell.box]" in a["transit_error"]  # it says what to change
             assert a["outcome"] != "success"
     assert ep["performed"] >= 1

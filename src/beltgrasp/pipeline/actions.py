@@ -232,7 +232,12 @@ def lift_and_place(
                 log.warning("carry: drop point %d is out of reach; letting go over drop point %d", first, s)
             break
     if drop is None:
-        raise TaskCycleError("no drop pose above the box is in reach of the carried arm")
+        raise TaskCycleError(
+            f"no drop pose above the box is in reach of the carried arm (the box's centre at x = "
+            f"{box.center_x_m:.2f} m, y = {box.center_y_m:.2f} m, {len(_DROP_SLOTS)} drop points tried); "
+            "move the box nearer the robot's base in the cell description ([cell.box] center_x_m, "
+            "center_y_m)"
+        )
     if carry is not None:
         carry.update(clearance_m=round(drop.clearance_m, 4), candidate=drop.rank, clear=drop.clear)
     world.arm.move(drop.trajectory, "motion:carry")
