@@ -16,8 +16,9 @@ points (the a-b plane of CIELAB, which shading moves far less than it moves RGB)
 are separate objects; smaller parts go to the nearest group.
 
 On the 150 global views with D435 depth (``benchmarks/segmentation.py``), the count right went from
-86.0% to 90.0%: the P3-C5 balls against the flat can (5 views) and one P3-C4 view, at the cost of one
-P3-C4 view. See :class:`ColourTopsConfig` for the settings measured.
+86.0% to 89.3%: the five P3-C5 views whose ball lies against the flat can, and no view lost. The views
+with the count right and every instance matched at IoU >= 0.5 went from 80.0% to 82.7%. See
+:class:`ColourTopsConfig` for the settings measured.
 """
 
 from __future__ import annotations
@@ -40,8 +41,11 @@ class ColourTopsConfig:
 
     Attributes:
         depth_m: a top stands at least this far above the valley to any higher top (h-maxima of the
-            height map). On the 150 global views: count right 89.3% at 5 mm, 90.0% at 4 mm, 88.7% at 3
-            mm (cups' rims and fruit ripples are tops there).
+            height map). On the 150 global views, before a part needed points in a quarter of its
+            cells: count right 89.3% at 5 mm, 90.0% at 4 mm, 88.7% at 3 mm (cups' rims and fruit
+            ripples are tops there). The 90.0% held one view whose count was right by two errors (a
+            cup split, a block lost); that rule, which keeps a part whose colour rests on few points
+            from splitting, ends it (89.3% at 4 mm).
         min_area_m2: a top's flooded part is an object only when at least this large (11 cm², 70 cells of
             4 mm). Smaller parts are slivers of a neighbour's colour at the rim (flying pixels carry the
             colours of both sides): at 4.5 cm² five views that were right were over-split, at 16 cm²
@@ -111,8 +115,14 @@ def split_at_colour_tops(
         # to the nearest part: flooding the whole piece got one view fewer right (89.3%).
         flooded = flood_from_markers(height, markers.astype(np.int32), region & (seen | (markers > 0)))
         parts = _fill_from_nearest(flooded, region)
-        sizes = np.bincount(parts.ravel(), minlength=n + 1)
-        big = sorted((k for k in range(1, n + 1) if sizes[k] >= min_cells), key=lambda k: -sizes[k])
+        sizes = np.bincount(parts[region], minlength=n + 1)
+        # Its colour is the median over the cells that hold points, a quarter of it at least (the
+        # flood also hands a part cells that hold none, such as a cup's completed floor).
+        observed = np.bincount(parts[region & seen], minlength=n + 1)
+        big = sorted(
+            (k for k in range(1, n + 1) if sizes[k] >= min_cells and observed[k] >= min_cells / 4),
+            key=lambda k: -sizes[k],
+        )
         if len(big) < 2:
             continue
         groups = _group_by_chroma(big, parts, chroma, seen, config.min_chroma_distance)
