@@ -112,7 +112,8 @@ def split_at_colour_tops(
         if n < 2:
             continue
         # Flooded over the cells that hold points (a cup's completed floor holds none), the rest going
-        # to the nearest part: flooding the whole piece got one view fewer right (89.3%).
+        # to the nearest part. (Flooding the whole piece got one view fewer right before the rule on
+        # observed cells below; with it, the same views.)
         flooded = flood_from_markers(height, markers.astype(np.int32), region & (seen | (markers > 0)))
         parts = _fill_from_nearest(flooded, region)
         sizes = np.bincount(parts[region], minlength=n + 1)
