@@ -83,9 +83,11 @@ class RouteConfig:
     does not tell them apart. With the clock frozen (``compute_time_scale = 0``, so that two arms
     differ by the settings alone; at e13d778's behaviour), ``max_wait_s = 1``, ``over``,
     ``step_up_m = 0.05`` and ``requeue_blocked`` performed 55 of 60 targets with 49 successes on
-    P1-P3 x C1-C5 x A1-A2 at 5.5 cm/s, the defaults 52 and 46: 3 episodes better, none worse. Not
-    yet measured at 11 cm/s nor with compute on the clock; each is a setting to measure on a full
-    sweep.
+    P1-P3 x C1-C5 x A1-A2 at 5.5 cm/s, the defaults 52 and 46: 3 episodes better, none worse. At
+    11 cm/s, the same 30 scenarios and clock at cf2f941: 26 of 30 performed with 25 successes, the
+    defaults 25 and 21 (4 episodes gained a success; P1-C3-A1 performed nothing where the defaults'
+    one grasp was a collision). Not yet measured with compute on the clock, where the extra routes'
+    motion checks cost time; each is a setting to measure on a full sweep.
 
     Attributes:
         max_wait_s: the arm leaves so as to reach the pregrasp at most this long before the approach
