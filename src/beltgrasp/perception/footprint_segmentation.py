@@ -30,7 +30,7 @@ is one blob whose single core is its middle; an object lying on another is cut f
 their heights differ. A ball against a flat can of about its height meets it at a neck too shallow
 to split; when the frame's colours are known, a piece whose height map has two tops of two colours
 is split last (:mod:`.colour_tops`), which parts them. Over the 150 global views (D435 depth) the
-count is right in 89% of views (86% without the colour split): 6% are under-split (mostly objects
+count is right in 89% of views (86% without the colour split): 7% are under-split (mostly objects
 hidden behind a taller one but for a sliver, the smallest blocks, flush boxes) and 4% over-split.
 
 Tried and not kept: a watershed on the height alone, splitting pieces with two tops standing 10-15 mm
