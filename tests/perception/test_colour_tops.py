@@ -89,6 +89,12 @@ def test_cell_chroma_is_the_mean_ab_and_nan_where_empty():
     assert chroma[1, 1, 1] > 40  # yellow: strongly positive b
 
 
+def test_colours_that_do_not_match_the_points_are_refused():
+    points = _slab_and_dome(valley_m=0.01)
+    with pytest.raises(ValueError, match="one 8-bit RGB colour per point"):
+        HeightMap(points, 0.0, FootprintConfig(), np.zeros((len(points) - 1, 3), np.uint8))
+
+
 @pytest.mark.parametrize("field", ["depth_m", "min_area_m2", "min_chroma_distance"])
 def test_bad_settings_are_config_errors(field):
     with pytest.raises(ConfigError, match=field):

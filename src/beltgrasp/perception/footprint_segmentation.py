@@ -172,6 +172,11 @@ class HeightMap:
         self.height_m: NDArray[np.float32] = np.where(seen, height, 0.0).astype(np.float32)
         self.chroma: NDArray[np.float32] | None = None
         if rgb is not None:
+            if np.shape(rgb) != (len(points_world), 3):
+                raise ValueError(
+                    "HeightMap: rgb must give one 8-bit RGB colour per point, shape "
+                    f"({len(points_world)}, 3); got {np.shape(rgb)}"
+                )
             self.chroma = cell_chroma(self.cells, rgb, shape)
         if c.rim_radius_m is not None:
             self._complete_rims(*c.rim_radius_m)
