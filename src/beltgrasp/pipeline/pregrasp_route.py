@@ -86,8 +86,11 @@ class RouteConfig:
     P1-P3 x C1-C5 x A1-A2 at 5.5 cm/s, the defaults 52 and 46: 3 episodes better, none worse. At
     11 cm/s, the same 30 scenarios and clock at cf2f941: 26 of 30 performed with 25 successes, the
     defaults 25 and 21 (4 episodes gained a success; P1-C3-A1 performed nothing where the defaults'
-    one grasp was a collision). Not yet measured with compute on the clock, where the extra routes'
-    motion checks cost time; each is a setting to measure on a full sweep.
+    one grasp was a collision). With compute on the clock (``--time-measure process``, the same 60
+    episodes at both speeds, cf2f941), they performed 78 of 90 targets against 71, but with 63
+    successes against 62: at 5.5 cm/s 52 performed and 42 successes against 46 and 42, with 8
+    misses and collisions against 3. More grasps, not more objects placed: off until a full sweep
+    says otherwise.
 
     Attributes:
         max_wait_s: the arm leaves so as to reach the pregrasp at most this long before the approach
