@@ -142,7 +142,8 @@ class HeightMap:
         belt_top_z_m: the belt's top surface.
         config: the grid.
         rgb: (n, 3) the points' colours (8-bit RGB), if known: the cells' chroma (``chroma``, NaN
-            where a cell holds no point) lets :func:`split_footprint` split two tops of two colours.
+            where a cell holds no point; computed when ``config.colour_tops`` is set) lets
+            :func:`split_footprint` split two tops of two colours.
     """
 
     def __init__(
@@ -177,7 +178,8 @@ class HeightMap:
                     "HeightMap: rgb must give one 8-bit RGB colour per point, shape "
                     f"({len(points_world)}, 3); got {np.shape(rgb)}"
                 )
-            self.chroma = cell_chroma(self.cells, rgb, shape)
+            if c.colour_tops is not None:  # only the colour split reads it
+                self.chroma = cell_chroma(self.cells, rgb, shape)
         if c.rim_radius_m is not None:
             self._complete_rims(*c.rim_radius_m)
 
