@@ -157,6 +157,20 @@ def test_a_bottles_shoulder_either_side_of_its_neck_stays_one_object():
     assert set(labels.tolist()) == {1}
 
 
+def test_a_partly_hidden_bottles_shoulder_stays_with_its_larger_neck():
+    """Half hidden behind a neighbour, a bottle shows its 20 cm neck and cap whole (5 cm across) and
+    only a crescent of its 16 cm shoulder, smaller than the neck: the neck still stands on it."""
+    neck = disc(0.05, 0.03, 0.025, 0.20)
+    shoulder = disc(0.05, 0.03, 0.034, 0.16)
+    r = np.hypot(shoulder[:, 0] - 0.05, shoulder[:, 1] - 0.03)
+    shoulder = shoulder[(r > 0.025) & (shoulder[:, 0] < 0.05)]
+    labels, _ = labels_of(np.vstack([neck, shoulder]))
+    assert len(shoulder) < len(neck)
+    assert set(labels.tolist()) == {1}
+    strict = FootprintConfig(on_top_share=0.99, enclosed_share=0.99)
+    assert len(set(labels_of(np.vstack([neck, shoulder]), strict)[0].tolist())) == 2
+
+
 def test_a_small_block_against_a_tall_bottle_is_an_object_of_its_own():
     """From above, a 2.2 cm block shows 4.8 cm^2 of top beside the bottle: below the 6 cm^2 a piece
     needs, above the 4 cm^2 a part cut at a step needs."""

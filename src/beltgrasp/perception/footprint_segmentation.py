@@ -16,7 +16,8 @@ split there:
    at least ``wide_neck_ratio`` of the smaller core are joined, since two objects meet far lower.
 2. **At steps.** Within each piece, cells atop a height jump of more than ``step_m`` cut it apart
    (a fruit by a tall box, a can leaning on one). A part mostly enclosed by another one (the inside of
-   a mug within its rim, a bottle's neck within its shoulder) goes back to it.
+   a mug within its rim) goes back to it, and so does a higher part lying partly against a lower one
+   (a bottle's neck on its shoulder, however little of the shoulder the view shows).
 
 Before both, circles are completed: a hollow object's floor lies at the belt, below the foreground,
 so a cup leaves only a ring one wall thick (or the arc of it the view shows), with no core to split
@@ -77,6 +78,12 @@ class FootprintConfig:
             86% at 4, 85% at 6.
         enclosed_share: a part cut off at a step whose rim lies this much against one other part goes
             back to it.
+        on_top_share: ... and so does a part that stands higher than the part its rim lies this much
+            against (a bottle's neck on its shoulder). Two objects meet at a step along less of the
+            taller one's rim (a fruit by a tall box). On 36 global views of the real-scan family the
+            count was right in 78% against 69% when the higher part also had to be the smaller
+            (the 150 built-in views unchanged, 89%); at 0.2 the built-in views gained two bottles
+            (91%) and the real-scan views lost two blocks to the bottles beside them (75%).
         wide_neck_ratio: two watershed pieces whose pass (the rim distance where they meet) is at
             least this share of the smaller one's core are one object: the ridge of an elongated
             footprint (a box, a bottle) dips more than ``neck_depth_m`` along its length, while two
@@ -353,11 +360,11 @@ def _split_at_steps(pieces: NDArray[np.int32], height_map: HeightMap) -> NDArray
             if other == i:
                 continue
             share = against[other] / rim.sum()
-            on_top = (
-                share >= c.on_top_share
-                and (grown == other).sum() > part.sum()
-                and np.median(filled[part]) > np.median(filled[grown == other])
-            )
+            # Higher and lying this much against it: what stands on it (a bottle's neck and cap on
+            # its shoulder), whichever is larger. Seen obliquely, a partly hidden bottle's shoulder
+            # shows as a crescent smaller than its top, and asking the higher part to be the smaller
+            # cut it off.
+            on_top = share >= c.on_top_share and np.median(filled[part]) > np.median(filled[grown == other])
             if share >= c.enclosed_share or on_top:
                 root[_root_of(root, i)] = _root_of(root, other)
         new_label: dict[int, int] = {}
