@@ -16,14 +16,17 @@ from beltgrasp.pipeline.reference_fallback import plan_with_fallback_references
 from beltgrasp.pipeline.stages import planning_objects, static_planning
 
 
-def _config(fallbacks: int, margin: float) -> PipelineConfig:
+def _config(fallbacks: int, margin: float, hull: bool = False) -> PipelineConfig:
     base = PipelineConfig()
     match = dataclasses.replace(base.match, fallback_references=fallbacks, fallback_margin=margin)
-    return dataclasses.replace(base, match=match)
+    hull_grasps = dataclasses.replace(base.hull_grasps, enabled=hull)
+    return dataclasses.replace(base, match=match, hull_grasps=hull_grasps)
 
 
 # Every registered candidate may be fallen back to: the tests are about the mechanism, not the margin.
+# The references alone, unless a test asks for the observed hull's grasps too.
 CONFIG = _config(4, 1.0)
+WITH_HULLS = _config(4, 1.0, hull=True)
 BEST_FITS = _config(0, 0.1)  # the matcher's best fits, as the paper plans
 
 
@@ -133,3 +136,38 @@ def test_without_fallbacks_the_plan_of_the_best_fits_stands(
     plan, after, replanned = _fallback(scene, result, matches, BEST_FITS)
     assert replanned is plan and _usable(plan)[name] == 0
     assert [m.reference for m in after] == [m.reference for m in matches]
+
+
+def test_an_object_no_reference_gives_a_grasp_takes_grasps_on_its_observed_hull(
+    planned: CycleResult, frozen_twin_scene: Any
+) -> None:
+    """Every registration out of reach: the references leave it nothing, the camera saw it on the belt."""
+    scene, result = frozen_twin_scene, planned
+    name, i, matches = _moved_away(result, scene, "all")
+    _, after, replanned = _fallback(scene, result, matches, WITH_HULLS)
+    assert after[i].grasps_from_hull and after[i].to_json()["grasps_from_hull"] is True
+    assert after[i].reference == result.matches[i].reference and after[i].reference_rank == 0
+    entry = next(e for e in replanned.sequence if e.name == name)
+    assert len(entry.grasps) > 0
+    # The grasps close on the object as seen (the plan's is at p_0): their centres inside its cloud's
+    # box grown by 1 cm, nowhere near the far references.
+    cloud = entry.object.points_world
+    lo, hi = cloud.min(axis=0) - 0.01, cloud.max(axis=0) + 0.01
+    lo[2] = scene.world.cell.belt.top_z_m
+    centres = entry.grasps.centers
+    assert np.all((centres >= lo) & (centres <= hi))
+    for n, j in result.detection_of.items():
+        if n != name:
+            assert not after[j].grasps_from_hull or _usable(replanned)[n] > 0
+
+
+def test_the_hull_is_not_tried_where_the_references_leave_enough_grasps(
+    planned: CycleResult, frozen_twin_scene: Any
+) -> None:
+    scene, result = frozen_twin_scene, planned
+    assert result.plan is not None
+    enough = {e.name for e in result.plan.sequence if len(e.grasps) >= WITH_HULLS.hull_grasps.below_usable}
+    assert enough, "P1-C1-A1 has objects with enough usable grasps"
+    _, after, _ = _fallback(scene, result, list(result.matches), WITH_HULLS)
+    for n in enough:
+        assert not after[result.detection_of[n]].grasps_from_hull

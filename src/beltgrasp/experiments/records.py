@@ -106,12 +106,14 @@ def attempt_match_fields(match: MatchResult | None) -> dict[str, Any]:
             "reference_category": None,
             "category_fallback": False,
             "reference_rank": 0,
+            "grasps_from_hull": False,
         }
     return {
         "reference": match.reference,
         "reference_category": match.reference_category,
         "category_fallback": match.category_fallback,
         "reference_rank": match.reference_rank,
+        "grasps_from_hull": match.grasps_from_hull,
     }
 
 

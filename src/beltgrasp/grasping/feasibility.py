@@ -229,7 +229,8 @@ def settle_into_object(grasps: GraspSet, target_points_world: FloatArray, belt: 
     move = (a_z < -0.7) & (drop > 0.0)
     if not move.any():
         return grasps
-    s = np.where(move, drop / -a_z, 0.0)  # distance along the approach that lowers the TCP by ``drop``
+    s = np.zeros(len(T))  # distance along the approach that lowers the TCP by ``drop``
+    s[move] = drop[move] / -a_z[move]
     T2 = T.copy()
     T2[:, :3, 3] += s[:, None] * T[:, :3, 2]
     return GraspSet(T2, grasps.width_m, grasps.contacts, grasps.normals, grasps.quality, grasps.frame)

@@ -127,6 +127,9 @@ class MatchResult:
         reference_rank: the reference's place among ``registrations`` (0: the best fit; more when
             the better ones left the static plan no usable grasp, see :func:`with_reference`).
         fallback_from: the better-fitting references given up for that reason, best first.
+        grasps_from_hull: the reference still tracks the object, but its grasps are planned on the
+            object's observed hull: no reference left the static plan a usable grasp
+            (:mod:`beltgrasp.grasping.hull_grasps`).
     """
 
     category: str
@@ -151,6 +154,7 @@ class MatchResult:
     category_note: str | None = None
     reference_rank: int = 0
     fallback_from: tuple[str, ...] = ()
+    grasps_from_hull: bool = False
 
     @property
     def ok(self) -> bool:
@@ -177,6 +181,7 @@ class MatchResult:
             "category_note": self.category_note,
             "reference_rank": self.reference_rank,
             "fallback_from": list(self.fallback_from),
+            "grasps_from_hull": self.grasps_from_hull,
             "T_world_model": None if self.T_world_model is None else np.round(self.T_world_model, 6).tolist(),
             "n_points": self.n_points,
             "seconds": {k: round(v, 4) for k, v in self.seconds.items()},
@@ -358,6 +363,7 @@ def with_reference(match: MatchResult, rank: int, database: ObjectDatabase) -> M
         category_note=note,
         reference_rank=rank,
         fallback_from=tuple(r.model_id for r in match.registrations[:rank]),
+        grasps_from_hull=False,
     )
 
 

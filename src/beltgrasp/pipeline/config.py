@@ -10,6 +10,7 @@ from beltgrasp.grasping.antipodal_types import AntipodalConfig
 from beltgrasp.grasping.dynamic_planner import (
     DynamicPlannerConfig,
 )
+from beltgrasp.grasping.hull_grasps import HullGraspConfig
 from beltgrasp.grasping.motion_check_config import MotionCheckConfig
 from beltgrasp.grasping.observation import ObservationConfig
 from beltgrasp.grasping.static_types import StaticPlannerConfig
@@ -243,6 +244,7 @@ class PipelineConfig:
     execution: ExecutionConfig = field(default_factory=ExecutionConfig)
     closed_loop: ClosedLoopConfig = field(default_factory=ClosedLoopConfig)
     model_surface_points: int = 500
+    hull_grasps: HullGraspConfig = field(default_factory=HullGraspConfig)
 
     def __post_init__(self) -> None:
         if self.speed_estimator not in ("least_squares", "eq2"):

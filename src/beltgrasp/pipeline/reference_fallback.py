@@ -8,11 +8,17 @@ two cans were passed over and the episode performed nothing. Every candidate's r
 (``MatchResult.registrations``), so trying the next one costs only another static plan, no
 registration. A candidate is taken only while it ranks within ``MatchConfig.fallback_margin`` of the
 best fit; the match records the references given up (``fallback_from``).
+
+An object that none of them leaves a grasp for gets grasps planned on its observed hull
+(:mod:`beltgrasp.grasping.hull_grasps`; ``PipelineConfig.hull_grasps``), and the clutter is planned once
+more. Its best fit stays its reference, which the pregrasp re-registration tracks; the match records
+``grasps_from_hull``. An object the hull leaves without a grasp too goes back to its best fit.
 """
 
 from __future__ import annotations
 
 import logging
+from dataclasses import replace
 
 from beltgrasp.grasping.static_types import PlanningObject, StaticPlan
 from beltgrasp.interfaces import World
@@ -69,20 +75,34 @@ def plan_with_fallback_references(
         log.info("no usable grasp with the best-fitting reference; trying the next: %s", "; ".join(moved))
         plan = _replan(world, observation, matches, database, local, config)
         replanned = True
+    if config.hull_grasps.enabled:
+        matches, plan, hulled = _plan_on_hulls(
+            world, observation, matches, database, plan, local, config, detection_of
+        )
+        replanned = replanned or hulled
     if not replanned:
         return matches, plan
     # Those still without a grasp go back to their best fit (the fallback bought them nothing).
+    given_up = {i for i, m in enumerate(matches) if m.reference_rank > 0 or m.grasps_from_hull}
     back = [
         detection_of[e.name]
         for e in plan.sequence
-        if not len(e.grasps) and e.name in detection_of and matches[detection_of[e.name]].reference_rank > 0
+        if not len(e.grasps) and detection_of.get(e.name) in given_up
     ]
     for i in back:
         matches[i] = with_reference(matches[i], 0, database)
     if back:
         plan = _replan(world, observation, matches, database, local, config)
     for name, i in detection_of.items():
-        if matches[i].reference_rank > 0:
+        if matches[i].grasps_from_hull:
+            log.warning(
+                "%s: no reference within the fit margin left a usable grasp; its grasps are planned on "
+                "its observed hull (%s, fit %.3f, still tracks it)",
+                name,
+                matches[i].reference,
+                matches[i].score,
+            )
+        elif matches[i].reference_rank > 0:
             log.warning(
                 "%s: no usable grasp from %s; its grasps come from %s (fit %.3f)",
                 name,
@@ -91,6 +111,45 @@ def plan_with_fallback_references(
                 matches[i].score,
             )
     return matches, plan
+
+
+def _plan_on_hulls(
+    world: World,
+    observation: GlobalObservation,
+    matches: list[MatchResult],
+    database: ObjectDatabase,
+    plan: StaticPlan,
+    local: LocalObservation,
+    config: PipelineConfig,
+    detection_of: dict[str, int],
+) -> tuple[list[MatchResult], StaticPlan, bool]:
+    """The last resort: each object the references leave fewer than
+    ``config.hull_grasps.below_usable`` usable grasps gets grasps planned on its observed hull. The
+    best fit still tracks the object (the pregrasp re-registration follows it); only the grasps are
+    the hull's. An object keeps them when more are verified stable on what the camera saw, or as many
+    and more are usable; otherwise it goes back to what it had. Returns whether it planned again."""
+    before: dict[str, tuple[MatchResult, tuple[int, int]]] = {}
+    for entry in plan.sequence:
+        i = detection_of.get(entry.name)
+        if i is None or len(entry.grasps) >= config.hull_grasps.below_usable:
+            continue
+        before[entry.name] = (matches[i], (entry.n_stable, len(entry.grasps)))
+        matches[i] = replace(with_reference(matches[i], 0, database), grasps_from_hull=True)
+    if not before:
+        return matches, plan, False
+    log.info(
+        "few or no usable grasps from the references; planning on the observed hull: %s", ", ".join(before)
+    )
+    plan = _replan(world, observation, matches, database, local, config)
+    # More grasps verified stable, then more usable ones: what Algorithm 1 gets to choose from.
+    undone = [
+        e.name for e in plan.sequence if e.name in before and (e.n_stable, len(e.grasps)) <= before[e.name][1]
+    ]
+    for name in undone:
+        matches[detection_of[name]] = before[name][0]
+    if undone:
+        plan = _replan(world, observation, matches, database, local, config)
+    return matches, plan, True
 
 
 def _replan(

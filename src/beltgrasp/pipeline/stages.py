@@ -13,10 +13,13 @@ from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
+import trimesh
 from numpy.typing import NDArray
 
 from beltgrasp.errors import BeltgraspError
 from beltgrasp.grasping.cache import load_or_plan
+from beltgrasp.grasping.grasps import GraspSet
+from beltgrasp.grasping.hull_grasps import plan_hull_grasps
 from beltgrasp.grasping.observation import LocalObservation, ObservationConfig, local_observation_pose
 from beltgrasp.grasping.static_planner import plan_static
 from beltgrasp.grasping.static_types import PlanningObject, StaticPlan
@@ -135,12 +138,18 @@ def planning_objects(
         if not match.ok or match.T_world_model is None or match.reference is None:
             continue
         model = database.get(match.reference)
-        cached = load_or_plan(model, world.gripper.spec, config.antipodal)
-        grasps = transfer_match_grasps(
-            cached.grasps, match, world.gripper.spec.stroke_m, config.antipodal.min_open_clearance_m
-        )
-        # The model's unseen sides join the cloud in the collision checks (its registered surface).
-        model_pts = posed_reference_points(model, match, config.model_surface_points, seed=i)
+        hull = hull_grasps_of(cloud, match, world, config) if match.grasps_from_hull else None
+        if hull is not None:
+            # The hull's unseen sides join the cloud in the collision checks, not the reference's:
+            # it fitted too loosely to leave a grasp.
+            grasps, model_pts = hull
+        else:
+            cached = load_or_plan(model, world.gripper.spec, config.antipodal)
+            grasps = transfer_match_grasps(
+                cached.grasps, match, world.gripper.spec.stroke_m, config.antipodal.min_open_clearance_m
+            )
+            # The model's unseen sides join the cloud in the collision checks (its registered surface).
+            model_pts = posed_reference_points(model, match, config.model_surface_points, seed=i)
         out.append(
             PlanningObject(
                 name=object_name(cloud, i),
@@ -154,6 +163,25 @@ def planning_objects(
             )
         )
     return out
+
+
+def hull_grasps_of(
+    cloud: ObjectCloud, match: MatchResult, world: World, config: PipelineConfig
+) -> tuple[GraspSet, NDArray[np.float64]] | None:
+    """The object's grasps planned on its observed hull (world frame), with points sampled on the hull
+    for the collision checks; None when it has none
+    (:func:`~beltgrasp.grasping.hull_grasps.plan_hull_grasps`). Charged to the clock: unlike a
+    reference's, these grasps are planned while the belt runs."""
+    with world.clock.compute("static_planning:hull_grasps"):
+        belt_z = world.cell.belt.top_z_m
+        spec = world.gripper.spec
+        planned = plan_hull_grasps(cloud.points_world, belt_z, spec, config.antipodal, config.hull_grasps)
+        if planned is None:
+            log.info("%s: no grasp on its observed hull either", match.category)
+            return None
+        grasps, hull = planned
+        pts, _ = trimesh.sample.sample_surface(hull, config.hull_grasps.surface_points, seed=0)
+    return grasps, np.asarray(pts, dtype=float)
 
 
 def observation_pose(world: World, clouds: list[ObjectCloud], config: PipelineConfig) -> LocalObservation:
