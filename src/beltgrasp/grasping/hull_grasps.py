@@ -41,12 +41,13 @@ class HullGraspConfig:
     """The observed-hull grasps of an object no reference leaves a grasp for.
 
     Attributes:
-        enabled: plan them at all (False, the default: such an object is passed over, as the paper's
-            method does). On the 18 episodes of the last full sweeps that passed an object over with
-            no usable grasp (12 real-scan, 6 built-in; frozen clock, 7c14221 and the hull), it gave 22
-            performed and 19 successes of 34 targets against 18 and 18: five grasps from hulls, three
-            of them placed, one collision, one drop. More grasps, not clearly more successes: off
-            until a full sweep says which.
+        enabled: plan them at all (False: such an object is passed over, as the paper's method
+            does). Frozen-clock A/Bs at 86c53f7: on the 18 episodes of the last full sweeps that
+            passed an object over with no usable grasp (12 real-scan, 6 built-in), 22 performed and
+            19 successes of 34 targets against 18 and 18 (five grasps from hulls: three placed, one
+            collision, one drop; the built-in six unchanged); on the real-scan P1-C2 (thin boxes)
+            A1-A5 at both speeds, 9 performed and 7 successes of 15 against 5 and 3 (four grasps from
+            hulls, all placed), P1-C3 unchanged. Not yet measured in a full sweep.
         below_usable: an object the references leave fewer usable grasps than this has its hull's
             grasps planned (and keeps them if they are more). At 5, the thin boxes above (2 and 4
             usable, none feasible once the belt moved them) are; most objects keep 50.
@@ -59,7 +60,7 @@ class HullGraspConfig:
             unseen sides, in place of the loosely fitting reference's).
     """
 
-    enabled: bool = False
+    enabled: bool = True
     below_usable: int = 5
     min_points: int = 30
     max_points: int = 1000
