@@ -96,9 +96,10 @@ def plan_with_fallback_references(
     for name, i in detection_of.items():
         if matches[i].grasps_from_hull:
             log.warning(
-                "%s: no reference within the fit margin left a usable grasp; its grasps are planned on "
-                "its observed hull (%s, fit %.3f, still tracks it)",
+                "%s: the references left it fewer than %d usable grasps; its grasps are planned on its "
+                "observed hull (%s, fit %.3f, still tracks it)",
                 name,
+                config.hull_grasps.below_usable,
                 matches[i].reference,
                 matches[i].score,
             )
