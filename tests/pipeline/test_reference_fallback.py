@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 from beltgrasp.matching.matcher import MatchResult, with_reference
+from beltgrasp.pipeline import stages
 from beltgrasp.pipeline.config import PipelineConfig
 from beltgrasp.pipeline.cycle import CycleResult, plan_cycle
 from beltgrasp.pipeline.reference_fallback import plan_with_fallback_references
@@ -171,3 +172,35 @@ def test_the_hull_is_not_tried_where_the_references_leave_enough_grasps(
     _, after, _ = _fallback(scene, result, list(result.matches), WITH_HULLS)
     for n in enough:
         assert not after[result.detection_of[n]].grasps_from_hull
+
+
+def test_planning_the_clutter_again_reuses_each_objects_hull_grasps(
+    planned: CycleResult, frozen_twin_scene: Any, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    scene, result = frozen_twin_scene, planned
+    assert result.observation is not None
+    _, i = _graspable(result)
+    matches = list(result.matches)
+    matches[i] = dataclasses.replace(matches[i], grasps_from_hull=True)
+    calls: list[int] = []
+    real_hull_grasps_of = stages.hull_grasps_of
+
+    def counted(cloud: Any, match: Any, world: Any, config: Any) -> Any:
+        calls.append(id(cloud))
+        return real_hull_grasps_of(cloud, match, world, config)
+
+    monkeypatch.setattr(stages, "hull_grasps_of", counted)
+    args = (result.observation, matches, scene.database, scene.world, WITH_HULLS)
+    cache: stages.HullCache = {}
+    first = planning_objects(*args, cache)
+    second = planning_objects(*args, cache)
+    assert len(calls) == 1 and i in cache
+    k = [o.name for o in first].index(object_name_of(result, i))
+    np.testing.assert_array_equal(first[k].grasps_world.T_frame_grasp, second[k].grasps_world.T_frame_grasp)
+    planning_objects(*args)  # without a cache, every call plans them
+    planning_objects(*args)
+    assert len(calls) == 3
+
+
+def object_name_of(result: CycleResult, index: int) -> str:
+    return next(n for n, j in result.detection_of.items() if j == index)

@@ -9,10 +9,11 @@ two cans were passed over and the episode performed nothing. Every candidate's r
 registration. A candidate is taken only while it ranks within ``MatchConfig.fallback_margin`` of the
 best fit; the match records the references given up (``fallback_from``).
 
-An object that none of them leaves a grasp for gets grasps planned on its observed hull
-(:mod:`beltgrasp.grasping.hull_grasps`; ``PipelineConfig.hull_grasps``), and the clutter is planned once
-more. Its best fit stays its reference, which the pregrasp re-registration tracks; the match records
-``grasps_from_hull``. An object the hull leaves without a grasp too goes back to its best fit.
+An object they leave fewer than ``HullGraspConfig.below_usable`` usable grasps gets grasps planned on
+its observed hull (:mod:`beltgrasp.grasping.hull_grasps`; ``PipelineConfig.hull_grasps``), and the
+clutter is planned once more. Its best fit stays its reference, which the pregrasp re-registration
+tracks; the match records ``grasps_from_hull``. An object the hull gives no more grasps goes back to
+what it had. Each object's hull grasps are planned once, however often the clutter is planned again.
 """
 
 from __future__ import annotations
@@ -25,7 +26,13 @@ from beltgrasp.interfaces import World
 from beltgrasp.matching.matcher import MatchResult, fallback_rank, with_reference
 from beltgrasp.objects.database import ObjectDatabase
 from beltgrasp.pipeline.config import PipelineConfig
-from beltgrasp.pipeline.stages import GlobalObservation, LocalObservation, planning_objects, static_planning
+from beltgrasp.pipeline.stages import (
+    GlobalObservation,
+    HullCache,
+    LocalObservation,
+    planning_objects,
+    static_planning,
+)
 
 log = logging.getLogger(__name__)
 
@@ -57,6 +64,7 @@ def plan_with_fallback_references(
         detection_of: each planned object's cloud index, by name.
     """
     matches = list(matches)
+    hulls: HullCache = {}  # each object's hull grasps, planned once (planning_objects)
     replanned = False
     while True:
         moved = []
@@ -73,11 +81,11 @@ def plan_with_fallback_references(
         if not moved:
             break
         log.info("no usable grasp with the best-fitting reference; trying the next: %s", "; ".join(moved))
-        plan = _replan(world, observation, matches, database, local, config)
+        plan = _replan(world, observation, matches, database, local, config, hulls)
         replanned = True
     if config.hull_grasps.enabled:
         matches, plan, hulled = _plan_on_hulls(
-            world, observation, matches, database, plan, local, config, detection_of
+            world, observation, matches, database, plan, local, config, detection_of, hulls
         )
         replanned = replanned or hulled
     if not replanned:
@@ -92,7 +100,7 @@ def plan_with_fallback_references(
     for i in back:
         matches[i] = with_reference(matches[i], 0, database)
     if back:
-        plan = _replan(world, observation, matches, database, local, config)
+        plan = _replan(world, observation, matches, database, local, config, hulls)
     for name, i in detection_of.items():
         if matches[i].grasps_from_hull:
             log.warning(
@@ -123,6 +131,7 @@ def _plan_on_hulls(
     local: LocalObservation,
     config: PipelineConfig,
     detection_of: dict[str, int],
+    hulls: HullCache,
 ) -> tuple[list[MatchResult], StaticPlan, bool]:
     """The last resort: each object the references leave fewer than
     ``config.hull_grasps.below_usable`` usable grasps gets grasps planned on its observed hull. The
@@ -141,7 +150,7 @@ def _plan_on_hulls(
     log.info(
         "few or no usable grasps from the references; planning on the observed hull: %s", ", ".join(before)
     )
-    plan = _replan(world, observation, matches, database, local, config)
+    plan = _replan(world, observation, matches, database, local, config, hulls)
     # More grasps verified stable, then more usable ones: what Algorithm 1 gets to choose from.
     undone = [
         e.name for e in plan.sequence if e.name in before and (e.n_stable, len(e.grasps)) <= before[e.name][1]
@@ -149,7 +158,7 @@ def _plan_on_hulls(
     for name in undone:
         matches[detection_of[name]] = before[name][0]
     if undone:
-        plan = _replan(world, observation, matches, database, local, config)
+        plan = _replan(world, observation, matches, database, local, config, hulls)
     return matches, plan, True
 
 
@@ -160,7 +169,8 @@ def _replan(
     database: ObjectDatabase,
     local: LocalObservation,
     config: PipelineConfig,
+    hulls: HullCache,
 ) -> StaticPlan:
-    objects: list[PlanningObject] = planning_objects(observation, matches, database, world, config)
+    objects: list[PlanningObject] = planning_objects(observation, matches, database, world, config, hulls)
     plan, _ = static_planning(world, objects, config, local)
     return plan

@@ -125,20 +125,33 @@ def object_name(cloud: ObjectCloud, index: int) -> str:
     return f"{cloud.detection.category}{index}"
 
 
+HullCache = dict[int, tuple[GraspSet, NDArray[np.float64]] | None]
+"""Each cloud's observed-hull grasps and hull points (or None: it has none), by cloud index."""
+
+
 def planning_objects(
     observation: GlobalObservation,
     matches: list[MatchResult],
     database: ObjectDatabase,
     world: World,
     config: PipelineConfig,
+    hulls: HullCache | None = None,
 ) -> list[PlanningObject]:
-    """The matched objects with their transferred grasps (the planner's input)."""
+    """The matched objects with their transferred grasps (the planner's input).
+
+    ``hulls`` keeps each cloud's observed-hull grasps (:func:`hull_grasps_of`, by cloud index) across
+    calls on one observation, so planning the clutter again does not plan them again."""
     out = []
     for i, (cloud, match) in enumerate(zip(observation.clouds, matches, strict=True)):
         if not match.ok or match.T_world_model is None or match.reference is None:
             continue
         model = database.get(match.reference)
-        hull = hull_grasps_of(cloud, match, world, config) if match.grasps_from_hull else None
+        hull = None
+        if match.grasps_from_hull:
+            cache = hulls if hulls is not None else {}
+            if i not in cache:
+                cache[i] = hull_grasps_of(cloud, match, world, config)
+            hull = cache[i]
         if hull is not None:
             # The hull's unseen sides join the cloud in the collision checks, not the reference's:
             # it fitted too loosely to leave a grasp.
