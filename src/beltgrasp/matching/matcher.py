@@ -128,8 +128,8 @@ class MatchResult:
             the better ones left the static plan no usable grasp, see :func:`with_reference`).
         fallback_from: the better-fitting references given up for that reason, best first.
         grasps_from_hull: the reference still tracks the object, but its grasps are planned on the
-            object's observed hull: no reference left the static plan a usable grasp
-            (:mod:`beltgrasp.grasping.hull_grasps`).
+            object's observed hull: the references left the static plan fewer usable grasps than
+            ``HullGraspConfig.below_usable`` (:mod:`beltgrasp.grasping.hull_grasps`).
     """
 
     category: str
